@@ -1,0 +1,30 @@
+//! `cargo xtask`: the project's command line.
+//!
+//! A thin layer over `sim-harness` and `sensitivity`: it parses arguments, shows progress bars,
+//! draws plots (PNG, through [`plot`]) and writes reports. It holds no physics and no control logic.
+//! Each command lives in its own module with an `Args` struct and a `run` function.
+//!
+//! The alias in `.cargo/config.toml` builds it in release mode: simulations in a debug build are many
+//! times slower.
+
+mod plot;
+mod progress;
+
+use clap::{Parser, Subcommand};
+
+/// Hydraulic manipulator: cartesian control by CLIK-QP and MPC, after the thesis in `docs/`.
+#[derive(Debug, Parser)]
+#[command(name = "cargo xtask", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+/// The commands. One module per command.
+#[derive(Debug, Subcommand)]
+enum Command {}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    match cli.command {}
+}
