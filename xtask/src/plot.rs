@@ -55,17 +55,32 @@ pub struct Series {
 impl Series {
     /// A solid line.
     pub fn line(label: impl Into<String>, points: Vec<(f64, f64)>) -> Self {
-        Self { label: label.into(), points, style: Style::Line, color: None }
+        Self {
+            label: label.into(),
+            points,
+            style: Style::Line,
+            color: None,
+        }
     }
 
     /// A dashed line.
     pub fn dashed(label: impl Into<String>, points: Vec<(f64, f64)>) -> Self {
-        Self { label: label.into(), points, style: Style::Dashed, color: None }
+        Self {
+            label: label.into(),
+            points,
+            style: Style::Dashed,
+            color: None,
+        }
     }
 
     /// Unconnected points.
     pub fn points(label: impl Into<String>, points: Vec<(f64, f64)>) -> Self {
-        Self { label: label.into(), points, style: Style::Points, color: None }
+        Self {
+            label: label.into(),
+            points,
+            style: Style::Points,
+            color: None,
+        }
     }
 
     /// The same series drawn in palette colour `index`.
@@ -78,7 +93,12 @@ impl Series {
     /// A line from `xs` and `ys` (zipped; the shorter one decides the length).
     pub fn from_xy(label: impl Into<String>, xs: &[f64], ys: &[f64], style: Style) -> Self {
         let points = xs.iter().copied().zip(ys.iter().copied()).collect();
-        Self { label: label.into(), points, style, color: None }
+        Self {
+            label: label.into(),
+            points,
+            style,
+            color: None,
+        }
     }
 }
 
@@ -105,8 +125,17 @@ pub struct Panel {
 
 impl Panel {
     /// A panel with a title and axis labels and no data yet.
-    pub fn new(title: impl Into<String>, x_label: impl Into<String>, y_label: impl Into<String>) -> Self {
-        Self { title: title.into(), x_label: x_label.into(), y_label: y_label.into(), ..Self::default() }
+    pub fn new(
+        title: impl Into<String>,
+        x_label: impl Into<String>,
+        y_label: impl Into<String>,
+    ) -> Self {
+        Self {
+            title: title.into(),
+            x_label: x_label.into(),
+            y_label: y_label.into(),
+            ..Self::default()
+        }
     }
 
     /// Adds a series.
@@ -141,17 +170,31 @@ fn finite_range(values: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
 
 fn padded((lo, hi): (f64, f64)) -> (f64, f64) {
     let span = hi - lo;
-    let pad = if span > 0.0 { 0.05 * span } else { 0.5 * lo.abs().max(1e-9) };
+    let pad = if span > 0.0 {
+        0.05 * span
+    } else {
+        0.5 * lo.abs().max(1e-9)
+    };
     (lo - pad, hi + pad)
 }
 
 fn ranges(panel: &Panel, width: u32, height: u32) -> ((f64, f64), (f64, f64)) {
-    let xs = panel.series.iter().flat_map(|s| s.points.iter().map(|p| p.0));
-    let ys = panel.series.iter().flat_map(|s| s.points.iter().map(|p| p.1));
+    let xs = panel
+        .series
+        .iter()
+        .flat_map(|s| s.points.iter().map(|p| p.0));
+    let ys = panel
+        .series
+        .iter()
+        .flat_map(|s| s.points.iter().map(|p| p.1));
     let ax = panel.annotations.iter().map(|a| a.0);
     let ay = panel.annotations.iter().map(|a| a.1);
-    let mut x = panel.x_range.unwrap_or_else(|| padded(finite_range(xs.chain(ax)).unwrap_or((0.0, 1.0))));
-    let mut y = panel.y_range.unwrap_or_else(|| padded(finite_range(ys.chain(ay)).unwrap_or((0.0, 1.0))));
+    let mut x = panel
+        .x_range
+        .unwrap_or_else(|| padded(finite_range(xs.chain(ax)).unwrap_or((0.0, 1.0))));
+    let mut y = panel
+        .y_range
+        .unwrap_or_else(|| padded(finite_range(ys.chain(ay)).unwrap_or((0.0, 1.0))));
     if panel.equal_aspect {
         // Widen the shorter span so that one unit is as long on both axes.
         let plot_w = f64::from(width.saturating_sub(90).max(1));
@@ -164,7 +207,10 @@ fn ranges(panel: &Panel, width: u32, height: u32) -> ((f64, f64), (f64, f64)) {
     (x, y)
 }
 
-fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, plotters::coord::Shift>, panel: &Panel) -> Result<()>
+fn draw_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    panel: &Panel,
+) -> Result<()>
 where
     DB::ErrorType: 'static,
 {
@@ -190,21 +236,36 @@ where
     let mut any_label = false;
     for (i, s) in panel.series.iter().enumerate() {
         let color = PALETTE[s.color.unwrap_or(i) % PALETTE.len()];
-        let pts: Vec<(f64, f64)> = s.points.iter().copied().filter(|p| p.0.is_finite() && p.1.is_finite()).collect();
+        let pts: Vec<(f64, f64)> = s
+            .points
+            .iter()
+            .copied()
+            .filter(|p| p.0.is_finite() && p.1.is_finite())
+            .collect();
         let drawn = match s.style {
             Style::Line => chart.draw_series(LineSeries::new(pts, color.stroke_width(2))),
-            Style::Dashed => chart.draw_series(DashedLineSeries::new(pts, 6, 4, color.stroke_width(2))),
-            Style::Points => chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 3, color.filled()))),
+            Style::Dashed => {
+                chart.draw_series(DashedLineSeries::new(pts, 6, 4, color.stroke_width(2)))
+            }
+            Style::Points => {
+                chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 3, color.filled())))
+            }
         }
         .map_err(|e| anyhow::anyhow!("drawing series '{}': {e}", s.label))?;
         if !s.label.is_empty() {
             any_label = true;
-            drawn.label(s.label.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(3)));
+            drawn.label(s.label.clone()).legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(3))
+            });
         }
     }
     for (x, y, text) in &panel.annotations {
         chart
-            .draw_series(std::iter::once(Text::new(text.clone(), (*x, *y), ("sans-serif", 14))))
+            .draw_series(std::iter::once(Text::new(
+                text.clone(),
+                (*x, *y),
+                ("sans-serif", 14),
+            )))
             .map_err(|e| anyhow::anyhow!("drawing annotation '{text}': {e}"))?;
     }
     if any_label {
@@ -222,7 +283,12 @@ where
 
 /// Draws `panels` into one PNG at `path`, tiled in `columns` columns, each panel
 /// `panel_size` pixels (width, height).
-pub fn save_png(path: &Path, panels: &[Panel], columns: usize, panel_size: (u32, u32)) -> Result<()> {
+pub fn save_png(
+    path: &Path,
+    panels: &[Panel],
+    columns: usize,
+    panel_size: (u32, u32),
+) -> Result<()> {
     if panels.is_empty() {
         bail!("no panels to draw into {}", path.display());
     }
@@ -234,12 +300,14 @@ pub fn save_png(path: &Path, panels: &[Panel], columns: usize, panel_size: (u32,
     let size = (panel_size.0 * cols_u32, panel_size.1 * rows_u32);
     {
         let root = BitMapBackend::new(path, size).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| anyhow::anyhow!("clearing {}: {e}", path.display()))?;
+        root.fill(&WHITE)
+            .map_err(|e| anyhow::anyhow!("clearing {}: {e}", path.display()))?;
         let areas = root.split_evenly((rows, columns));
         for (area, panel) in areas.iter().zip(panels) {
             draw_panel(area, panel)?;
         }
-        root.present().map_err(|e| anyhow::anyhow!("writing {}: {e}", path.display()))?;
+        root.present()
+            .map_err(|e| anyhow::anyhow!("writing {}: {e}", path.display()))?;
     }
     Ok(())
 }
@@ -253,19 +321,27 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("xtask-plot-test-{}", std::process::id()));
         std::fs::create_dir_all(&dir)?;
         let path = dir.join("p.png");
-        let sine: Vec<(f64, f64)> = (0..100).map(|i| (f64::from(i) * 0.1, (f64::from(i) * 0.1).sin())).collect();
+        let sine: Vec<(f64, f64)> = (0..100)
+            .map(|i| (f64::from(i) * 0.1, (f64::from(i) * 0.1).sin()))
+            .collect();
         let mut panel = Panel::new("sine", "t [s]", "y [-]")
             .with(Series::line("sin", sine.clone()))
-            .with(Series::dashed("ref", sine.iter().map(|p| (p.0, 0.5)).collect()))
+            .with(Series::dashed(
+                "ref",
+                sine.iter().map(|p| (p.0, 0.5)).collect(),
+            ))
             .with(Series::points("", vec![(1.0, 0.2), (f64::NAN, 1.0)]));
         panel.annotations.push((2.0, 0.0, "label".into()));
-        let mut square = Panel::new("square", "x [m]", "z [m]").with(Series::line("", vec![(0.0, 0.0), (1.0, 0.0), (1.0, 0.5)]));
+        let mut square = Panel::new("square", "x [m]", "z [m]")
+            .with(Series::line("", vec![(0.0, 0.0), (1.0, 0.0), (1.0, 0.5)]));
         square.equal_aspect = true;
         save_png(&path, &[panel, square], 2, (400, 300))?;
         let bytes = std::fs::read(&path)?;
         assert!(bytes.len() > 1000, "png too small: {} bytes", bytes.len());
         assert_eq!(&bytes[1..4], b"PNG");
-        if std::env::var_os("KEEP_PLOT").is_none() { std::fs::remove_dir_all(&dir)?; }
+        if std::env::var_os("KEEP_PLOT").is_none() {
+            std::fs::remove_dir_all(&dir)?;
+        }
         Ok(())
     }
 
