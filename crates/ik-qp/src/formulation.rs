@@ -296,7 +296,14 @@ impl IkQp {
             cylinder_velocity_max: Vector4::from(config.limits.cylinder_velocity_max),
             null_space_weights: weights,
             null_space_gain: null_space.gain,
-            null_space_regularisation: 1e-6 * largest_weight.max(1.0),
+            // With W the null block is already definite and gamma only breaks ties; without it,
+            // gamma alone selects the minimum-norm null component (any gamma > 0 gives J^+ x_dot
+            // when nothing binds), and 1 keeps the Hessian well conditioned.
+            null_space_regularisation: if largest_weight > 0.0 {
+                1e-6 * largest_weight
+            } else {
+                1.0
+            },
             damping: config.damping,
             slack_quadratic: config.slack.quadratic_weight,
             slack_linear: config.slack.linear_weight,

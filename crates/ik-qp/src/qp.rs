@@ -249,6 +249,48 @@ impl<const N: usize, const M: usize> DenseQp<N, M> {
         true
     }
 
+    /// The minimiser with `active_rows` held as equalities, and its multipliers, from the current
+    /// factorisation: in `y = L^T z`, `y = -(I - Q Q^T) g + Q R^-T b_A`, `R u = -(Q^T g + R^-T b_A)`
+    /// with `g = L^-1 f` and `L^-1 A_A^T = Q R`. Leaves `z` untouched if the basis degenerates.
+    fn refine(&mut self, active_rows: &[usize], z: &mut SVector<f64, N>, multipliers: &mut [f64]) {
+        let count = active_rows.len();
+        if !self.orthonormalise(active_rows) {
+            return;
+        }
+        let mut g = self.linear_cost;
+        Self::forward(&self.cholesky, &mut g);
+        // beta = R^-T b_A (forward substitution, R^T lower triangular).
+        let mut beta = SVector::<f64, N>::zeros();
+        for i in 0..count {
+            let mut value = self.constraint_bound[active_rows[i]];
+            for k in 0..i {
+                value -= self.triangular[(k, i)] * beta[k];
+            }
+            beta[i] = value / self.triangular[(i, i)];
+        }
+        let mut y = -g;
+        let mut right = SVector::<f64, N>::zeros();
+        for column in 0..count {
+            let q = self.basis.column(column);
+            let coefficient = q.dot(&g) + beta[column];
+            right[column] = -coefficient;
+            y += q * coefficient;
+        }
+        // u = R^-1 right (back substitution).
+        for i in (0..count).rev() {
+            let mut value = right[i];
+            for k in (i + 1)..count {
+                value -= self.triangular[(i, k)] * multipliers[k];
+            }
+            multipliers[i] = value / self.triangular[(i, i)];
+        }
+        for multiplier in multipliers.iter_mut() {
+            *multiplier = multiplier.max(0.0);
+        }
+        Self::backward(&self.cholesky, &mut y);
+        *z = y;
+    }
+
     /// Solve the QP with the current data.
     ///
     /// # Errors
@@ -304,6 +346,8 @@ impl<const N: usize, const M: usize> DenseQp<N, M> {
         let mut active_multipliers = [0.0f64; N];
         let mut count = 0usize;
         let mut in_active = [false; M];
+        // Rows found violated only by rounding while dependent on the active set.
+        let mut tolerated = [false; M];
         let mut iterations = 0usize;
 
         loop {
@@ -311,7 +355,7 @@ impl<const N: usize, const M: usize> DenseQp<N, M> {
             let mut worst_row = None;
             let mut worst_violation = self.tolerance;
             for row in 0..M {
-                if in_active[row] || self.row_norms[row] == 0.0 {
+                if in_active[row] || tolerated[row] || self.row_norms[row] == 0.0 {
                     continue;
                 }
                 let bound = self.constraint_bound[row];
@@ -388,6 +432,13 @@ impl<const N: usize, const M: usize> DenseQp<N, M> {
 
                 let step = primal_step.min(dual_step);
                 if !step.is_finite() {
+                    // Dependent on the active set with no multiplier to trade: infeasible, unless
+                    // the violation is at rounding level (drift along a parallel active row).
+                    let scale = self.row_norms[added] * (1.0 + z.norm());
+                    if added_multiplier == 0.0 && violation / scale <= 1e3 * self.tolerance {
+                        tolerated[added] = true;
+                        break;
+                    }
                     return Err(QpError::Infeasible { row: added });
                 }
                 if primal_step_exists {
@@ -410,6 +461,13 @@ impl<const N: usize, const M: usize> DenseQp<N, M> {
                     active_multipliers[count] = added_multiplier;
                     in_active[added] = true;
                     count += 1;
+                    // Recompute the point and multipliers of this active set exactly, so that
+                    // rounding does not accumulate along the iterations.
+                    self.refine(
+                        &active_rows[..count],
+                        &mut z,
+                        &mut active_multipliers[..count],
+                    );
                     break;
                 }
                 // Partial step: drop the blocking constraint and try again.
