@@ -1,0 +1,507 @@
+//! The per-step controller on an analytic planar arm: null-space drift, end stops and walls,
+//! CLIK convergence and anti-windup, modes, horizon references, bad input.
+
+mod common;
+
+use common::PlanarArm;
+use ik_qp::{
+    Binding, ControlMode, CylinderAreas, CylinderKinematics, Error, HorizonMode, IkConfig,
+    IkController, LimitKind, TaskReference,
+};
+use nalgebra::{Vector3, Vector4};
+use proptest::prelude::*;
+
+fn areas() -> CylinderAreas {
+    CylinderAreas::new(Vector4::repeat(1.963e-3), Vector4::repeat(1.348e-3)).expect("valid areas")
+}
+
+fn config() -> IkConfig {
+    let mut config = IkConfig::default();
+    config.limits.cartesian_min = [0.5, -3.0, -4.0];
+    config.limits.cartesian_max = [6.0, 5.0, 4.0];
+    config
+}
+
+/// Integrate the arm with the references as a perfect plant plus a constant cylinder-velocity
+/// bias, `L <- L + h (L_dot_ref + bias)`, under a constant operator command.
+fn run(
+    arm: &PlanarArm,
+    controller: &mut IkController,
+    lengths: &mut Vector4<f64>,
+    command: Vector3<f64>,
+    bias: Vector4<f64>,
+    steps: usize,
+    mut each: impl FnMut(&ik_qp::IkStep, &Vector4<f64>),
+) {
+    let h = controller.config().interval;
+    for _ in 0..steps {
+        let step = controller.step(arm, &command, lengths).expect("valid step");
+        each(step, lengths);
+        let velocity = step.cylinder_velocity;
+        *lengths += (velocity + bias) * h;
+    }
+}
+
+#[test]
+fn planar_arm_jacobian_matches_finite_differences() {
+    let arm = PlanarArm::demo();
+    let lengths = arm.middle() + Vector4::new(0.05, -0.1, 0.03, 0.02);
+    let (_, jacobian) = arm.pose_and_jacobian(&lengths).expect("defined");
+    let step = 1e-6;
+    for column in 0..4 {
+        let mut plus = lengths;
+        let mut minus = lengths;
+        plus[column] += step;
+        minus[column] -= step;
+        let difference = (arm.pose(&plus) - arm.pose(&minus)) / (2.0 * step);
+        assert!((difference - jacobian.column(column)).norm() < 1e-6);
+    }
+}
+
+#[test]
+fn null_space_objective_keeps_penalised_cylinders_near_the_initial_configuration() {
+    let arm = PlanarArm::demo();
+    let start = arm.middle();
+    let command = Vector3::new(0.15, -0.1, 0.0);
+    let mut deviations = Vec::new();
+    let mut errors = Vec::new();
+    for enabled in [true, false] {
+        let mut config = config();
+        config.null_space.enabled = enabled;
+        let mut controller =
+            IkController::new(config, areas(), &arm, &start).expect("valid controller");
+        let mut lengths = start;
+        let mut max_error = 0.0f64;
+        run(
+            &arm,
+            &mut controller,
+            &mut lengths,
+            command,
+            Vector4::zeros(),
+            200,
+            |step, _| {
+                max_error = max_error.max(step.error.norm());
+            },
+        );
+        let deviation = lengths - start;
+        deviations.push(deviation);
+        errors.push(max_error);
+    }
+    let (with, without) = (deviations[0], deviations[1]);
+    // The penalised cylinders 1 and 2 (W = 100) move less with the objective than without.
+    let penalised = |d: &Vector4<f64>| (d[0].powi(2) + d[1].powi(2)).sqrt();
+    assert!(
+        penalised(&with) < 0.8 * penalised(&without),
+        "with {with} without {without}"
+    );
+    // ... while the task is tracked as well in both cases.
+    assert!(errors[0] < 1e-3 && errors[1] < 1e-3, "errors {errors:?}");
+}
+
+#[test]
+fn pushing_against_a_cylinder_end_stop_never_passes_the_stroke() {
+    let arm = PlanarArm::demo();
+    let start = arm.middle();
+    let mut config = config();
+    config.null_space.enabled = false;
+    let mut controller = IkController::new(config, areas(), &arm, &start).expect("valid");
+    let mut lengths = start;
+    // Full speed outwards and down for 10 s: some cylinder reaches its stop.
+    let mut stops = 0usize;
+    let (min, max) = (arm.min, arm.max);
+    run(
+        &arm,
+        &mut controller,
+        &mut lengths,
+        Vector3::new(0.5, -0.5, 0.0),
+        Vector4::zeros(),
+        1000,
+        |step, now| {
+            for i in 0..4 {
+                assert!(
+                    now[i] <= max[i] + 1e-12 && now[i] >= min[i] - 1e-12,
+                    "cylinder {i} at {}",
+                    now[i]
+                );
+                assert!(
+                    step.length_targets
+                        .iter()
+                        .all(|t| t[i] <= max[i] + 1e-12 && t[i] >= min[i] - 1e-12)
+                );
+                if matches!(
+                    step.report.cylinders[i],
+                    Binding::Upper(LimitKind::Position) | Binding::Lower(LimitKind::Position)
+                ) {
+                    stops += 1;
+                }
+            }
+        },
+    );
+    assert!(
+        stops > 100,
+        "the stroke limit was reached and held ({stops} steps)"
+    );
+    let final_step = controller.output();
+    assert!(final_step.report.saturated.iter().any(|s| *s));
+    // Anti-windup: the integral's contribution stays bounded by its limit.
+    let bound =
+        controller.config().clik.integral_limit[0] / controller.config().clik.integral_gain[0];
+    assert!(
+        final_step
+            .clik_integral
+            .iter()
+            .all(|v| v.abs() <= bound + 1e-12)
+    );
+}
+
+#[test]
+fn pushing_against_a_cartesian_wall_at_full_speed_stops_at_the_wall() {
+    let arm = PlanarArm::demo();
+    let start = arm.middle();
+    let start_pose = arm.pose(&start);
+    let mut config = config();
+    let wall = start_pose[0] + 0.2;
+    config.limits.cartesian_max[0] = wall;
+    let maximum_speed = config.limits.cartesian_velocity_max[0];
+    let mut controller = IkController::new(config, areas(), &arm, &start).expect("valid");
+    let mut lengths = start;
+    let mut max_x = f64::NEG_INFINITY;
+    let mut held = 0usize;
+    run(
+        &arm,
+        &mut controller,
+        &mut lengths,
+        Vector3::new(maximum_speed, 0.0, 0.0),
+        Vector4::zeros(),
+        300,
+        |step, now| {
+            max_x = max_x.max(arm.pose(now)[0]);
+            if step.report.task[0] == Binding::Upper(LimitKind::Position) {
+                held += 1;
+            }
+            assert_eq!(step.report.relaxed, [0.0; 3]);
+        },
+    );
+    // Linearisation over one interval at 0.5 m/s overshoots by O(h^2 v^2 / R): micrometres.
+    assert!(max_x <= wall + 1e-4, "x reached {max_x}, wall {wall}");
+    assert!(held > 100, "held at the wall for {held} steps");
+    // The integral did not wind up against the wall: reversing leaves it within a few steps.
+    let integral_x = controller.clik().integral()[0];
+    assert!(integral_x.abs() < 0.01, "integral {integral_x}");
+    let before = arm.pose(&lengths)[0];
+    run(
+        &arm,
+        &mut controller,
+        &mut lengths,
+        Vector3::new(-maximum_speed, 0.0, 0.0),
+        Vector4::zeros(),
+        20,
+        |_, _| {},
+    );
+    let after = arm.pose(&lengths)[0];
+    assert!(before - after > 0.05, "moved back by {}", before - after);
+}
+
+#[test]
+fn clik_converges_under_a_velocity_bias_and_the_integral_removes_the_steady_error() {
+    let arm = PlanarArm::demo();
+    let start = arm.middle();
+    let bias = Vector4::new(0.004, -0.003, 0.002, 0.003);
+    let steps = 1500;
+    let final_error = |enabled: bool, integral_gain: f64| {
+        let mut config = config();
+        config.clik.enabled = enabled;
+        config.clik.integral_gain = [integral_gain; 3];
+        let mut controller = IkController::new(config, areas(), &arm, &start).expect("valid");
+        let target = arm.pose(&start) + Vector3::new(0.05, -0.03, 0.02);
+        controller.set_reference(TaskReference {
+            position: target,
+            velocity: Vector3::zeros(),
+        });
+        let mut lengths = start;
+        run(
+            &arm,
+            &mut controller,
+            &mut lengths,
+            Vector3::zeros(),
+            bias,
+            steps,
+            |_, _| {},
+        );
+        target - arm.pose(&lengths)
+    };
+    let pi = final_error(true, 4.0);
+    let p_only = final_error(true, 0.0);
+    let open = final_error(false, 0.0);
+    // PI: converges to the fixed target despite the bias.
+    assert!(pi.norm() < 1e-4, "PI error {pi}");
+    // P only: a steady error of about J_bar bias / K_p remains.
+    let (_, jacobian) = arm.pose_and_jacobian(&start).expect("defined");
+    let predicted = (jacobian * bias).norm() / 5.0;
+    assert!(
+        p_only.norm() > 0.3 * predicted && p_only.norm() > 10.0 * pi.norm(),
+        "P error {p_only}, predicted ~{predicted}"
+    );
+    // Open loop: the target offset is never corrected and the bias drifts the arm further.
+    assert!(open.norm() > 0.05, "open-loop error {open}");
+}
+
+#[test]
+fn tool_frame_command_moves_along_the_tool_axes() {
+    let arm = PlanarArm::demo();
+    let start = arm.middle();
+    let mut config = config();
+    config.mode = ControlMode::ToolFrame;
+    let mut controller = IkController::new(config, areas(), &arm, &start).expect("valid");
+    let pitch = arm.pose(&start)[2];
+    let step = controller
+        .step(&arm, &Vector3::new(0.1, 0.0, 0.0), &start)
+        .expect("valid");
+    let expected = Vector3::new(0.1 * pitch.cos(), 0.1 * pitch.sin(), 0.0);
+    assert!(
+        (step.task_velocity - expected).norm() < 1e-9,
+        "{} vs {}",
+        step.task_velocity,
+        expected
+    );
+    let step = controller
+        .step(&arm, &Vector3::new(0.0, 0.1, 0.05), &start)
+        .expect("valid");
+    let pitch = step.reference.position[2];
+    let expected = Vector3::new(-0.1 * pitch.sin(), 0.1 * pitch.cos(), 0.05);
+    assert!((step.reference.velocity - expected).norm() < 1e-12);
+}
+
+#[test]
+fn pitch_free_mode_tracks_position_and_lets_pitch_float() {
+    let arm = PlanarArm::demo();
+    let start = arm.middle();
+    let mut config = config();
+    config.mode = ControlMode::LinearPitchFree;
+    let mut controller = IkController::new(config, areas(), &arm, &start).expect("valid");
+    let mut lengths = start;
+    let start_pose = arm.pose(&start);
+    let command = Vector3::new(0.1, 0.1, 0.3);
+    run(
+        &arm,
+        &mut controller,
+        &mut lengths,
+        command,
+        Vector4::zeros(),
+        100,
+        |step, _| {
+            assert_eq!(step.error[2], 0.0);
+            assert_eq!(step.clik_integral[2], 0.0);
+        },
+    );
+    let moved = arm.pose(&lengths) - start_pose;
+    assert!(
+        (moved[0] - 0.1).abs() < 1e-3 && (moved[1] - 0.1).abs() < 1e-3,
+        "moved {moved}"
+    );
+    // The pitch command was ignored: pitch changed only through the null-space motion.
+    assert!((moved[2] - 0.3).abs() > 0.1, "pitch moved {}", moved[2]);
+}
+
+#[test]
+fn integrated_horizon_targets_and_flows_use_the_area_by_direction() {
+    let arm = PlanarArm::demo();
+    let start = arm.middle();
+    let config = config();
+    let h = config.interval;
+    let mut controller = IkController::new(config, areas(), &arm, &start).expect("valid");
+    let step = controller
+        .step(&arm, &Vector3::new(0.1, 0.05, 0.0), &start)
+        .expect("valid");
+    let velocity = step.cylinder_velocity;
+    assert!(velocity.iter().any(|v| *v > 0.0) && velocity.iter().any(|v| *v < 0.0));
+    assert_eq!(step.length_targets.len(), 10);
+    for (k, (target, flow)) in step
+        .length_targets
+        .iter()
+        .zip(&step.flow_targets)
+        .enumerate()
+    {
+        let expected = start + velocity * ((k + 1) as f64 * h);
+        assert!((target - expected).norm() < 1e-12);
+        for i in 0..4 {
+            let area = if velocity[i] > 0.0 {
+                1.963e-3
+            } else {
+                1.348e-3
+            };
+            assert!((flow[i] - area * velocity[i]).abs() < 1e-12);
+        }
+    }
+}
+
+#[test]
+fn horizon_targets_stop_at_the_stroke() {
+    let arm = PlanarArm::demo();
+    let mut start = arm.middle();
+    start[0] = arm.max[0] - 0.0005; // 0.5 mm from the stop.
+    let mut config = config();
+    config.null_space.enabled = false;
+    let h = config.interval;
+    let mut controller = IkController::new(config, areas(), &arm, &start).expect("valid");
+    // Find a command that extends cylinder 0.
+    let (_, jacobian) = arm.pose_and_jacobian(&start).expect("defined");
+    let command = jacobian.column(0).into_owned() * (0.15 / jacobian.column(0).norm());
+    let step = controller.step(&arm, &command, &start).expect("valid");
+    let velocity = step.cylinder_velocity[0];
+    assert!(
+        velocity > 0.0 && velocity * h * 9.0 > 0.0005,
+        "velocity {velocity}"
+    );
+    let last = step.length_targets[9];
+    assert!((last[0] - arm.max[0]).abs() < 1e-12, "target {}", last[0]);
+    // The flow target is A_C1 L_dot until the stop and zero once there.
+    assert!((step.flow_targets[0][0] - 1.963e-3 * velocity).abs() < 1e-12);
+    assert_eq!(step.flow_targets[9][0], 0.0);
+}
+
+#[test]
+fn resolving_the_horizon_follows_a_curved_trajectory_better_than_integrating() {
+    let arm = PlanarArm::demo();
+    let start = arm.middle();
+    let h = IkConfig::default().interval;
+    let start_pose = arm.pose(&start);
+    // A circle of radius 0.3 m at 0.25 m/s, starting where the arm is.
+    let radius = 0.3;
+    let omega = 0.25 / radius;
+    let trajectory: Vec<TaskReference> = (0..=10)
+        .map(|k| {
+            let angle = omega * k as f64 * h * 6.0; // fast turn to make curvature visible
+            let centre = start_pose + Vector3::new(-radius, 0.0, 0.0);
+            TaskReference {
+                position: centre + Vector3::new(radius * angle.cos(), radius * angle.sin(), 0.0),
+                velocity: Vector3::new(
+                    -radius * omega * 6.0 * angle.sin(),
+                    radius * omega * 6.0 * angle.cos(),
+                    0.0,
+                ),
+            }
+        })
+        .collect();
+    let mut errors = Vec::new();
+    for mode in [HorizonMode::Integrate, HorizonMode::Resolve] {
+        let mut config = config();
+        config.horizon_mode = mode;
+        config.limits.cartesian_velocity_max = [2.0; 3];
+        config.limits.cylinder_velocity_max = [1.0; 4];
+        let mut controller = IkController::new(config, areas(), &arm, &start).expect("valid");
+        let step = controller
+            .step_tracking(&arm, &trajectory, &start)
+            .expect("valid");
+        let end = arm.pose(&step.length_targets[9]);
+        errors.push((end - trajectory[10].position).norm());
+    }
+    assert!(
+        errors[1] < 0.5 * errors[0],
+        "integrate {} resolve {}",
+        errors[0],
+        errors[1]
+    );
+}
+
+#[test]
+fn bad_input_gives_an_error_and_the_safe_reference() {
+    let arm = PlanarArm::demo();
+    let start = arm.middle();
+    let mut controller = IkController::new(config(), areas(), &arm, &start).expect("valid");
+    let valid = controller
+        .step(&arm, &Vector3::new(0.1, 0.0, 0.0), &start)
+        .expect("valid")
+        .valid;
+    assert!(valid);
+
+    let error = controller
+        .step(&arm, &Vector3::new(f64::NAN, 0.0, 0.0), &start)
+        .expect_err("NaN");
+    assert!(
+        matches!(
+            error,
+            Error::NonFinite {
+                field: "command",
+                index: 0,
+                ..
+            }
+        ),
+        "{error}"
+    );
+    let safe = controller.output();
+    assert!(!safe.valid);
+    assert_eq!(safe.cylinder_velocity, Vector4::zeros());
+    assert!(safe.flow_targets.iter().all(|q| *q == Vector4::zeros()));
+    assert!(safe.length_targets.iter().all(|l| *l == start));
+
+    let mut measured = start;
+    measured[2] = f64::INFINITY;
+    let error = controller
+        .step(&arm, &Vector3::zeros(), &measured)
+        .expect_err("inf");
+    assert!(error.to_string().contains("measured_lengths[2]"), "{error}");
+
+    let mut outside = start;
+    outside[1] = arm.max[1] + 0.01;
+    let error = controller
+        .step(&arm, &Vector3::zeros(), &outside)
+        .expect_err("outside");
+    assert!(
+        matches!(error, Error::OutsideStroke { cylinder: 1, .. }),
+        "{error}"
+    );
+    assert!(!controller.output().valid);
+    // A measurement just outside (noise) is accepted and pulled back in.
+    let mut noisy = start;
+    noisy[1] = arm.max[1] + 0.0005;
+    let step = controller
+        .step(&arm, &Vector3::zeros(), &noisy)
+        .expect("within tolerance");
+    assert!(step.length_targets[0][1] <= arm.max[1] + 1e-12);
+
+    assert!(matches!(
+        controller.step_tracking(&arm, &[], &start),
+        Err(Error::EmptyReference)
+    ));
+    assert!(
+        CylinderAreas::new(Vector4::new(1e-3, 0.0, 1e-3, 1e-3), Vector4::repeat(1e-3)).is_err()
+    );
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    /// From random configurations and random commands up to twice the limits, the closed loop
+    /// never leaves the stroke box and the references respect the cylinder velocity limit.
+    #[test]
+    fn random_commands_respect_stroke_and_velocity_limits(
+        fraction in proptest::array::uniform4(0.0f64..1.0),
+        command in proptest::array::uniform3(-1.0f64..1.0),
+        mode in prop_oneof![Just(ControlMode::AllTaskDof), Just(ControlMode::LinearPitchFree), Just(ControlMode::ToolFrame)],
+        horizon_mode in prop_oneof![Just(HorizonMode::Integrate), Just(HorizonMode::Resolve)],
+    ) {
+        let arm = PlanarArm::demo();
+        let start = arm.min + (arm.max - arm.min).component_mul(&Vector4::from(fraction));
+        let mut config = config();
+        config.mode = mode;
+        config.horizon_mode = horizon_mode;
+        let limit = config.limits.cylinder_velocity_max[0];
+        let mut controller = IkController::new(config, areas(), &arm, &start).expect("valid");
+        let mut lengths = start;
+        let h = controller.config().interval;
+        for _ in 0..100 {
+            let step = controller.step(&arm, &Vector3::from(command), &lengths).expect("valid");
+            for i in 0..4 {
+                prop_assert!(step.cylinder_velocity[i].abs() <= limit + 1e-9);
+                for target in &step.length_targets {
+                    prop_assert!(target[i] <= arm.max[i] + 1e-9 && target[i] >= arm.min[i] - 1e-9);
+                }
+            }
+            lengths += step.cylinder_velocity * h;
+            for i in 0..4 {
+                prop_assert!(lengths[i] <= arm.max[i] + 1e-9 && lengths[i] >= arm.min[i] - 1e-9);
+            }
+        }
+    }
+}
