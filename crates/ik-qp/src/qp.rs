@@ -279,8 +279,8 @@ impl<const N: usize, const M: usize> DenseQp<N, M> {
         // u = R^-1 right (back substitution).
         for i in (0..count).rev() {
             let mut value = right[i];
-            for k in (i + 1)..count {
-                value -= self.triangular[(i, k)] * multipliers[k];
+            for (k, multiplier) in multipliers.iter().enumerate().take(count).skip(i + 1) {
+                value -= self.triangular[(i, k)] * multiplier;
             }
             multipliers[i] = value / self.triangular[(i, i)];
         }

@@ -62,9 +62,9 @@ impl PlanarArm {
         }
         let mut jacobian = Matrix3x4::zeros();
         for column in 0..4 {
-            for link in column..4 {
-                jacobian[(0, column)] -= self.links[link] * thetas[link].sin();
-                jacobian[(1, column)] += self.links[link] * thetas[link].cos();
+            for (link, theta) in thetas.iter().enumerate().skip(column) {
+                jacobian[(0, column)] -= self.links[link] * theta.sin();
+                jacobian[(1, column)] += self.links[link] * theta.cos();
             }
             jacobian[(2, column)] = 1.0;
             for row in 0..3 {
