@@ -32,9 +32,12 @@ impl ControlMode {
     /// The operator command `(x, z, pitch)` rates in this mode's frame, expressed in the base
     /// frame, given the tool pitch [rad].
     ///
-    /// Pitch is the angle of the tool's x axis from the base x axis, positive from +x towards +z
-    /// (counter-clockwise in the XZ plane drawn with x right and z up), so the tool axes in the base
-    /// frame are `x_tool = (cos p, sin p)`, `z_tool = (-sin p, cos p)`.
+    /// Pitch follows `arm-kinematics`: joint axes along the base +y axis (x forward, z up), pitch
+    /// the tool's rotation about +y, positive when the tool points below the forward horizontal.
+    /// The tool axes in the base XZ plane are therefore `x_tool = (cos p, -sin p)` and
+    /// `z_tool = (sin p, cos p)` (the planar part of the rotation `R_y(p)`), and a tool-frame
+    /// command `(u, w, pitch_rate)` is `(u cos p + w sin p, -u sin p + w cos p, pitch_rate)` in
+    /// the base frame.
     pub fn command_to_base(self, command: &Vector3<f64>, pitch: f64) -> Vector3<f64> {
         match self {
             ControlMode::AllTaskDof => *command,
@@ -42,8 +45,8 @@ impl ControlMode {
             ControlMode::ToolFrame => {
                 let (sin, cos) = pitch.sin_cos();
                 Vector3::new(
-                    cos * command[0] - sin * command[1],
-                    sin * command[0] + cos * command[1],
+                    cos * command[0] + sin * command[1],
+                    -sin * command[0] + cos * command[1],
                     command[2],
                 )
             }

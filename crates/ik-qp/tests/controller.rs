@@ -257,7 +257,8 @@ fn tool_frame_command_moves_along_the_tool_axes() {
     let step = controller
         .step(&arm, &Vector3::new(0.1, 0.0, 0.0), &start)
         .expect("valid");
-    let expected = Vector3::new(0.1 * pitch.cos(), 0.1 * pitch.sin(), 0.0);
+    // Along the last link: (cos p, -sin p) with pitch positive downward.
+    let expected = Vector3::new(0.1 * pitch.cos(), -0.1 * pitch.sin(), 0.0);
     assert!(
         (step.task_velocity - expected).norm() < 1e-9,
         "{} vs {}",
@@ -268,7 +269,7 @@ fn tool_frame_command_moves_along_the_tool_axes() {
         .step(&arm, &Vector3::new(0.0, 0.1, 0.05), &start)
         .expect("valid");
     let pitch = step.reference.position[2];
-    let expected = Vector3::new(-0.1 * pitch.sin(), 0.1 * pitch.cos(), 0.05);
+    let expected = Vector3::new(0.1 * pitch.sin(), 0.1 * pitch.cos(), 0.05);
     assert!((step.reference.velocity - expected).norm() < 1e-12);
 }
 
@@ -335,29 +336,58 @@ fn integrated_horizon_targets_and_flows_use_the_area_by_direction() {
     }
 }
 
+/// A linear arm: pose = (L_1, L_2, L_3), cylinder 4 moves nothing. The IK is then known in
+/// closed form (L_dot = (x_dot, 0)), which isolates the horizon logic.
+struct LinearArm;
+
+impl CylinderKinematics for LinearArm {
+    fn cylinder_min(&self) -> Vector4<f64> {
+        Vector4::repeat(1.0)
+    }
+    fn cylinder_max(&self) -> Vector4<f64> {
+        Vector4::repeat(2.0)
+    }
+    fn pose_and_jacobian(
+        &self,
+        lengths: &Vector4<f64>,
+    ) -> Result<(Vector3<f64>, nalgebra::Matrix3x4<f64>), Error> {
+        Ok((
+            lengths.fixed_rows::<3>(0).into_owned(),
+            nalgebra::Matrix3x4::identity(),
+        ))
+    }
+}
+
 #[test]
 fn horizon_targets_stop_at_the_stroke() {
-    let arm = PlanarArm::demo();
-    let mut start = arm.middle();
-    start[0] = arm.max[0] - 0.0005; // 0.5 mm from the stop.
+    let arm = LinearArm;
+    // Cylinder 1 is 2 mm from its upper stop, extending at 0.15 m/s (1.5 mm per interval).
+    let start = Vector4::new(2.0 - 0.002, 1.5, 1.5, 1.5);
     let mut config = config();
     config.null_space.enabled = false;
-    let h = config.interval;
+    config.limits.cartesian_min = [0.0; 3];
+    config.limits.cartesian_max = [3.0; 3];
     let mut controller = IkController::new(config, areas(), &arm, &start).expect("valid");
-    // Find a command that extends cylinder 0.
-    let (_, jacobian) = arm.pose_and_jacobian(&start).expect("defined");
-    let command = jacobian.column(0).into_owned() * (0.15 / jacobian.column(0).norm());
-    let step = controller.step(&arm, &command, &start).expect("valid");
-    let velocity = step.cylinder_velocity[0];
+    let step = controller
+        .step(&arm, &Vector3::new(0.15, -0.1, 0.0), &start)
+        .expect("valid");
+    assert!((step.cylinder_velocity - Vector4::new(0.15, -0.1, 0.0, 0.0)).norm() < 1e-9);
+    // Targets: 1.5 mm, then the remaining 0.5 mm, then held at the stop.
+    assert!((step.length_targets[0][0] - (2.0 - 0.0005)).abs() < 1e-12);
     assert!(
-        velocity > 0.0 && velocity * h * 9.0 > 0.0005,
-        "velocity {velocity}"
+        step.length_targets[1..]
+            .iter()
+            .all(|t| (t[0] - 2.0).abs() < 1e-12)
     );
-    let last = step.length_targets[9];
-    assert!((last[0] - arm.max[0]).abs() < 1e-12, "target {}", last[0]);
-    // The flow target is A_C1 L_dot until the stop and zero once there.
-    assert!((step.flow_targets[0][0] - 1.963e-3 * velocity).abs() < 1e-12);
-    assert_eq!(step.flow_targets[9][0], 0.0);
+    // Flows: A_C1 L_dot, then the partial step, then zero; the retracting cylinder uses A_C2.
+    assert!((step.flow_targets[0][0] - 1.963e-3 * 0.15).abs() < 1e-12);
+    assert!((step.flow_targets[1][0] - 1.963e-3 * 0.05).abs() < 1e-9);
+    assert!(step.flow_targets[2..].iter().all(|q| q[0] == 0.0));
+    assert!(
+        step.flow_targets
+            .iter()
+            .all(|q| (q[1] + 1.348e-3 * 0.1).abs() < 1e-12)
+    );
 }
 
 #[test]

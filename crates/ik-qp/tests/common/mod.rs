@@ -7,7 +7,8 @@ use nalgebra::{Matrix3x4, SMatrix, SVector, Vector3, Vector4};
 
 /// A planar 4R chain whose joint angles are affine in the cylinder lengths,
 /// `q_i = offset_i + (L_i - L_mid_i) / lever_i`. Pose: x = sum a_i cos(theta_i),
-/// z = sum a_i sin(theta_i), pitch = theta_4, theta_i = q_1 + ... + q_i. The Jacobian is written
+/// z = -sum a_i sin(theta_i), pitch = theta_4, theta_i = q_1 + ... + q_i: joint axes along +y, a
+/// positive angle turns a link downward, as in `arm-kinematics`. The Jacobian is written
 /// out by hand (not by finite differences) and checked against them in the tests.
 #[derive(Debug, Clone)]
 pub struct PlanarArm {
@@ -23,7 +24,7 @@ impl PlanarArm {
     pub fn demo() -> Self {
         Self {
             links: [2.0, 1.6, 0.8, 0.4],
-            offsets: [0.6, -1.2, -0.6, -0.3],
+            offsets: [-0.6, 1.2, 0.6, 0.3],
             levers: [0.25, 0.25, 0.2, 0.15],
             min: Vector4::new(1.0, 0.9, 0.7, 0.5),
             max: Vector4::new(1.5, 1.4, 1.1, 0.8),
@@ -46,7 +47,7 @@ impl PlanarArm {
         for i in 0..4 {
             theta += q[i];
             pose[0] += self.links[i] * theta.cos();
-            pose[1] += self.links[i] * theta.sin();
+            pose[1] -= self.links[i] * theta.sin();
         }
         pose[2] = theta;
         pose
@@ -64,7 +65,7 @@ impl PlanarArm {
         for column in 0..4 {
             for (link, theta) in thetas.iter().enumerate().skip(column) {
                 jacobian[(0, column)] -= self.links[link] * theta.sin();
-                jacobian[(1, column)] += self.links[link] * theta.cos();
+                jacobian[(1, column)] -= self.links[link] * theta.cos();
             }
             jacobian[(2, column)] = 1.0;
             for row in 0..3 {
