@@ -1,3 +1,44 @@
-//! Kinematics of the four-link hydraulic manipulator: DH forward kinematics (eqs 2.19-2.20), the geometric Jacobian (eq 2.26) and the cylinder-joint linkage maps (eqs 3.33-3.48).
+//! Kinematics of the four-link hydraulic manipulator (a DXR-class demolition robot with its swing
+//! joint disabled, so the arm works in the XZ plane).
 //!
-//! This crate is being built; see the open issue "The arm: kinematics and dynamics". It exports nothing yet.
+//! What it does: reads and validates a robot description (RON, `scenarios/robot/`), computes the DH
+//! forward kinematics (eqs 2.19-2.20, Table 2.1 without the swing link), the geometric Jacobian
+//! (eq 2.26) and the planar task (x, z, pitch) with its 3 x 4 Jacobian, and maps between cylinder
+//! lengths L and joint angles q through the linkages of section 3.3.2: triangle linkages
+//! (eqs 3.33-3.37), the coupled joint 2 whose cylinder sits on the base (eqs 3.38-3.41), the tool
+//! four-bar of joint 4 (eqs 3.42-3.47), xi = dq/dL, d(xi)/dt and J_bar = J xi (eq 3.48). The thesis's
+//! eqs 3.33, 3.37 and 3.44-3.45 are corrected here; `docs/robot.md` has the derivations, and the tests
+//! check every map against finite differences and independent geometry.
+//!
+//! Main types: [`Robot`] (validated description and all maps; [`Robot::default_machine`] is the
+//! bundled `scenarios/robot/dxr.ron`), [`ArmState`] (everything at one configuration, from
+//! [`Robot::evaluate`]), [`RobotDescription`] (the file format), [`Error`]. The [`workspace`] module
+//! samples the reachable set and solves position-level inverse kinematics.
+//!
+//! Conventions: SI units (m, rad, kg). x forward from the swing axis, z up, joint axes along +y, so
+//! a positive joint angle turns its link clockwise in a picture with x to the right and z up
+//! (downward). The tool pitch is q_1 + q_2 + q_3 + q_4: the angle of the tool below the forward
+//! horizontal.
+//!
+//! ```
+//! use arm_kinematics::Robot;
+//! let robot = Robot::default_machine();
+//! let state = robot.evaluate(&robot.home_lengths()).expect("home is inside the linkage domain");
+//! assert!(state.pose.x > 1.0);
+//! ```
+
+mod description;
+mod error;
+mod linkage;
+mod real;
+mod robot;
+pub mod workspace;
+
+pub use description::{
+    Base, Body, CenterOfMass, CoupledLinkage, DEFAULT_GRAVITY, Joint2Linkage, Link, Linkages,
+    RobotDescription, RotationSense, ToolLinkage, TriangleLinkage,
+};
+pub use error::Error;
+pub use robot::{
+    ArmState, DEFAULT_MACHINE_RON, LinkageMargins, MIN_LINKAGE_ANGLE, RigidBody, Robot, Skeleton,
+};
