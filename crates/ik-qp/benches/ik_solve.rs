@@ -4,8 +4,11 @@
 //!
 //! Target (issue 6): one IK solve under 30 us.
 
+use arm_kinematics::Robot;
 use criterion::{Criterion, criterion_group, criterion_main};
-use ik_qp::{IkConfig, IkInput, IkQp};
+use ik_qp::{
+    CylinderAreas, CylinderKinematics, HorizonMode, IkConfig, IkController, IkInput, IkQp,
+};
 use nalgebra::{Matrix3x4, Vector3, Vector4};
 use std::hint::black_box;
 
@@ -56,5 +59,38 @@ fn bench(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench);
+/// A full controller step on the default machine: forward kinematics and J_bar at the measured
+/// lengths, CLIK, the QP, the horizon of 10 (integrated, or re-solved with 9 more kinematics
+/// evaluations and QPs).
+fn bench_controller(c: &mut Criterion) {
+    let robot = Robot::default_machine();
+    let start = robot.home_lengths();
+    let areas = CylinderAreas::new(Vector4::repeat(1.963e-3), Vector4::repeat(1.348e-3))
+        .expect("valid areas");
+    c.bench_function("ik_qp/default_machine/evaluate", |b| {
+        b.iter(|| robot.pose_and_jacobian(black_box(&start)).expect("valid"))
+    });
+    for (name, horizon_mode) in [
+        ("integrate", HorizonMode::Integrate),
+        ("resolve", HorizonMode::Resolve),
+    ] {
+        let config = IkConfig {
+            horizon_mode,
+            ..IkConfig::default()
+        };
+        let mut controller =
+            IkController::new(config, areas, &robot, &start).expect("valid controller");
+        let command = Vector3::new(0.1, 0.05, 0.0);
+        c.bench_function(&format!("ik_qp/default_machine/step_{name}"), |b| {
+            b.iter(|| {
+                let step = controller
+                    .step(&robot, black_box(&command), &start)
+                    .expect("valid");
+                step.cylinder_velocity
+            })
+        });
+    }
+}
+
+criterion_group!(benches, bench, bench_controller);
 criterion_main!(benches);

@@ -59,10 +59,12 @@ impl Default for IkConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Limits {
-    /// Cartesian box minimum (x, z, pitch) [m, m, rad]. Default (0.5, -2.0, -3.0): a generous box
-    /// that keeps the tool in front of the machine; scenarios set the real one.
+    /// Cartesian box minimum (x, z, pitch) [m, m, rad]. Default (0.5, -2.5, -4.0): a generous box
+    /// around the default machine's reachable set (x 0.62..4.88 m, z -1.88..4.87 m, pitch
+    /// -2.48..3.55 rad over its stroke box) that keeps the tool in front of the machine; scenarios
+    /// set the real one.
     pub cartesian_min: [f64; 3],
-    /// Cartesian box maximum (x, z, pitch) [m, m, rad]. Default (6.0, 5.0, 3.0).
+    /// Cartesian box maximum (x, z, pitch) [m, m, rad]. Default (6.0, 5.5, 4.0).
     pub cartesian_max: [f64; 3],
     /// Task velocity limit (x, z, pitch) [m/s, m/s, rad/s], symmetric. Default (0.5, 0.5, 0.5).
     pub cartesian_velocity_max: [f64; 3],
@@ -75,8 +77,8 @@ pub struct Limits {
 impl Default for Limits {
     fn default() -> Self {
         Self {
-            cartesian_min: [0.5, -2.0, -3.0],
-            cartesian_max: [6.0, 5.0, 3.0],
+            cartesian_min: [0.5, -2.5, -4.0],
+            cartesian_max: [6.0, 5.5, 4.0],
             cartesian_velocity_max: [0.5, 0.5, 0.5],
             cylinder_velocity_max: [0.2; 4],
         }

@@ -10,7 +10,8 @@ use crate::formulation::{ConstraintReport, IkInput, IkQp, check_finite};
 use crate::mode::{ControlMode, HorizonMode};
 
 /// What the IK needs from the arm: the stroke box, and the pose and cylinder-task Jacobian
-/// `J_bar = J xi` (eq 3.48) at given cylinder lengths. Tests can supply simpler arms.
+/// `J_bar = J xi` (eq 3.48) at given cylinder lengths. Implemented for
+/// [`arm_kinematics::Robot`]; tests can supply simpler arms.
 pub trait CylinderKinematics {
     /// L_min per cylinder [m].
     fn cylinder_min(&self) -> Vector4<f64>;

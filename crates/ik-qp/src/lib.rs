@@ -12,7 +12,8 @@
 //! * [`IkQp`]: the QP itself on plain matrices (`J_bar`, pose, lengths, limits, task velocity);
 //! * [`DenseQp`]: the small dense QP solver (Goldfarb-Idnani dual active set) underneath;
 //! * [`IkConfig`]: the settings, with documented defaults; [`ControlMode`], [`HorizonMode`];
-//! * [`CylinderKinematics`]: what the IK needs from the arm (stroke box, pose, `J_bar`).
+//! * [`CylinderKinematics`]: what the IK needs from the arm (stroke box, pose, `J_bar`),
+//!   implemented for [`arm_kinematics::Robot`].
 //!
 //! Thesis equations implemented: 2.30 (pseudo-inverse, [`pseudo_inverse`]), 2.31 (QP form of the
 //! solver), 2.33 and 3.30 (task cost, factor convention corrected), 2.34-2.35 (damped least
@@ -31,6 +32,7 @@ mod config;
 mod controller;
 mod error;
 mod formulation;
+mod kinematics;
 mod mode;
 mod qp;
 
