@@ -313,9 +313,8 @@ fn pushing_down_into_the_floor_stops_at_the_cartesian_limit() {
 fn a_measurement_outside_the_linkage_domain_is_an_error_with_the_safe_reference() {
     let robot = Robot::default_machine();
     let start = robot.home_lengths();
-    let mut config = IkConfig::default();
     // Accept anything as far as the stroke check goes, so the kinematics themselves must refuse.
-    config.stroke_tolerance = 10.0;
+    let config = IkConfig { stroke_tolerance: 10.0, ..IkConfig::default() };
     let mut controller = IkController::new(config, areas(), &robot, &start).expect("valid");
     let mut broken = start;
     broken[0] = 5.0; // no triangle closes with a 5 m cylinder 1
