@@ -14,7 +14,7 @@ use nalgebra::Vector3;
 
 use crate::config::ClikConfig;
 
-/// Wrap an angle to (-pi, pi] [rad].
+/// Wrap an angle to (-pi, pi] \[rad\].
 pub fn wrap_angle(angle: f64) -> f64 {
     let wrapped = angle.rem_euclid(std::f64::consts::TAU);
     if wrapped > std::f64::consts::PI {
@@ -78,7 +78,7 @@ impl Clik {
             + self.integral_gain.component_mul(&self.integral)
     }
 
-    /// Integrate the error over one interval `h` [s], with conditional integration against
+    /// Integrate the error over one interval `h` \[s\], with conditional integration against
     /// windup: coordinate `j` is frozen when `saturated[j]` and `error[j] * unrealised[j] > 0`,
     /// where `unrealised = x_dot_c - J_bar L_dot`. Coordinates with `selection[j] == 0` (not
     /// controlled in the current mode) are held at zero.

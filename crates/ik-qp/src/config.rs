@@ -12,9 +12,9 @@ use crate::mode::{ControlMode, HorizonMode};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct IkConfig {
-    /// Control interval h [s]. Default 0.01 (100 Hz; the thesis's 10-20 ms range).
+    /// Control interval h \[s\]. Default 0.01 (100 Hz; the thesis's 10-20 ms range).
     pub interval: f64,
-    /// MPC horizon N [steps] for the length and flow targets. Default 10 (thesis section 4.2).
+    /// MPC horizon N \[steps\] for the length and flow targets. Default 10 (thesis section 4.2).
     pub horizon: usize,
     /// Control mode (section 3.5). Default all task DOF in the base frame.
     pub mode: ControlMode,
@@ -32,7 +32,7 @@ pub struct IkConfig {
     pub slack: SlackConfig,
     /// Operator reference handling.
     pub reference: ReferenceConfig,
-    /// How far outside the stroke box a measured length may lie before it is rejected [m].
+    /// How far outside the stroke box a measured length may lie before it is rejected \[m\].
     /// Default 0.002 (ten standard deviations of the thesis's 0.0002 m sensor noise).
     pub stroke_tolerance: f64,
 }
@@ -91,9 +91,9 @@ impl Default for Limits {
 pub struct NullSpaceConfig {
     /// Whether the null-space terms enter the cost. Default true.
     pub enabled: bool,
-    /// Diagonal of W, the penalty per cylinder [1]. Default (100, 100, 1, 1) (eq 4.3).
+    /// Diagonal of W, the penalty per cylinder \[1\]. Default (100, 100, 1, 1) (eq 4.3).
     pub weights: [f64; 4],
-    /// L_desired [m]; `None` (default) takes the initial configuration (thesis section 4.2.1).
+    /// L_desired \[m\]; `None` (default) takes the initial configuration (thesis section 4.2.1).
     pub desired_lengths: Option<[f64; 4]>,
     /// Gain k [1/s] of the null-space pull `P L_dot = -k (L - L_desired)`. Default 1, which is
     /// what eq 3.31 implies (its `L_dot_* = 2 W (L - L_desired)` carries no gain).

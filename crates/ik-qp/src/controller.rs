@@ -13,11 +13,11 @@ use crate::mode::{ControlMode, HorizonMode};
 /// `J_bar = J xi` (eq 3.48) at given cylinder lengths. Implemented for
 /// [`arm_kinematics::Robot`]; tests can supply simpler arms.
 pub trait CylinderKinematics {
-    /// L_min per cylinder [m].
+    /// L_min per cylinder \[m\].
     fn cylinder_min(&self) -> Vector4<f64>;
-    /// L_max per cylinder [m].
+    /// L_max per cylinder \[m\].
     fn cylinder_max(&self) -> Vector4<f64>;
-    /// Pose (x, z, pitch) [m, m, rad] and `J_bar` = d pose / d L at `lengths` [m].
+    /// Pose (x, z, pitch) [m, m, rad] and `J_bar` = d pose / d L at `lengths` \[m\].
     ///
     /// # Errors
     /// [`Error::Kinematics`] where the linkage is not defined.
@@ -89,10 +89,10 @@ pub struct IkStep {
     pub valid: bool,
     /// Cylinder velocity reference L_dot_ref [m/s]; zero in the safe reference.
     pub cylinder_velocity: Vector4<f64>,
-    /// Length targets L_target[k] for k = 1..N [m] (index 0 is k = 1).
+    /// Length targets L_target\[k\] for k = 1..N \[m\] (index 0 is k = 1).
     pub length_targets: Vec<Vector4<f64>>,
-    /// Valve-flow targets Q_target[k] for k = 1..N [m^3/s]: the flow that moves the cylinders from
-    /// L_target[k-1] to L_target[k] in one interval, A_C1 or A_C2 by direction.
+    /// Valve-flow targets Q_target\[k\] for k = 1..N [m^3/s]: the flow that moves the cylinders from
+    /// L_target[k-1] to L_target\[k\] in one interval, A_C1 or A_C2 by direction.
     pub flow_targets: Vec<Vector4<f64>>,
     /// Measured pose, forward kinematics of the measured lengths [m, m, rad].
     pub pose: Vector3<f64>,
@@ -164,7 +164,7 @@ pub struct IkController {
 }
 
 impl IkController {
-    /// A controller at the initial configuration `initial_lengths` [m]: the reference starts at
+    /// A controller at the initial configuration `initial_lengths` \[m\]: the reference starts at
     /// its pose, the CLIK integral at zero, and L_desired is the configured one or, by default, the
     /// initial configuration (thesis section 4.2.1).
     ///
@@ -196,7 +196,7 @@ impl IkController {
         Ok(controller)
     }
 
-    /// Restart at `lengths` [m]: reference at its pose with zero velocity, integral zero, L_desired
+    /// Restart at `lengths` \[m\]: reference at its pose with zero velocity, integral zero, L_desired
     /// re-taken (unless configured), safe output.
     ///
     /// # Errors
@@ -214,7 +214,11 @@ impl IkController {
             velocity: Vector3::zeros(),
         };
         self.desired_lengths = match self.config.null_space.desired_lengths {
-            Some(desired) => Vector4::from(desired),
+            Some(desired) => {
+                let desired = Vector4::from(desired);
+                self.check_desired(&desired)?;
+                desired
+            }
             None => *lengths,
         };
         self.clik.reset();
@@ -252,9 +256,36 @@ impl IkController {
         self.reference = reference;
     }
 
-    /// L_desired of the null-space objective [m].
+    /// L_desired of the null-space objective \[m\].
     pub fn desired_lengths(&self) -> &Vector4<f64> {
         &self.desired_lengths
+    }
+
+    /// Replace L_desired of the null-space objective \[m\] (eq 3.31).
+    ///
+    /// # Errors
+    /// [`Error::InvalidConfig`] if a length is not finite or lies outside the stroke box.
+    pub fn set_desired_lengths(&mut self, desired: &Vector4<f64>) -> Result<(), Error> {
+        self.check_desired(desired)?;
+        self.desired_lengths = *desired;
+        Ok(())
+    }
+
+    fn check_desired(&self, desired: &Vector4<f64>) -> Result<(), Error> {
+        for i in 0..4 {
+            let value = desired[i];
+            if !(value.is_finite()
+                && value >= self.cylinder_min[i]
+                && value <= self.cylinder_max[i])
+            {
+                return Err(Error::InvalidConfig {
+                    field: format!("null_space.desired_lengths[{i}]"),
+                    value: value.to_string(),
+                    reason: "must lie inside the cylinder's stroke [L_min, L_max]",
+                });
+            }
+        }
+        Ok(())
     }
 
     /// The CLIK state.
@@ -269,7 +300,7 @@ impl IkController {
 
     /// One control step driven by the operator: `command` is the joystick task velocity
     /// `(x, z, pitch)` rates in the mode's frame [m/s, m/s, rad/s] (tool frame in
-    /// [`ControlMode::ToolFrame`]), `measured_lengths` the cylinder lengths [m].
+    /// [`ControlMode::ToolFrame`]), `measured_lengths` the cylinder lengths \[m\].
     ///
     /// This crate integrates the command into the task reference: the reference used now is the
     /// stored x_ref, first pulled into the cartesian box and to within the leash of the measured

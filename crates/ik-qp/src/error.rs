@@ -38,19 +38,19 @@ pub enum Error {
     OutsideStroke {
         /// Cylinder index (0-based).
         cylinder: usize,
-        /// The measured length [m].
+        /// The measured length \[m\].
         length: f64,
-        /// L_min [m].
+        /// L_min \[m\].
         min: f64,
-        /// L_max [m].
+        /// L_max \[m\].
         max: f64,
-        /// The accepted tolerance [m].
+        /// The accepted tolerance \[m\].
         tolerance: f64,
     },
     /// The kinematics could not be evaluated.
     #[error("kinematics failed at lengths {lengths:?} m: {message}")]
     Kinematics {
-        /// The lengths [m].
+        /// The lengths \[m\].
         lengths: [f64; 4],
         /// The kinematics crate's message.
         message: String,

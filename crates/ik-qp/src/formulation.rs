@@ -112,16 +112,16 @@ pub struct IkInput {
     pub cylinder_jacobian: Matrix3x4<f64>,
     /// Current pose (x, z, pitch) [m, m, rad].
     pub pose: Vector3<f64>,
-    /// Current cylinder lengths L [m].
+    /// Current cylinder lengths L \[m\].
     pub lengths: Vector4<f64>,
-    /// Stroke minimum L_min [m].
+    /// Stroke minimum L_min \[m\].
     pub cylinder_min: Vector4<f64>,
-    /// Stroke maximum L_max [m].
+    /// Stroke maximum L_max \[m\].
     pub cylinder_max: Vector4<f64>,
     /// Task velocity to realise, x_dot [m/s, m/s, rad/s]: the operator command plus the CLIK
     /// feedback of eq 3.32.
     pub task_velocity: Vector3<f64>,
-    /// The configuration from which deviation is penalised, L_desired [m] (eq 3.31).
+    /// The configuration from which deviation is penalised, L_desired \[m\] (eq 3.31).
     pub desired_lengths: Vector4<f64>,
 }
 
@@ -314,7 +314,7 @@ impl IkQp {
         })
     }
 
-    /// The control interval h [s] used to turn position limits into velocity bounds.
+    /// The control interval h \[s\] used to turn position limits into velocity bounds.
     pub fn interval(&self) -> f64 {
         self.interval
     }

@@ -30,7 +30,7 @@ impl ControlMode {
     }
 
     /// The operator command `(x, z, pitch)` rates in this mode's frame, expressed in the base
-    /// frame, given the tool pitch [rad].
+    /// frame, given the tool pitch \[rad\].
     ///
     /// Pitch follows `arm-kinematics`: joint axes along the base +y axis (x forward, z up), pitch
     /// the tool's rotation about +y, positive when the tool points below the forward horizontal.

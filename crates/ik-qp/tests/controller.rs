@@ -497,6 +497,22 @@ fn bad_input_gives_an_error_and_the_safe_reference() {
     assert!(
         CylinderAreas::new(Vector4::new(1e-3, 0.0, 1e-3, 1e-3), Vector4::repeat(1e-3)).is_err()
     );
+
+    // A configured L_desired outside the stroke is refused, naming the field.
+    let mut bad = config();
+    let middle = arm.middle();
+    bad.null_space.desired_lengths = Some([middle[0], arm.max[1] + 0.1, middle[2], middle[3]]);
+    let error = IkController::new(bad, areas(), &arm, &start).expect_err("outside the stroke");
+    assert!(
+        error.to_string().contains("null_space.desired_lengths[1]"),
+        "{error}"
+    );
+    assert!(
+        controller
+            .set_desired_lengths(&Vector4::repeat(f64::NAN))
+            .is_err()
+    );
+    assert!(controller.set_desired_lengths(&middle).is_ok());
 }
 
 proptest! {

@@ -314,7 +314,10 @@ fn a_measurement_outside_the_linkage_domain_is_an_error_with_the_safe_reference(
     let robot = Robot::default_machine();
     let start = robot.home_lengths();
     // Accept anything as far as the stroke check goes, so the kinematics themselves must refuse.
-    let config = IkConfig { stroke_tolerance: 10.0, ..IkConfig::default() };
+    let config = IkConfig {
+        stroke_tolerance: 10.0,
+        ..IkConfig::default()
+    };
     let mut controller = IkController::new(config, areas(), &robot, &start).expect("valid");
     let mut broken = start;
     broken[0] = 5.0; // no triangle closes with a 5 m cylinder 1
