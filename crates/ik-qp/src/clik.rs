@@ -155,8 +155,8 @@ mod tests {
             );
         }
         let contribution = clik.feedback(&Vector3::zeros());
-        assert!((contribution[0] - 0.1).abs() < 1e-12);
-        assert!((contribution[1] + 0.1).abs() < 1e-12);
+        assert!((contribution[0] - 0.5).abs() < 1e-12);
+        assert!((contribution[1] + 0.5).abs() < 1e-12);
         assert_eq!(contribution[2], 0.0);
     }
 }

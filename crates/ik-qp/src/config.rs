@@ -149,7 +149,10 @@ pub struct ClikConfig {
     /// a pure-integrator arm.
     pub integral_gain: [f64; 3],
     /// Bound on the integral's contribution |K_i int e| per coordinate [m/s, m/s, rad/s].
-    /// Default (0.1, 0.1, 0.1).
+    /// Default (0.5, 0.5, 0.5), the default cartesian velocity limit: the integral may cancel any
+    /// disturbance the arm can outrun (leakage under the thesis's Table 3.1 maxima costs a
+    /// cylinder some 0.025 m/s, a tenth of a metre per second at the tool); the conditional
+    /// integration, not this bound, is what stops windup at a limit.
     pub integral_limit: [f64; 3],
 }
 
@@ -159,7 +162,7 @@ impl Default for ClikConfig {
             enabled: true,
             proportional_gain: [5.0; 3],
             integral_gain: [4.0; 3],
-            integral_limit: [0.1; 3],
+            integral_limit: [0.5; 3],
         }
     }
 }
@@ -187,7 +190,7 @@ impl Default for SlackConfig {
 }
 
 /// How the operator's velocity command becomes the task reference x_ref (this crate integrates
-/// it; see [`crate::IkController::step`]).
+/// it; see [`crate::IkController::step`]). Both pulls apply only with CLIK on.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ReferenceConfig {

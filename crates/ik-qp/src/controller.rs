@@ -303,10 +303,12 @@ impl IkController {
     /// [`ControlMode::ToolFrame`]), `measured_lengths` the cylinder lengths \[m\].
     ///
     /// This crate integrates the command into the task reference: the reference used now is the
-    /// stored x_ref, first pulled into the cartesian box and to within the leash of the measured
-    /// pose (so it cannot run away while a limit holds the arm); afterwards
+    /// stored x_ref, with CLIK on first pulled into the cartesian box and to within the leash of
+    /// the measured pose (so the feedback cannot run away while a limit holds the arm; with CLIK
+    /// off the reference is the plain integral of the command); afterwards
     /// `x_ref <- x_ref + h x_dot_ref`. The horizon extrapolates the reference at constant
-    /// velocity.
+    /// velocity. A caller that integrates its own reference uses [`IkController::step_tracking`]
+    /// with a one-element slice instead.
     ///
     /// # Errors
     /// Non-finite input, a measurement outside the stroke box by more than the tolerance, or a
@@ -407,11 +409,16 @@ impl IkController {
         if self.mode == ControlMode::LinearPitchFree {
             position[2] = pose[2];
         }
-        for j in 0..3 {
-            if self.config.reference.clamp_to_box {
-                position[j] = position[j].clamp(limits.cartesian_min[j], limits.cartesian_max[j]);
+        // The pull only matters for the feedback; open loop the reference stays the plain integral
+        // of the command, so that drift shows in the error.
+        if self.clik.enabled() {
+            for j in 0..3 {
+                if self.config.reference.clamp_to_box {
+                    position[j] =
+                        position[j].clamp(limits.cartesian_min[j], limits.cartesian_max[j]);
+                }
+                position[j] = position[j].clamp(pose[j] - leash[j], pose[j] + leash[j]);
             }
-            position[j] = position[j].clamp(pose[j] - leash[j], pose[j] + leash[j]);
         }
         let velocity = self.mode.command_to_base(command, position[2]);
         self.reference = TaskReference { position, velocity };

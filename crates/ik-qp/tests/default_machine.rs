@@ -251,16 +251,23 @@ fn clik_rejects_a_gravity_like_sag_and_open_loop_drifts() {
         config.clik.enabled = enabled;
         let mut controller = IkController::new(config, areas(), &robot, &start).expect("valid");
         let mut lengths = start;
+        let command = Vector3::new(0.05, 0.0, 0.0);
         run(
             &robot,
             &mut controller,
             &mut lengths,
-            Vector3::new(0.05, 0.0, 0.0),
+            command,
             bias,
             1000,
             |_, _| {},
         );
         let (pose, _) = robot.pose_and_jacobian(&lengths).expect("inside");
+        if !enabled {
+            // Open loop the reference is the plain integral of the command (no leash).
+            let (start_pose, _) = robot.pose_and_jacobian(&start).expect("inside");
+            let integral = start_pose + command * 10.0;
+            assert!((controller.reference().position - integral).norm() < 1e-9);
+        }
         controller.reference().position - pose
     };
     let closed = final_error(true);
