@@ -7,6 +7,7 @@
 //! The alias in `.cargo/config.toml` builds it in release mode: simulations in a debug build are many
 //! times slower.
 
+mod morris;
 mod plot;
 mod progress;
 
@@ -22,9 +23,15 @@ struct Cli {
 
 /// The commands. One module per command.
 #[derive(Debug, Subcommand)]
-enum Command {}
+enum Command {
+    /// Morris screening: `morris sample` draws a design, `morris analyze` analyses its outputs
+    /// (SALib's file layout).
+    Morris(morris::Args),
+}
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    match cli.command {}
+    match cli.command {
+        Command::Morris(args) => morris::run(args),
+    }
 }

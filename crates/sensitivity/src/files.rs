@@ -116,9 +116,9 @@ fn is_numeric(record: &Record) -> bool {
 }
 
 fn read_text(path: &Path) -> Result<String> {
-    std::fs::read_to_string(path).map_err(|source| Error::Io {
+    std::fs::read_to_string(path).map_err(|error| Error::Io {
         path: path.to_owned(),
-        source,
+        error,
     })
 }
 
@@ -508,15 +508,15 @@ mod tests {
     #[test]
     fn shards_concatenate_and_must_agree() -> Result<()> {
         let dir = std::env::temp_dir().join(format!("sensitivity-files-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).map_err(|source| Error::Io {
+        std::fs::create_dir_all(&dir).map_err(|error| Error::Io {
             path: dir.clone(),
-            source,
+            error,
         })?;
         let write = |name: &str, text: &str| -> Result<PathBuf> {
             let p = dir.join(name);
-            std::fs::write(&p, text).map_err(|source| Error::Io {
+            std::fs::write(&p, text).map_err(|error| Error::Io {
                 path: p.clone(),
-                source,
+                error,
             })?;
             Ok(p)
         };
@@ -534,9 +534,9 @@ mod tests {
             .expect_err("missing file accepted")
             .to_string();
         assert!(missing.contains("nope.csv"), "{missing}");
-        std::fs::remove_dir_all(&dir).map_err(|source| Error::Io {
+        std::fs::remove_dir_all(&dir).map_err(|error| Error::Io {
             path: dir.clone(),
-            source,
+            error,
         })?;
         Ok(())
     }

@@ -209,9 +209,9 @@ impl ParameterSpace {
 
     /// Reads, parses and validates the RON problem file at `path`.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+        let text = std::fs::read_to_string(path).map_err(|error| Error::Io {
             path: path.to_owned(),
-            source,
+            error,
         })?;
         Self::from_ron_str(&text, &path.display().to_string())
     }

@@ -169,13 +169,23 @@ impl Trajectories {
         self.unit.names()
     }
 
-    /// The step `Delta` if every move has the same size (within 1e-9), else `None`.
+    /// The step `Delta` if every move has the same size (within 1e-9), else `None`. On a grid
+    /// of `p` levels (see [`Trajectories::levels`]) it is given as the exact multiple `j/(p-1)`.
     pub fn delta(&self) -> Option<f64> {
         let first = self.moves.first()?.step.abs();
-        self.moves
+        if !self
+            .moves
             .iter()
             .all(|m| (m.step.abs() - first).abs() <= 1e-9)
-            .then_some(first)
+        {
+            return None;
+        }
+        let on_grid = self.levels().and_then(|p| {
+            let spacing = (p - 1) as f64;
+            let j = (first * spacing).round();
+            ((first * spacing - j).abs() <= 1e-6).then_some(j / spacing)
+        });
+        Some(on_grid.unwrap_or(first))
     }
 
     /// The smallest number of levels `p` (up to 1000) whose grid `{0, 1/(p-1), ..., 1}` holds
