@@ -503,6 +503,25 @@ impl Robot {
         Ok(xi_matrix(map.xi11, map.xi21, map.xi22, map.xi33, map.xi44))
     }
 
+    /// q = f(L) and xi = dq/dL together, in one pass through the linkages (what the gravity forces
+    /// F = xi^T g(q) need).
+    ///
+    /// # Errors
+    /// As [`Robot::joint_angles`].
+    pub fn joints_and_xi(
+        &self,
+        lengths: &Vector4<f64>,
+    ) -> Result<(Vector4<f64>, Matrix4<f64>), Error> {
+        check_finite("lengths", lengths)?;
+        let map = self
+            .linkage
+            .forward([lengths[0], lengths[1], lengths[2], lengths[3]])?;
+        Ok((
+            Vector4::from_column_slice(&map.joints),
+            xi_matrix(map.xi11, map.xi21, map.xi22, map.xi33, map.xi44),
+        ))
+    }
+
     /// d(xi)/dt along the cylinder velocity `rates` (Ldot [m/s]) [rad/(m s)], needed by the
     /// cylinder-space dynamics (eqs 3.54-3.55). Exact: the analytic xi evaluated on dual numbers
     /// `L + eps Ldot`.

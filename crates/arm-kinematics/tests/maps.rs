@@ -73,6 +73,9 @@ proptest! {
                 prop_assert!(close(xi[(i, k)], column[i], 1e-6), "xi[{i},{k}] = {} vs finite difference {}", xi[(i, k)], column[i]);
             }
         }
+        let (joints, xi_again) = robot.joints_and_xi(&lengths).unwrap();
+        prop_assert_eq!(joints, robot.joint_angles(&lengths).unwrap());
+        prop_assert_eq!(xi_again, xi);
         // Structure: lower triangular with only the coupling entry off the diagonal.
         for i in 0..4 {
             for k in 0..4 {
