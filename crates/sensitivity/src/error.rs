@@ -8,9 +8,9 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     /// A parameter of a parameter space is invalid.
-    #[error("parameter {index} ('{name}'): field `{field}` = {value}: {reason}")]
+    #[error("parameter {} ('{name}'): field `{field}` = {value}: {reason}", index + 1)]
     InvalidParameter {
-        /// Position of the parameter in the space (0-based).
+        /// Position of the parameter in the space (0-based; the message counts from 1).
         index: usize,
         /// Its name as given.
         name: String,
@@ -23,13 +23,13 @@ pub enum Error {
     },
 
     /// Two parameters share a name.
-    #[error("parameters {first} and {second} are both named '{name}': names must be unique")]
+    #[error("parameters {} and {} are both named '{name}': names must be unique", first + 1, second + 1)]
     DuplicateName {
         /// The shared name.
         name: String,
-        /// Position of the first one (0-based).
+        /// Position of the first one (0-based; the message counts from 1).
         first: usize,
-        /// Position of the second one (0-based).
+        /// Position of the second one (0-based; the message counts from 1).
         second: usize,
     },
 
@@ -107,9 +107,9 @@ pub enum Error {
     },
 
     /// A model returned a number of outputs different from the number of metrics.
-    #[error("run {run}: the model returned {found} outputs, expected {expected} (one per metric)")]
+    #[error("run {} (1-based design row): the model returned {found} outputs, expected {expected} (one per metric)", run + 1)]
     ModelOutputLength {
-        /// The run (design row, 0-based).
+        /// The run (design row, 0-based; the message counts from 1).
         run: usize,
         /// The number of metrics.
         expected: usize,

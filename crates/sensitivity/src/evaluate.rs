@@ -34,7 +34,7 @@ impl<E: Display> RunOutcome for Result<Vec<f64>, E> {
 /// A run that failed as a whole, and why.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct RunFailure {
-    /// The run's design row (0-based, within the evaluated rows' numbering of the full design).
+    /// The run's row in the full design (0-based), also when only a shard was evaluated.
     pub run: usize,
     /// The model's reason.
     pub reason: String,
