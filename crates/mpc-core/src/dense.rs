@@ -1,0 +1,235 @@
+//! Small dense kernels on pre-allocated column-major matrices: no allocation, no dispatch.
+//!
+//! (nalgebra's dynamic `gemm` hands matrices above 5x5 to `matrixmultiply`, which allocates
+//! packing buffers on every call; the control step must not allocate.)
+
+use nalgebra::{DMatrix, DVector};
+
+/// `c = beta c + alpha op(a) b`, `op(a) = a'` when `transpose_a` is set.
+///
+/// Written for the tiny dense blocks of the Riccati recursion: every inner loop runs over
+/// contiguous column slices (no bounds checks, vectorisable), and zero entries of `b` are skipped
+/// in the non-transposed form (model matrices are often sparse).
+pub(crate) fn gemm(
+    beta: f64,
+    c: &mut DMatrix<f64>,
+    alpha: f64,
+    a: &DMatrix<f64>,
+    transpose_a: bool,
+    b: &DMatrix<f64>,
+) {
+    let rows = c.nrows();
+    let inner = b.nrows();
+    debug_assert_eq!(if transpose_a { a.ncols() } else { a.nrows() }, rows);
+    debug_assert_eq!(if transpose_a { a.nrows() } else { a.ncols() }, inner);
+    debug_assert_eq!(b.ncols(), c.ncols());
+    let a_rows = a.nrows();
+    let a_values = a.as_slice();
+    let c_values = c.as_mut_slice();
+    scale(c_values, beta);
+    if rows == 0 || inner == 0 {
+        return;
+    }
+    for (column, b_column) in c_values
+        .chunks_exact_mut(rows)
+        .zip(b.as_slice().chunks_exact(inner))
+    {
+        if transpose_a {
+            for (target, a_column) in column.iter_mut().zip(a_values.chunks_exact(a_rows)) {
+                *target += alpha * dot(a_column, b_column);
+            }
+        } else {
+            for (a_column, b_value) in a_values.chunks_exact(a_rows).zip(b_column) {
+                let factor = alpha * b_value;
+                if factor != 0.0 {
+                    for (target, value) in column.iter_mut().zip(a_column) {
+                        *target += value * factor;
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut sums = [0.0; 4];
+    let mut a_chunks = a.chunks_exact(4);
+    let mut b_chunks = b.chunks_exact(4);
+    for (a4, b4) in (&mut a_chunks).zip(&mut b_chunks) {
+        for lane in 0..4 {
+            sums[lane] += a4[lane] * b4[lane];
+        }
+    }
+    let mut total = (sums[0] + sums[1]) + (sums[2] + sums[3]);
+    for (a, b) in a_chunks.remainder().iter().zip(b_chunks.remainder()) {
+        total += a * b;
+    }
+    total
+}
+
+/// `y = beta y + alpha op(a) x`.
+pub(crate) fn gemv(
+    beta: f64,
+    y: &mut DVector<f64>,
+    alpha: f64,
+    a: &DMatrix<f64>,
+    transpose_a: bool,
+    x: &DVector<f64>,
+) {
+    let a_rows = a.nrows();
+    let a_values = a.as_slice();
+    let x_values = x.as_slice();
+    let y_values = y.as_mut_slice();
+    scale(y_values, beta);
+    if a_rows == 0 {
+        return;
+    }
+    if transpose_a {
+        for (target, column) in y_values.iter_mut().zip(a_values.chunks_exact(a_rows)) {
+            *target += alpha * dot(column, x_values);
+        }
+    } else {
+        for (column, x) in a_values.chunks_exact(a_rows).zip(x_values) {
+            let factor = alpha * x;
+            if factor != 0.0 {
+                for (target, value) in y_values.iter_mut().zip(column) {
+                    *target += value * factor;
+                }
+            }
+        }
+    }
+}
+
+fn scale(values: &mut [f64], beta: f64) {
+    if beta == 0.0 {
+        values.fill(0.0);
+    } else if beta != 1.0 {
+        for value in values {
+            *value *= beta;
+        }
+    }
+}
+
+/// In-place Cholesky factorisation `a = L L'` of a symmetric matrix (lower triangle used and
+/// overwritten by `L`). Returns `false` if `a` is not numerically positive definite.
+pub(crate) fn cholesky(a: &mut DMatrix<f64>) -> bool {
+    let size = a.nrows();
+    let values = a.as_mut_slice();
+    for j in 0..size {
+        let mut diagonal = values[j + j * size];
+        for k in 0..j {
+            let l = values[j + k * size];
+            diagonal -= l * l;
+        }
+        if !(diagonal > 0.0 && diagonal.is_finite()) {
+            return false;
+        }
+        let diagonal = diagonal.sqrt();
+        values[j + j * size] = diagonal;
+        for i in j + 1..size {
+            let mut sum = values[i + j * size];
+            for k in 0..j {
+                sum -= values[i + k * size] * values[j + k * size];
+            }
+            values[i + j * size] = sum / diagonal;
+        }
+    }
+    true
+}
+
+/// Solves `L L' x = b` in place, `L` from [`cholesky`].
+pub(crate) fn cholesky_solve(l: &DMatrix<f64>, b: &mut [f64]) {
+    let size = l.nrows();
+    let values = l.as_slice();
+    for i in 0..size {
+        let mut sum = b[i];
+        for k in 0..i {
+            sum -= values[i + k * size] * b[k];
+        }
+        b[i] = sum / values[i + i * size];
+    }
+    for i in (0..size).rev() {
+        let mut sum = b[i];
+        for k in i + 1..size {
+            sum -= values[k + i * size] * b[k];
+        }
+        b[i] = sum / values[i + i * size];
+    }
+}
+
+/// Solves `L L' X = B` in place for every column of `B`.
+pub(crate) fn cholesky_solve_columns(l: &DMatrix<f64>, b: &mut DMatrix<f64>) {
+    let rows = b.nrows();
+    for column in b.as_mut_slice().chunks_exact_mut(rows) {
+        cholesky_solve(l, column);
+    }
+}
+
+/// `a = (a + a') / 2`.
+pub(crate) fn symmetrize(a: &mut DMatrix<f64>) {
+    let size = a.nrows();
+    for j in 0..size {
+        for i in j + 1..size {
+            let mean = 0.5 * (a[(i, j)] + a[(j, i)]);
+            a[(i, j)] = mean;
+            a[(j, i)] = mean;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn matrix(rows: usize, cols: usize, values: &[f64]) -> DMatrix<f64> {
+        DMatrix::from_fn(rows, cols, |i, j| {
+            values[(i * cols + j) % values.len()] * (1.0 + i as f64 - 0.5 * j as f64)
+        })
+    }
+
+    proptest! {
+        #[test]
+        fn gemm_matches_nalgebra(
+            values in proptest::collection::vec(-2.0f64..2.0, 12),
+            rows in 1usize..9, inner in 1usize..9, cols in 1usize..9,
+            transpose_a: bool, beta in -1.0f64..1.0,
+        ) {
+            let a = if transpose_a { matrix(inner, rows, &values) } else { matrix(rows, inner, &values) };
+            let b = matrix(inner, cols, &values);
+            let mut c = matrix(rows, cols, &values);
+            let op_a = if transpose_a { a.transpose() } else { a.clone() };
+            let expected = &c * beta + 0.7 * &op_a * &b;
+            gemm(beta, &mut c, 0.7, &a, transpose_a, &b);
+            prop_assert!((c - expected).amax() < 1e-12);
+        }
+
+        #[test]
+        fn gemv_matches_nalgebra(values in proptest::collection::vec(-2.0f64..2.0, 12), rows in 1usize..9, cols in 1usize..9, transpose: bool) {
+            let a = matrix(rows, cols, &values);
+            let x = DVector::from_fn(if transpose { rows } else { cols }, |i, _| values[i % 12]);
+            let mut y = DVector::from_fn(if transpose { cols } else { rows }, |i, _| values[(i + 3) % 12]);
+            let expected = if transpose { &y * 0.5 - a.transpose() * &x } else { &y * 0.5 - &a * &x };
+            gemv(0.5, &mut y, -1.0, &a, transpose, &x);
+            prop_assert!((y - expected).amax() < 1e-12);
+        }
+
+        #[test]
+        fn cholesky_solves_spd_systems(values in proptest::collection::vec(-2.0f64..2.0, 12), size in 1usize..9) {
+            let root = matrix(size, size, &values);
+            let spd = &root * root.transpose() + DMatrix::identity(size, size);
+            let rhs = DVector::from_fn(size, |i, _| values[i % 12]);
+            let mut factor = spd.clone();
+            prop_assert!(cholesky(&mut factor));
+            let mut solution = rhs.clone();
+            cholesky_solve(&factor, solution.as_mut_slice());
+            prop_assert!((&spd * solution - rhs).amax() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn cholesky_rejects_indefinite() {
+        let mut a = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
+        assert!(!cholesky(&mut a));
+    }
+}
