@@ -12,3 +12,10 @@ pub use hydro_model;
 pub use ik_qp;
 pub use mpc_core;
 pub use sensitivity;
+
+pub mod error;
+pub mod estimator;
+pub mod operator;
+pub mod sensors;
+
+pub use error::Error;
