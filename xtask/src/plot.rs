@@ -207,6 +207,26 @@ fn ranges(panel: &Panel, width: u32, height: u32) -> ((f64, f64), (f64, f64)) {
     (x, y)
 }
 
+/// A tick label with at most four significant decimals and no trailing zeros ("50", "0.25",
+/// "1.5e-4"), so integer ticks do not read "50.0". A value below a billionth of the axis `span`
+/// is a rounding artefact of the tick placement and reads "0".
+fn tick_label(v: f64, span: f64) -> String {
+    let a = v.abs();
+    if a <= 1e-9 * span.abs() {
+        return "0".to_owned();
+    }
+    if a != 0.0 && !(1e-3..1e5).contains(&a) {
+        return format!("{v:.1e}");
+    }
+    let text = format!("{v:.4}");
+    let text = text.trim_end_matches('0').trim_end_matches('.');
+    if text == "-0" {
+        "0".to_owned()
+    } else {
+        text.to_owned()
+    }
+}
+
 fn draw_panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, plotters::coord::Shift>,
     panel: &Panel,
@@ -230,6 +250,8 @@ where
         .label_style(("sans-serif", 13))
         .axis_desc_style(("sans-serif", 14))
         .light_line_style(RGBColor(235, 235, 235))
+        .x_label_formatter(&|v| tick_label(*v, x1 - x0))
+        .y_label_formatter(&|v| tick_label(*v, y1 - y0))
         .draw()
         .map_err(|e| anyhow::anyhow!("drawing axes of '{}': {e}", panel.title))?;
 
@@ -254,8 +276,26 @@ where
         .map_err(|e| anyhow::anyhow!("drawing series '{}': {e}", s.label))?;
         if !s.label.is_empty() {
             any_label = true;
+            let style = s.style;
             drawn.label(s.label.clone()).legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(3))
+                // The legend mark looks like the series: solid, two dashes, or a dot.
+                let stroke = color.stroke_width(3);
+                // One element type for every style: two strokes and a dot, hidden as needed.
+                let hidden = color.mix(0.0).stroke_width(0);
+                let (first, second, dot) = match style {
+                    Style::Line => ((0, 10), (9, 18), hidden),
+                    Style::Dashed => ((0, 7), (11, 18), hidden),
+                    Style::Points => ((9, 9), (9, 9), color.filled()),
+                };
+                let line = if style == Style::Points {
+                    hidden
+                } else {
+                    stroke
+                };
+                EmptyElement::at((x, y))
+                    + PathElement::new(vec![(first.0, 0), (first.1, 0)], line)
+                    + PathElement::new(vec![(second.0, 0), (second.1, 0)], line)
+                    + Circle::new((9, 0), 3, dot)
             });
         }
     }
@@ -343,6 +383,16 @@ mod tests {
             std::fs::remove_dir_all(&dir)?;
         }
         Ok(())
+    }
+
+    #[test]
+    fn tick_labels_are_short() {
+        assert_eq!(tick_label(50.0, 100.0), "50");
+        assert_eq!(tick_label(0.25, 1.0), "0.25");
+        assert_eq!(tick_label(-0.0, 1.0), "0");
+        assert_eq!(tick_label(-2.2e-16, 2.0), "0");
+        assert_eq!(tick_label(1.5e-4, 1e-3), "1.5e-4");
+        assert_eq!(tick_label(2.0e6, 1e7), "2.0e6");
     }
 
     #[test]
