@@ -6,9 +6,11 @@
 //! (eq 2.26) and the planar task (x, z, pitch) with its 3 x 4 Jacobian, and maps between cylinder
 //! lengths L and joint angles q through the linkages of section 3.3.2: triangle linkages
 //! (eqs 3.33-3.37), the coupled joint 2 whose cylinder sits on the base (eqs 3.38-3.41), the tool
-//! four-bar of joint 4 (eqs 3.42-3.47), xi = dq/dL, d(xi)/dt and J_bar = J xi (eq 3.48). The thesis's
-//! eqs 3.33, 3.37 and 3.44-3.45 are corrected here; `docs/robot.md` has the derivations, and the tests
-//! check every map against finite differences and independent geometry.
+//! four-bar of joint 4 (eqs 3.42-3.47), xi = dq/dL, d(xi)/dt and J_bar = J xi (eq 3.48). Corrected
+//! here: eq 3.33 (the missing factor c), eq 3.37 (its sign belongs to eq 3.34's sense), eq 3.39 (atan2
+//! instead of an ambiguous arcsin), eq 3.41 (inherits 3.37's sign), eqs 3.44-3.45 (delta, not h).
+//! `docs/robot.md` has the derivations; the tests check every map against finite differences, the
+//! printed eqs 3.41 and 3.47, and independently drawn pin geometry.
 //!
 //! Main types: [`Robot`] (validated description and all maps; [`Robot::default_machine`] is the
 //! bundled `scenarios/robot/dxr.ron`), [`ArmState`] (everything at one configuration, from
@@ -34,6 +36,10 @@ mod real;
 mod robot;
 pub mod workspace;
 
+/// The linear-algebra crate of this API (its vector and matrix types), re-exported so that users
+/// name the same version.
+pub use nalgebra;
+
 pub use description::{
     Base, Body, CenterOfMass, CoupledLinkage, DEFAULT_GRAVITY, Joint2Linkage, Link, Linkages,
     RobotDescription, RotationSense, ToolLinkage, TriangleLinkage,
@@ -41,4 +47,5 @@ pub use description::{
 pub use error::Error;
 pub use robot::{
     ArmState, DEFAULT_MACHINE_RON, LinkageMargins, MIN_LINKAGE_ANGLE, RigidBody, Robot, Skeleton,
+    ToolMargins,
 };

@@ -94,6 +94,8 @@ pub(crate) struct FourBarAngles {
     pub beta2: f64,
     /// Signed transmission angle at R between R->P and R->T, measured in the linkage's sense [rad].
     pub transmission: f64,
+    /// The diagonal delta = |J_4 R| [m].
+    pub delta: f64,
 }
 
 /// The linkage geometry of the robot with everything the maps need.
@@ -351,6 +353,7 @@ impl LinkageSet {
             beta1,
             beta2,
             transmission,
+            delta,
         })
     }
 }

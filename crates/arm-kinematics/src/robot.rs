@@ -90,11 +90,33 @@ pub struct Skeleton {
 /// Margins of the linkage geometry over the cylinder box (see [`Robot::linkage_margins`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LinkageMargins {
-    /// Smallest distance of a variable triangle angle from 0 or pi, per cylinder [rad]. For cylinder 4
-    /// this covers the cylinder triangle, theta_1, beta_1, beta_2 and the transmission angle at R.
+    /// Smallest distance of a variable triangle angle from 0 or pi, per cylinder [rad]. For cylinder 2
+    /// on the base this includes the coupling triangle's angle at joint 1; for cylinder 4 every angle
+    /// of [`ToolMargins`].
     pub min_angle: [f64; 4],
+    /// The tool four-bar's angles separately.
+    pub tool: ToolMargins,
     /// Range of each joint angle over the box, (min, max) [rad].
     pub joint_range: [(f64, f64); 4],
+}
+
+/// Smallest distance from 0 or pi over the stroke of each angle of the tool linkage [rad].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ToolMargins {
+    /// The cylinder triangle's angle alpha_b,4 at the rocker pivot.
+    pub cylinder: f64,
+    /// theta_1, the rocker's angle at its pivot (eq 3.42).
+    pub theta1: f64,
+    /// beta_1 (eq 3.44).
+    pub beta1: f64,
+    /// beta_2 (eq 3.45): near 0 or pi the connecting link toggles and xi_44 grows without bound.
+    pub beta2: f64,
+    /// The angle at the rocker tip between rocker and connecting link: near 0 or pi the cylinder
+    /// cannot turn the tool (xi_44 -> 0).
+    pub rocker_transmission: f64,
+    /// The angle at the tool pin between connecting link and tool lever j: the force transmission
+    /// into the tool.
+    pub tool_transmission: f64,
 }
 
 fn check_finite(name: &str, values: &Vector4<f64>) -> Result<(), Error> {
@@ -254,6 +276,14 @@ impl Robot {
             )
         };
         let mut min_angle = [f64::INFINITY; 4];
+        let mut tool = ToolMargins {
+            cylinder: f64::INFINITY,
+            theta1: f64::INFINITY,
+            beta1: f64::INFINITY,
+            beta2: f64::INFINITY,
+            rocker_transmission: f64::INFINITY,
+            tool_transmission: f64::INFINITY,
+        };
         let mut joint_range = [(f64::INFINITY, f64::NEG_INFINITY); 4];
         let mut record = |joint: usize, q: f64| {
             joint_range[joint].0 = joint_range[joint].0.min(q);
@@ -353,20 +383,32 @@ impl Robot {
                     "the tool four-bar flips to its other branch".to_string(),
                 ));
             }
-            for (what, value) in [
-                ("the cylinder triangle angle alpha_b,4", angle),
-                ("theta_1", a.theta1),
-                ("beta_1", a.beta1),
-                ("beta_2", a.beta2),
+            let tool_pin = ((t.o * t.o + t.j * t.j - a.delta * a.delta) / (2.0 * t.o * t.j)).acos();
+            for (what, value, slot) in [
+                (
+                    "the cylinder triangle angle alpha_b,4",
+                    angle,
+                    &mut tool.cylinder,
+                ),
+                ("theta_1", a.theta1, &mut tool.theta1),
+                ("beta_1", a.beta1, &mut tool.beta1),
+                ("beta_2", a.beta2, &mut tool.beta2),
                 (
                     "the transmission angle at the rocker tip",
                     a.transmission.abs(),
+                    &mut tool.rocker_transmission,
+                ),
+                (
+                    "the transmission angle at the tool pin",
+                    tool_pin,
+                    &mut tool.tool_transmission,
                 ),
             ] {
                 let margin = from_ends(value);
                 if !at_least(margin, MIN_LINKAGE_ANGLE) {
                     return Err(fail(4, k, length, format!("{what} is {value:.4} rad")));
                 }
+                *slot = slot.min(margin);
                 min_angle[3] = min_angle[3].min(margin);
             }
             let map = self
@@ -378,6 +420,7 @@ impl Robot {
         }
         Ok(LinkageMargins {
             min_angle,
+            tool,
             joint_range,
         })
     }

@@ -181,3 +181,74 @@ pub fn solve_pose(
     }
     Ok(lengths)
 }
+
+/// Cylinder lengths along a square in the XZ plane (see [`trace_square`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SquareTrace {
+    /// The tool poses visited: the corner, then `points_per_side` points per side (x, z, pitch)
+    /// [m, m, rad]; the last equals the first.
+    pub poses: Vec<Vector3<f64>>,
+    /// The cylinder lengths at each pose [m].
+    pub lengths: Vec<Vector4<f64>>,
+    /// Per cylinder, the smallest distance to either stroke end along the square [m].
+    pub min_margin: Vector4<f64>,
+}
+
+/// Traces a square of side `side` [m] in the XZ plane at constant pitch, starting at the tool pose of
+/// `start` as its lower-left corner and running counter-clockwise (+x, +z, -x, -z), as the thesis's
+/// square trajectory. Every point is solved by [`solve_pose`] from the previous one, drifting
+/// towards `start` in the null space with the weights of `options`.
+///
+/// # Errors
+/// [`Error::Invalid`] for a non-positive side or fewer than one point per side; the errors of
+/// [`solve_pose`] where the square leaves the reachable set.
+pub fn trace_square(
+    robot: &Robot,
+    start: &Vector4<f64>,
+    side: f64,
+    points_per_side: usize,
+    options: &SolveOptions,
+) -> Result<SquareTrace, Error> {
+    if !(side.is_finite() && side > 0.0) {
+        return Err(Error::invalid(
+            "side",
+            side,
+            "the square's side must be a positive length [m]",
+        ));
+    }
+    if points_per_side == 0 {
+        return Err(Error::invalid(
+            "points_per_side",
+            points_per_side,
+            "at least one point per side",
+        ));
+    }
+    let corner = robot.task_pose(&robot.joint_angles(start)?);
+    let mut poses = vec![corner];
+    let mut lengths = vec![*start];
+    let (low, high) = (robot.cylinder_min(), robot.cylinder_max());
+    let margin = |l: &Vector4<f64>| Vector4::from_fn(|i, _| (l[i] - low[i]).min(high[i] - l[i]));
+    let mut min_margin = margin(start);
+    let offsets = [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0), (0.0, 0.0)];
+    let mut current = *start;
+    for k in 0..4 {
+        let (from, to) = (offsets[k], offsets[k + 1]);
+        for n in 1..=points_per_side {
+            let t = n as f64 / points_per_side as f64;
+            let target = Vector3::new(
+                corner.x + side * (from.0 + t * (to.0 - from.0)),
+                corner.y + side * (from.1 + t * (to.1 - from.1)),
+                corner.z,
+            );
+            current = solve_pose(robot, &target, &current, start, options)?;
+            min_margin = min_margin.inf(&margin(&current));
+            poses.push(target);
+            lengths.push(current);
+        }
+    }
+    Ok(SquareTrace {
+        poses,
+        lengths,
+        min_margin,
+    })
+}

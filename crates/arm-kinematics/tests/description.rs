@@ -204,3 +204,43 @@ fn contains_is_the_box_check_with_tolerance() {
     assert!(robot.evaluate(&lengths).is_ok());
     assert!(!robot.contains(&(robot.cylinder_min() - Vector4::repeat(1e-3)), 5e-4));
 }
+
+/// The pin coordinates quoted in `scenarios/robot/dxr.ron` and `docs/robot.md` (forward, up relative
+/// to the joint, in the link frames; at q = 0 every link points forward) are those of the numbers.
+#[test]
+fn the_documented_pin_positions_match_the_parameters() {
+    let robot = Robot::default_machine();
+    let s = robot.skeleton(&Vector4::zeros()).unwrap();
+    let [j1, j2, j3, j4] = s.joints;
+    let near = |a: nalgebra::Vector2<f64>, b: (f64, f64)| {
+        (a.x - b.0).abs() < 1e-3 && (a.y - b.1).abs() < 1e-3
+    };
+    let (b1, c1) = s.cylinders[0];
+    assert!(
+        near(b1 - j1, (0.303, -0.390)) && near(c1 - j1, (0.964, -0.202)),
+        "{} {}",
+        b1 - j1,
+        c1 - j1
+    );
+    let (b2, c2) = s.cylinders[1];
+    assert!(
+        near(b2 - j1, (0.135, -0.065)) && near(c2 - j2, (0.345, -0.289)),
+        "{} {}",
+        b2 - j1,
+        c2 - j2
+    );
+    let (b3, c3) = s.cylinders[2];
+    assert!(
+        near(b3 - j3, (-0.880, 0.170)) && near(c3 - j3, (-0.137, 0.243)),
+        "{} {}",
+        b3 - j3,
+        c3 - j3
+    );
+    let (b4, _) = s.cylinders[3];
+    let [pivot, _, pin] = s.four_bar;
+    assert!(
+        near(pivot - j4, (-0.300, 0.060))
+            && near(b4 - j4, (-0.950, 0.450))
+            && near(pin - j4, (0.173, 0.100))
+    );
+}

@@ -239,3 +239,74 @@ fn extension_directions_follow_the_rotation_senses() {
         state.xi[(1, 0)]
     );
 }
+
+/// Eq 3.41 as printed, for the thesis's coupling geometry (cylinder-2 base pin on the horizontal
+/// through joint 1, eq 3.38's cos(-q_1)), with r_2 the boom length and its dq1/dL1 = +2 L_1 / S_1 of
+/// eq 3.37. Both joints of that geometry extend counter-clockwise (eq 3.36), for which the true
+/// dq1/dL1 is negative: the printed eq 3.41 carries eq 3.37's sign error and is the negative of the
+/// true coupling entry, which the finite-difference tests above confirm for the implemented xi.
+#[test]
+fn eq_3_41_as_printed_is_the_coupling_entry_with_eq_3_37s_sign() {
+    let mut description = Robot::default_machine().description().clone();
+    let Joint2Linkage::OnBase(coupled) = &mut description.linkages.joint2 else {
+        panic!("cylinder 2 is on the base")
+    };
+    coupled.a_angle = 0.0;
+    let (a2, c2) = (coupled.a, coupled.c);
+    let robot = Robot::from_description(description).unwrap();
+    let j1 = robot.description().linkages.joint1;
+    assert_eq!(j1.sense, RotationSense::CounterClockwise);
+    let (b1, c1) = (j1.b, j1.c);
+    let r2 = robot.link_lengths()[0];
+    for unit in [
+        [0.1, 0.2, 0.5, 0.5],
+        [0.5, 0.5, 0.5, 0.5],
+        [0.9, 0.7, 0.5, 0.5],
+        [0.3, 0.95, 0.5, 0.5],
+    ] {
+        let lengths = lengths_in_box(&robot, unit, 0.0);
+        let q1 = robot.joint_angles(&lengths).unwrap()[0];
+        let (l1, l2) = (lengths[0], lengths[1]);
+        let s1 = (4.0 * b1 * b1 * c1 * c1 - (-l1 * l1 + b1 * b1 + c1 * c1).powi(2)).sqrt();
+        let b2_sq = a2 * a2 + r2 * r2 - 2.0 * a2 * r2 * q1.cos();
+        let n = -l2 * l2 + a2 * a2 - 2.0 * q1.cos() * a2 * r2 + c2 * c2 + r2 * r2;
+        let (sin, cos) = q1.sin_cos();
+        let printed = (2.0 * l1 * a2 * cos / s1
+            - 2.0 * l1 * a2 * a2 * r2 * sin * sin / (b2_sq * s1))
+            / (b2_sq - a2 * a2 * sin * sin).sqrt()
+            + (4.0 * l1 * a2 * r2 * sin / s1 - 2.0 * l1 * a2 * r2 * sin * n / (b2_sq * s1))
+                / (4.0 * b2_sq * c2 * c2 - n * n).sqrt();
+        let xi21 = robot.xi(&lengths).unwrap()[(1, 0)];
+        assert!(
+            (printed + xi21).abs() < 1e-9 * (1.0 + xi21.abs()),
+            "eq 3.41 {printed} vs xi21 {xi21}"
+        );
+    }
+}
+
+/// Eq 3.47 as printed (with the corrected beta_1, beta_2 of eqs 3.44-3.45) is the tool entry for a
+/// linkage measured clockwise, as the default machine's.
+#[test]
+fn eq_3_47_as_printed_is_the_tool_entry() {
+    let robot = Robot::default_machine();
+    let t = robot.description().linkages.joint4;
+    assert_eq!(t.sense, RotationSense::Clockwise);
+    for unit in [0.0, 0.3, 0.6, 1.0] {
+        let lengths = lengths_in_box(&robot, [0.5, 0.5, 0.5, unit], 0.0);
+        let l4 = lengths[3];
+        let alpha_b = ((t.b * t.b + t.c * t.c - l4 * l4) / (2.0 * t.b * t.c)).acos();
+        let theta1 = std::f64::consts::PI - t.alpha_a - alpha_b - t.alpha_c;
+        let delta = (t.f * t.f + t.g * t.g - 2.0 * t.f * t.g * theta1.cos()).sqrt();
+        let beta1 = ((t.g * t.g - t.f * t.f - delta * delta) / (-2.0 * delta * t.f)).acos();
+        let beta2 = ((t.o * t.o - t.j * t.j - delta * delta) / (-2.0 * delta * t.j)).acos();
+        let printed = -1.0 / (delta * delta)
+            * ((t.f * beta1.cos() - delta) / (t.f * beta1.sin())
+                + (t.j * beta2.cos() - delta) / (t.j * beta2.sin()))
+            * (t.f * t.g * theta1.sin() * l4 / (t.b * t.c * alpha_b.sin()));
+        let xi44 = robot.xi(&lengths).unwrap()[(3, 3)];
+        assert!(
+            (printed - xi44).abs() < 1e-9 * (1.0 + xi44.abs()),
+            "eq 3.47 {printed} vs xi44 {xi44}"
+        );
+    }
+}

@@ -4,7 +4,7 @@
 // A failed unwrap in a test is a failed test with its message.
 #![allow(clippy::unwrap_used)]
 
-use arm_kinematics::workspace::{SolveOptions, sample_box, solve_pose};
+use arm_kinematics::workspace::{SolveOptions, sample_box, solve_pose, trace_square};
 use arm_kinematics::{Error, Robot};
 use nalgebra::{Vector3, Vector4};
 use proptest::prelude::*;
@@ -82,29 +82,28 @@ fn unreachable_targets_are_errors() {
 fn the_suggested_square_is_reachable_with_margin() {
     let robot = Robot::default_machine();
     let home = robot.home_lengths();
-    let corner = robot.task_pose(&robot.joint_angles(&home).unwrap());
-    let side = 0.8;
     let options = SolveOptions {
         weights: Vector4::new(100.0, 100.0, 1.0, 1.0),
         ..SolveOptions::default()
     };
-    let directions = [(1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0)];
-    let mut point = (corner.x, corner.y);
-    let mut lengths = home;
-    let mut margin = f64::INFINITY;
-    for (dx, dz) in directions {
-        for _ in 0..50 {
-            point = (point.0 + dx * side / 50.0, point.1 + dz * side / 50.0);
-            let target = Vector3::new(point.0, point.1, corner.z);
-            lengths = solve_pose(&robot, &target, &lengths, &home, &options).unwrap();
-            let low = (lengths - robot.cylinder_min()).min();
-            let high = (robot.cylinder_max() - lengths).min();
-            margin = margin.min(low).min(high);
-        }
-    }
+    let trace = trace_square(&robot, &home, 0.8, 50, &options).unwrap();
+    assert_eq!(trace.poses.len(), 201);
     assert!(
-        margin > 0.04,
-        "smallest stroke margin along the square {margin} m"
+        trace.min_margin.min() > 0.04,
+        "smallest stroke margins along the square {:?} m",
+        trace.min_margin
     );
-    assert!((point.0 - corner.x).abs() < 1e-9 && (point.1 - corner.y).abs() < 1e-9);
+    for (pose, lengths) in trace.poses.iter().zip(&trace.lengths) {
+        let reached = robot.task_pose(&robot.joint_angles(lengths).unwrap());
+        assert!((reached - pose).norm() < 1e-9);
+    }
+    let (first, last) = (trace.poses[0], trace.poses[200]);
+    assert!((first - last).norm() < 1e-12);
+    // Counter-clockwise: first along +x, then +z.
+    assert!(
+        trace.poses[50].x > first.x + 0.79 && (trace.poses[100].y - first.y - 0.8).abs() < 1e-12
+    );
+    assert!(trace_square(&robot, &home, -1.0, 10, &options).is_err());
+    // A square far too large leaves the reachable set.
+    assert!(trace_square(&robot, &home, 3.0, 10, &options).is_err());
 }
