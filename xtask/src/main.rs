@@ -10,6 +10,7 @@
 mod morris;
 mod plot;
 mod progress;
+mod workspace;
 
 use clap::{Parser, Subcommand};
 
@@ -27,11 +28,15 @@ enum Command {
     /// Morris screening: `morris sample` draws a design, `morris analyze` analyses its outputs
     /// (SALib's file layout).
     Morris(morris::Args),
+    /// The reachable workspace of the arm: XZ plot with the arm in a few poses, the suggested
+    /// square, sample CSV and a summary (linkage margins, gravity-holding forces).
+    Workspace(workspace::Args),
 }
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Morris(args) => morris::run(args),
+        Command::Workspace(args) => workspace::run(args),
     }
 }
