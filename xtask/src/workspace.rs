@@ -3,10 +3,11 @@
 //! Samples the cylinder box of the robot (default: the bundled `scenarios/robot/dxr.ron`), and
 //! writes into DIR (default `target/workspace`):
 //! - `workspace.png`: the reachable tool positions in XZ with the arm drawn in a few poses; the
-//!   positions reachable at the home pitch with the suggested square; the cylinder strokes along the
-//!   square.
+//!   positions reachable at the home pitch with the suggested square; the cylinder strokes and the
+//!   gravity-holding cylinder forces along the square.
 //! - `workspace.csv`: every sample (cylinder lengths, joint angles, tool pose; SI units).
-//! - `square.csv`: the square traced from the home pose (pose and cylinder lengths per point).
+//! - `square.csv`: the square traced from the home pose (pose, cylinder lengths and gravity-holding
+//!   cylinder forces per point).
 //! - `workspace.json`: a summary (reach, joint ranges, linkage margins, gravity-holding forces over
 //!   the box, home pose, square margins).
 //!
@@ -240,8 +241,28 @@ pub fn run(args: Args) -> Result<()> {
         .series
         .push(Series::dashed("stroke ends", vec![(0.0, 0.0), (end, 0.0)]).with_color(5));
 
+    let mut loads = Panel::new(
+        "gravity-holding cylinder forces along the square (> 0 pushes)",
+        "distance along the square [m]",
+        "F = xi^T g(q) [kN]",
+    );
+    let mut square_forces = Vec::with_capacity(square.lengths.len());
+    for lengths in &square.lengths {
+        square_forces.push(dynamics.gravity_cylinder_forces(lengths)?);
+    }
+    for i in 0..4 {
+        let points = distance
+            .iter()
+            .zip(&square_forces)
+            .map(|(s, f)| (*s, f[i] / 1e3))
+            .collect();
+        loads
+            .series
+            .push(Series::line(format!("cylinder {}", i + 1), points).with_color(i));
+    }
+
     let png = args.out.join("workspace.png");
-    save_png(&png, &[all, slice, strokes], 3, (900, 800))?;
+    save_png(&png, &[all, slice, strokes, loads], 2, (1000, 800))?;
     let csv = args.out.join("workspace.csv");
     write_samples(&csv, &samples)?;
     let square_csv = args.out.join("square.csv");

@@ -50,7 +50,7 @@ pub struct RobotDescription {
 pub struct Base {
     /// Height of joint 1 above the ground point of the swing axis: DH `d` [m], >= 0.
     pub height: f64,
-    /// Forward offset of joint 1 from the swing axis: DH `a` [m] (Table 2.1 has 0), >= 0.
+    /// Forward offset of joint 1 from the swing axis: DH `a` [m], >= 0. Default 0 (as Table 2.1).
     #[serde(default)]
     pub forward: f64,
 }
@@ -90,7 +90,7 @@ pub struct CenterOfMass {
     /// Distance along the link line, from joint i towards joint i+1 [m].
     pub along: f64,
     /// Perpendicular offset in the arm plane along the link frame's y axis [m]; y points downward
-    /// (-z) when the link points horizontally forward.
+    /// (-z) when the link points horizontally forward. Default 0.
     #[serde(default)]
     pub across: f64,
 }
@@ -178,7 +178,7 @@ pub struct CoupledLinkage {
     /// a_2: joint 1 to the cylinder-2 mount on the base [m], > 0.
     pub a: f64,
     /// Direction of side a_2 in the base frame, from the forward horizontal in the joint-angle sense
-    /// (positive: below the horizontal) [rad]. The thesis's eq 3.38 is the case 0.
+    /// (positive: below the horizontal) [rad]. Default 0, the thesis's case (eq 3.38).
     #[serde(default)]
     pub a_angle: f64,
     /// c_2: joint 2 to the cylinder mount on link 2 [m], > 0.

@@ -718,8 +718,8 @@ impl Robot {
         let joint4 = origin(3);
         let pivot = joint4 + direction(3, PI + s * t.alpha_f) * t.f;
         let tool_pin = joint4 + direction(4, -s * t.alpha_j) * t.j;
-        // The rocker tip: the circles about P (radius g) and T (radius o), on the side of the line
-        // J4 -> P given by the sense.
+        // The rocker tip: an intersection of the circles about P (radius g) and T (radius o), the one
+        // on the four-bar's branch (below).
         let y_axis = Vector3::new(0.0, 1.0, 0.0);
         let to_tool = tool_pin - pivot;
         let distance = to_tool.norm();
