@@ -1,3 +1,56 @@
-//! Nonlinear hybrid hydraulic model of cylinders, valves and a load-sensing pump (thesis eqs 3.1-3.17) and the first-order control model (eqs 3.24-3.26).
+//! The nonlinear hydraulic plant of a demolition-robot arm: double-acting cylinders, critically
+//! centred 4-way valves (spool-position or flow controlled) and one shared load-sensing
+//! variable-displacement pump, as a stiff ODE with an analytic Jacobian; its integration with
+//! diffsol's BDF; and the first-order control model used by the MPC.
 //!
-//! This crate is being built; see the open issue "The workspace, and the nonlinear hydraulic plant". It exports nothing yet.
+//! # Main types
+//! - [`HydraulicParameters`] (with [`FluidParameters`], [`PumpParameters`], and per actuator
+//!   [`CylinderParameters`] + [`ValveParameters`]): serde/RON, SI units, validated with errors
+//!   that name the field. `Default` is the thesis's single actuator (Table 3.2 constants, Table
+//!   3.1 nominal values).
+//! - [`HydraulicModel`]: right-hand side [`HydraulicModel::rhs`], analytic Jacobian
+//!   [`HydraulicModel::jacobian`], outputs (flows, sensed pressure, end-stop forces), rest
+//!   states. N cylinders on one pump; state layout in [`model`].
+//! - [`Simulator`]: holds a running plant; set valve commands and external forces
+//!   ([`Simulator::set_inputs`]), integrate a control interval with them held
+//!   ([`Simulator::advance`], [`Simulator::advance_observed`] for sampled trajectories), read
+//!   [`Simulator::state`] and [`Simulator::outputs`], change parameters between intervals
+//!   ([`Simulator::update_parameters`], revalidated). A failed integration is an
+//!   [`Error::Integration`] value, never a panic.
+//! - [`FirstOrderModel`]: eqs 3.24-3.26 as continuous (A_c, B_c) with the area scheduled on the
+//!   flow sign, and its exact hybrid solution.
+//!
+//! # Thesis equations implemented
+//! - 3.1-3.4: piston motion with tanh Coulomb friction and viscous drag, chamber pressures with
+//!   dead volume V_0 and cross-piston leakage ([`HydraulicModel::rhs`]); plus mechanical end
+//!   stops at 0 and x_c,max (not in the thesis, see [`EndStopParameters`]).
+//! - 3.5-3.8: first-order spool and the orifice flows of the critically centred valve, with the
+//!   sign outside the square root (SPEC-NOTES) and a C1 regularisation below a small transition
+//!   pressure ([`smooth::signed_root`]); the supply orifice has a load-holding check valve
+//!   ([`smooth::check_root`]), the chamber side of eq 3.15's `max(Q, 0)`.
+//! - 3.9-3.10: feed-forward flow control, branch selected by the sign of the flow reference.
+//! - 3.11-3.17: swash-plate dynamics, pump flow with V_d per revolution
+//!   (Q_p = V_d omega_s / (2 pi) alpha_SP), load sensing ([`LoadSensing`]), Q_sys, and the
+//!   saturations of 3.16-3.17 as smooth gates ([`smooth::gate`]) instead of events.
+//! - 3.24-3.26: the first-order control model ([`first_order`]).
+//!
+//! The modelling choices the thesis leaves open (P_LS rule, alpha_min, dead volumes, initial
+//! state, regularisations) are argued in `docs/hydraulics.md`.
+
+pub mod error;
+pub mod first_order;
+pub mod model;
+pub mod params;
+pub mod simulator;
+pub mod smooth;
+
+pub use error::{Error, Result};
+pub use first_order::{FirstOrderModel, FirstOrderState, write_block_diagonal};
+pub use model::{CylinderOutputs, HydraulicModel, Inputs, PumpOutputs, Scratch, pump_rest};
+pub use params::{
+    ActuatorParameters, CylinderParameters, EndStopParameters, FluidParameters,
+    HydraulicParameters, LoadSensing, PumpParameters, ValveControl, ValveParameters,
+};
+pub use simulator::{
+    IntegrationMethod, Observation, ObservationKind, Simulator, SimulatorStatistics, SolverSettings,
+};

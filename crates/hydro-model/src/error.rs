@@ -1,0 +1,98 @@
+//! The crate's error type.
+
+/// Everything that can go wrong in `hydro-model`: bad parameters or inputs (named by field, with
+/// the offending value), unreadable parameter files, and failed integrations.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Error {
+    /// A parameter has an impossible value.
+    #[error("invalid hydraulic parameter `{field}` = {value}: {reason}")]
+    InvalidParameter {
+        /// Path of the field, for example `actuators[0].cylinder.rod_side_area`.
+        field: String,
+        /// The rejected value (SI units).
+        value: f64,
+        /// What was expected.
+        reason: &'static str,
+    },
+    /// The parameter set is inconsistent as a whole (for example no actuator at all, or a
+    /// changed number of actuators on a running simulator).
+    #[error("invalid hydraulic parameters: {0}")]
+    InvalidStructure(String),
+    /// A parameter file could not be parsed; `message` holds line and column where known.
+    #[error("{source_name}: {message}")]
+    Parse {
+        /// File name (or `<string>`).
+        source_name: String,
+        /// Parser message with position.
+        message: String,
+    },
+    /// A parameter file could not be read.
+    #[error("reading {path}: {message}")]
+    Io {
+        /// The path that failed.
+        path: String,
+        /// The operating system's message.
+        message: String,
+    },
+    /// An input given to the plant is unusable (NaN, infinite, wrong index or length).
+    #[error("invalid plant input `{field}` = {value}: {reason}")]
+    InvalidInput {
+        /// Which input, for example `valve_commands[2]`.
+        field: String,
+        /// The rejected value.
+        value: f64,
+        /// What was expected.
+        reason: &'static str,
+    },
+    /// The stiff integrator failed (too many steps, Newton or error-test failures, a
+    /// non-finite state). Callers can count these: nothing panics.
+    #[error("integration failed at t = {time} s: {message}")]
+    Integration {
+        /// Simulated time at which the failure happened [s].
+        time: f64,
+        /// The solver's explanation.
+        message: String,
+    },
+}
+
+/// Result type of this crate.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// Checks that `value` is finite and strictly positive.
+pub(crate) fn positive(field: &str, value: f64) -> Result<()> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::InvalidParameter {
+            field: field.to_owned(),
+            value,
+            reason: "must be finite and > 0",
+        })
+    }
+}
+
+/// Checks that `value` is finite and not negative.
+pub(crate) fn non_negative(field: &str, value: f64) -> Result<()> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(())
+    } else {
+        Err(Error::InvalidParameter {
+            field: field.to_owned(),
+            value,
+            reason: "must be finite and >= 0",
+        })
+    }
+}
+
+/// Checks that `value` is finite.
+pub(crate) fn finite(field: &str, value: f64) -> Result<()> {
+    if value.is_finite() {
+        Ok(())
+    } else {
+        Err(Error::InvalidParameter {
+            field: field.to_owned(),
+            value,
+            reason: "must be finite",
+        })
+    }
+}

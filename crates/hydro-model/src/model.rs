@@ -1,0 +1,1021 @@
+//! The nonlinear hybrid model (eqs 3.1-3.17) as an ODE `dx/dt = f(x, u)` with its analytic
+//! Jacobian, for N cylinders on one shared load-sensing pump.
+//!
+//! State layout (SI): for cylinder `i`, five entries from `CYLINDER_STATES * i`:
+//! position x_c [m], velocity v_c [m/s], cap-side pressure P_C1 [Pa], rod-side pressure P_C2
+//! [Pa], spool position x_v [m]; then the pump: supply pressure P_s [Pa] and normalised swash
+//! angle alpha_SP [-]. Inputs per cylinder: one valve command (x_v,ref [m] or Q_v,ref [m^3/s],
+//! by [`ValveControl`]) and the external force F_ext [N] (positive opposes extension).
+
+use crate::error::{Error, Result};
+use crate::params::{HydraulicParameters, LoadSensing, ValveControl};
+use crate::smooth::{check_root, gate, signed_root, smoothstep, soft_ramp};
+
+/// Number of states per cylinder (x_c, v_c, P_C1, P_C2, x_v).
+pub const CYLINDER_STATES: usize = 5;
+/// Number of pump states (P_s, alpha_SP).
+pub const PUMP_STATES: usize = 2;
+/// Offset of x_c within a cylinder's block.
+pub const POSITION: usize = 0;
+/// Offset of v_c within a cylinder's block.
+pub const VELOCITY: usize = 1;
+/// Offset of P_C1 within a cylinder's block.
+pub const CAP_PRESSURE: usize = 2;
+/// Offset of P_C2 within a cylinder's block.
+pub const ROD_PRESSURE: usize = 3;
+/// Offset of x_v within a cylinder's block.
+pub const SPOOL: usize = 4;
+
+/// Index into the partial-derivative arrays: d/dP_C1.
+const D_P1: usize = 0;
+/// d/dP_C2.
+const D_P2: usize = 1;
+/// d/dx_v.
+const D_XV: usize = 2;
+/// d/dP_s.
+const D_PS: usize = 3;
+
+/// The plant's inputs, held constant over a control interval (zero-order hold).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Inputs {
+    /// One command per valve: spool reference x_v,ref [m] for
+    /// [`ValveControl::SpoolPosition`], flow reference Q_v,ref [m^3/s] for [`ValveControl::Flow`].
+    pub valve_commands: Vec<f64>,
+    /// External force F_ext on each piston rod [N]; positive opposes extension (eq 3.2).
+    pub external_forces: Vec<f64>,
+}
+
+impl Inputs {
+    /// All-zero inputs for `n` actuators.
+    pub fn zeros(n: usize) -> Self {
+        Self {
+            valve_commands: vec![0.0; n],
+            external_forces: vec![0.0; n],
+        }
+    }
+
+    /// Checks lengths and finiteness; errors name the entry.
+    pub fn validate(&self, n: usize) -> Result<()> {
+        for (name, values) in [
+            ("valve_commands", &self.valve_commands),
+            ("external_forces", &self.external_forces),
+        ] {
+            if values.len() != n {
+                return Err(Error::InvalidInput {
+                    field: name.to_owned(),
+                    value: values.len() as f64,
+                    reason: "length must equal the number of actuators",
+                });
+            }
+            if let Some((i, v)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+                return Err(Error::InvalidInput {
+                    field: format!("{name}[{i}]"),
+                    value: *v,
+                    reason: "must be finite",
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Derived constants of one actuator.
+#[derive(Debug, Clone, Copy)]
+struct CylinderConstants {
+    cap_area: f64,
+    rod_area: f64,
+    stroke: f64,
+    dead_volume: f64,
+    volume_floor: f64,
+    mass: f64,
+    viscous: f64,
+    coulomb: f64,
+    k_tanh: f64,
+    leakage: f64,
+    stop_stiffness: f64,
+    stop_damping: f64,
+    stop_transition: f64,
+    control: ValveControl,
+    time_constant: f64,
+    /// c_d w_a f sqrt(2 / rho): flow per metre of opening per sqrt(Pa), with the fault fraction.
+    orifice_gain: f64,
+    /// c_d w_a sqrt(2 / rho): the gain the feed-forward believes in.
+    feed_forward_gain: f64,
+    area_ratio: f64,
+    transition: f64,
+    sqrt_transition: f64,
+    max_opening: f64,
+    feed_forward_epsilon: f64,
+    load_sense_opening: f64,
+}
+
+/// Derived constants of the pump.
+#[derive(Debug, Clone, Copy)]
+struct PumpConstants {
+    bulk_modulus: f64,
+    full_flow: f64,
+    volume: f64,
+    leakage: f64,
+    margin: f64,
+    time_constant: f64,
+    min_swash: f64,
+    max_swash: f64,
+    max_pressure: f64,
+    tank_pressure: f64,
+    rule: LoadSensing,
+    swash_band: f64,
+    pressure_band: f64,
+}
+
+/// Algebraic quantities of one cylinder and their partial derivatives with respect to
+/// (P_C1, P_C2, x_v, P_s).
+#[derive(Debug, Clone, Copy, Default)]
+struct CylinderAlgebra {
+    cap_flow: f64,
+    d_cap_flow: [f64; 4],
+    rod_flow: f64,
+    d_rod_flow: [f64; 4],
+    supply_flow: f64,
+    d_supply_flow: [f64; 4],
+    load_pressure: f64,
+    d_load_pressure: [f64; 4],
+    spool_reference: f64,
+    d_spool_reference: [f64; 4],
+}
+
+/// Everything a caller may want to read about one cylinder at an instant.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct CylinderOutputs {
+    /// Piston position x_c [m].
+    pub position: f64,
+    /// Piston velocity v_c [m/s].
+    pub velocity: f64,
+    /// Cap-side pressure P_C1 [Pa].
+    pub cap_pressure: f64,
+    /// Rod-side pressure P_C2 [Pa].
+    pub rod_pressure: f64,
+    /// Spool position x_v [m].
+    pub spool_position: f64,
+    /// Spool reference x_v,ref the valve is following [m] (eq 3.5 or 3.10).
+    pub spool_reference: f64,
+    /// Flow into the cap side Q_C1 [m^3/s] (eq 3.7).
+    pub cap_flow: f64,
+    /// Flow into the rod side Q_C2 [m^3/s] (eq 3.8).
+    pub rod_flow: f64,
+    /// Signed metered supply flow, the Q_v of the first-order model: +Q_C1 when the spool
+    /// connects the cap side to the pump, -Q_C2 when it connects the rod side [m^3/s].
+    pub valve_flow: f64,
+    /// Pressure this valve section reports to the load-sense line [Pa].
+    pub load_pressure: f64,
+    /// End-stop contact force on the piston (positive pushes towards extension) [N].
+    pub end_stop_force: f64,
+}
+
+/// Pump quantities at an instant.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PumpOutputs {
+    /// Supply pressure P_s [Pa].
+    pub supply_pressure: f64,
+    /// Normalised swash angle alpha_SP [-].
+    pub swash_angle: f64,
+    /// Pump flow Q_p [m^3/s] (eq 3.13).
+    pub pump_flow: f64,
+    /// Consumption Q_sys [m^3/s] (eq 3.15): flow from the pump into the valves.
+    pub system_flow: f64,
+    /// Sensed load pressure P_LS [Pa] (eq 3.14 or the working-port rule).
+    pub load_sense_pressure: f64,
+}
+
+/// The hydraulic system as an ODE: right-hand side, analytic Jacobian, outputs, rest states.
+#[derive(Debug, Clone)]
+pub struct HydraulicModel {
+    params: HydraulicParameters,
+    cylinders: Vec<CylinderConstants>,
+    pump: PumpConstants,
+}
+
+impl HydraulicModel {
+    /// Validates `params` and derives the constants.
+    pub fn new(params: HydraulicParameters) -> Result<Self> {
+        params.validate()?;
+        let (cylinders, pump) = derive(&params);
+        Ok(Self {
+            params,
+            cylinders,
+            pump,
+        })
+    }
+
+    /// The parameters in use.
+    pub fn parameters(&self) -> &HydraulicParameters {
+        &self.params
+    }
+
+    /// Replaces the parameters (for example a fault knob between two control intervals).
+    /// The new set is validated first and must keep the number of actuators.
+    pub fn set_parameters(&mut self, params: HydraulicParameters) -> Result<()> {
+        params.validate()?;
+        if params.actuators.len() != self.cylinders.len() {
+            return Err(Error::InvalidStructure(format!(
+                "the number of actuators cannot change on a model ({} -> {})",
+                self.cylinders.len(),
+                params.actuators.len()
+            )));
+        }
+        let (cylinders, pump) = derive(&params);
+        self.params = params;
+        self.cylinders = cylinders;
+        self.pump = pump;
+        Ok(())
+    }
+
+    /// Number of actuators N.
+    pub fn actuator_count(&self) -> usize {
+        self.cylinders.len()
+    }
+
+    /// Length of the state vector, `5 N + 2`.
+    pub fn state_len(&self) -> usize {
+        CYLINDER_STATES * self.cylinders.len() + PUMP_STATES
+    }
+
+    /// Index of P_s in the state vector (alpha_SP follows it).
+    pub fn supply_pressure_index(&self) -> usize {
+        CYLINDER_STATES * self.cylinders.len()
+    }
+
+    /// Typical magnitudes of the states (0.1 m, 0.1 m/s, 10 MPa, 1 mm, 10 MPa, 1), used by the
+    /// integrator to work in variables of order one.
+    pub fn state_scales(&self, scales: &mut [f64]) {
+        for i in 0..self.cylinders.len() {
+            let b = CYLINDER_STATES * i;
+            scales[b + POSITION] = 0.1;
+            scales[b + VELOCITY] = 0.1;
+            scales[b + CAP_PRESSURE] = 1.0e7;
+            scales[b + ROD_PRESSURE] = 1.0e7;
+            scales[b + SPOOL] = 1.0e-3;
+        }
+        let p = self.supply_pressure_index();
+        scales[p] = 1.0e7;
+        scales[p + 1] = 1.0;
+    }
+
+    /// Valve flows, load pressure and spool reference of cylinder `i` (eqs 3.6-3.10).
+    fn algebra(&self, i: usize, x: &[f64], command: f64) -> CylinderAlgebra {
+        let c = &self.cylinders[i];
+        let b = CYLINDER_STATES * i;
+        let p1 = x[b + CAP_PRESSURE];
+        let p2 = x[b + ROD_PRESSURE];
+        let xv = x[b + SPOOL];
+        let ps = x[self.supply_pressure_index()];
+        let pt = self.pump.tank_pressure;
+        let k = c.orifice_gain;
+        let ar = c.area_ratio;
+        let opening = xv.abs();
+        let mut a = CylinderAlgebra::default();
+
+        // Orifice flows of the critically centred valve (eqs 3.6-3.8, sign outside the root).
+        if xv >= 0.0 {
+            let (psi, dpsi) = check_root(ps - p1, c.transition, c.sqrt_transition);
+            let (phi, dphi) = signed_root(p2 - pt, c.transition, c.sqrt_transition);
+            a.cap_flow = k * opening * psi;
+            a.d_cap_flow[D_P1] = -k * opening * dpsi;
+            a.d_cap_flow[D_PS] = k * opening * dpsi;
+            a.d_cap_flow[D_XV] = k * psi;
+            a.rod_flow = -ar * k * opening * phi;
+            a.d_rod_flow[D_P2] = -ar * k * opening * dphi;
+            a.d_rod_flow[D_XV] = -ar * k * phi;
+            a.supply_flow = a.cap_flow;
+            a.d_supply_flow = a.d_cap_flow;
+        } else {
+            let (phi, dphi) = signed_root(p1 - pt, c.transition, c.sqrt_transition);
+            let (psi, dpsi) = check_root(ps - p2, c.transition, c.sqrt_transition);
+            a.cap_flow = -k * opening * phi;
+            a.d_cap_flow[D_P1] = -k * opening * dphi;
+            a.d_cap_flow[D_XV] = k * phi;
+            a.rod_flow = ar * k * opening * psi;
+            a.d_rod_flow[D_P2] = -ar * k * opening * dpsi;
+            a.d_rod_flow[D_PS] = ar * k * opening * dpsi;
+            a.d_rod_flow[D_XV] = -ar * k * psi;
+            a.supply_flow = a.rod_flow;
+            a.d_supply_flow = a.d_rod_flow;
+        }
+
+        // Load-sense pressure of this section.
+        match self.pump.rule {
+            LoadSensing::MaxChamber => {
+                if p1 >= p2 {
+                    a.load_pressure = p1;
+                    a.d_load_pressure[D_P1] = 1.0;
+                } else {
+                    a.load_pressure = p2;
+                    a.d_load_pressure[D_P2] = 1.0;
+                }
+            }
+            LoadSensing::WorkingPort => {
+                let (port, port_index, direction) = if xv >= 0.0 {
+                    (p1, D_P1, 1.0)
+                } else {
+                    (p2, D_P2, -1.0)
+                };
+                let (w, dw) = smoothstep(opening / c.load_sense_opening);
+                a.load_pressure = pt + w * (port - pt);
+                a.d_load_pressure[port_index] = w;
+                a.d_load_pressure[D_XV] = dw / c.load_sense_opening * direction * (port - pt);
+            }
+        }
+
+        // Spool reference: open loop (eq 3.5) or feed-forward flow control (eqs 3.9-3.10),
+        // branch chosen by the sign of the flow reference, which is constant over an interval.
+        match c.control {
+            ValveControl::SpoolPosition => {
+                a.spool_reference = command.clamp(-c.max_opening, c.max_opening);
+            }
+            ValveControl::Flow => {
+                let (drop, chamber, gain) = if command >= 0.0 {
+                    (ps - p1, D_P1, c.feed_forward_gain)
+                } else {
+                    (ps - p2, D_P2, ar * c.feed_forward_gain)
+                };
+                let effective = drop.max(c.feed_forward_epsilon);
+                let raw = command / (gain * effective.sqrt());
+                if raw.abs() >= c.max_opening {
+                    a.spool_reference = raw.signum() * c.max_opening;
+                } else {
+                    a.spool_reference = raw;
+                    if drop > c.feed_forward_epsilon {
+                        let d = -0.5 * raw / drop;
+                        a.d_spool_reference[D_PS] = d;
+                        a.d_spool_reference[chamber] = -d;
+                    }
+                }
+            }
+        }
+        a
+    }
+
+    /// End-stop force on the piston and its derivatives in (x_c, v_c); see
+    /// [`crate::params::EndStopParameters`].
+    fn end_stop(c: &CylinderConstants, x: f64, v: f64) -> (f64, f64, f64) {
+        let (mut force, mut d_x, mut d_v) = (0.0, 0.0, 0.0);
+        let lower = -x;
+        if lower > 0.0 {
+            let (r, dr) = soft_ramp(lower, c.stop_transition);
+            let (w, dw) = smoothstep(lower / c.stop_transition);
+            let dw = dw / c.stop_transition;
+            // penetration rate is -v
+            let f = c.stop_stiffness * r - c.stop_damping * w * v;
+            if f > 0.0 {
+                force += f;
+                d_x -= c.stop_stiffness * dr - c.stop_damping * dw * v;
+                d_v -= c.stop_damping * w;
+            }
+        }
+        let upper = x - c.stroke;
+        if upper > 0.0 {
+            let (r, dr) = soft_ramp(upper, c.stop_transition);
+            let (w, dw) = smoothstep(upper / c.stop_transition);
+            let dw = dw / c.stop_transition;
+            let g = c.stop_stiffness * r + c.stop_damping * w * v;
+            if g > 0.0 {
+                force -= g;
+                d_x -= c.stop_stiffness * dr + c.stop_damping * dw * v;
+                d_v -= c.stop_damping * w;
+            }
+        }
+        (force, d_x, d_v)
+    }
+
+    /// Chamber volumes (eqs 3.3-3.4 denominators), floored at 1 % of V_0 so that wild Newton
+    /// iterates far outside the stroke cannot divide by zero; returns whether each is floored.
+    fn volumes(c: &CylinderConstants, x: f64) -> (f64, bool, f64, bool) {
+        let v1 = c.dead_volume + c.cap_area * x;
+        let v2 = c.dead_volume + c.rod_area * (c.stroke - x);
+        (
+            v1.max(c.volume_floor),
+            v1 < c.volume_floor,
+            v2.max(c.volume_floor),
+            v2 < c.volume_floor,
+        )
+    }
+
+    /// The sensed load pressure P_LS and the cylinder that sets it (None: the tank).
+    fn load_sense(&self, algebra: &[CylinderAlgebra]) -> (f64, Option<usize>) {
+        let mut best = match self.pump.rule {
+            LoadSensing::WorkingPort => (self.pump.tank_pressure, None),
+            LoadSensing::MaxChamber => (f64::NEG_INFINITY, None),
+        };
+        for (i, a) in algebra.iter().enumerate() {
+            if a.load_pressure > best.0 {
+                best = (a.load_pressure, Some(i));
+            }
+        }
+        best
+    }
+
+    /// Right-hand side `dx/dt = f(x, u)` of eqs 3.1-3.17 (with the regularisations of this
+    /// crate), written into `dx`. `x` and `dx` have [`Self::state_len`] entries;
+    /// `scratch` needs [`Self::actuator_count`] entries and is overwritten.
+    pub fn rhs(&self, x: &[f64], inputs: &Inputs, dx: &mut [f64], scratch: &mut Scratch) {
+        let n = self.cylinders.len();
+        for i in 0..n {
+            scratch.algebra[i] = self.algebra(i, x, inputs.valve_commands[i]);
+        }
+        let beta = self.pump.bulk_modulus;
+        let mut system_flow = 0.0;
+        for (i, c) in self.cylinders.iter().enumerate() {
+            let b = CYLINDER_STATES * i;
+            let a = &scratch.algebra[i];
+            let (pos, vel) = (x[b + POSITION], x[b + VELOCITY]);
+            let (p1, p2, xv) = (x[b + CAP_PRESSURE], x[b + ROD_PRESSURE], x[b + SPOOL]);
+            let (v1, _, v2, _) = Self::volumes(c, pos);
+            let (stop, _, _) = Self::end_stop(c, pos, vel);
+            let leak = c.leakage * (p1 - p2);
+            // eq 3.1
+            dx[b + POSITION] = vel;
+            // eq 3.2 plus the end stop
+            dx[b + VELOCITY] = (p1 * c.cap_area
+                - p2 * c.rod_area
+                - c.coulomb * (c.k_tanh * vel).tanh()
+                - c.viscous * vel
+                - inputs.external_forces[i]
+                + stop)
+                / c.mass;
+            // eqs 3.3-3.4
+            dx[b + CAP_PRESSURE] = beta / v1 * (a.cap_flow - leak - c.cap_area * vel);
+            dx[b + ROD_PRESSURE] = beta / v2 * (a.rod_flow + leak + c.rod_area * vel);
+            // eq 3.5
+            dx[b + SPOOL] = (a.spool_reference - xv) / c.time_constant;
+            system_flow += a.supply_flow;
+        }
+        let (ps_index, alpha_index) = (
+            self.supply_pressure_index(),
+            self.supply_pressure_index() + 1,
+        );
+        let (ps, alpha) = (x[ps_index], x[alpha_index]);
+        let p = &self.pump;
+        let (load, _) = self.load_sense(&scratch.algebra[..n]);
+        // eq 3.16 with a smooth saturation gate
+        let raw_swash = (load + p.margin - ps) / (p.time_constant * p.margin);
+        let (g_alpha, _) = if raw_swash > 0.0 {
+            gate(p.max_swash - alpha, p.swash_band)
+        } else {
+            gate(alpha - p.min_swash, p.swash_band)
+        };
+        dx[alpha_index] = raw_swash * g_alpha;
+        // eqs 3.13, 3.15, 3.17 with a smooth saturation gate
+        let raw_pressure = beta / p.volume * (p.full_flow * alpha - system_flow - p.leakage * ps);
+        let (g_p, _) = if raw_pressure > 0.0 {
+            gate(p.max_pressure - ps, p.pressure_band)
+        } else {
+            gate(ps - p.tank_pressure, p.pressure_band)
+        };
+        dx[ps_index] = raw_pressure * g_p;
+    }
+
+    /// Analytic Jacobian `df/dx` written into `jac`, column-major with leading dimension
+    /// [`Self::state_len`] (the layout of a nalgebra `DMatrix`). Every entry is overwritten.
+    pub fn jacobian(&self, x: &[f64], inputs: &Inputs, jac: &mut [f64], scratch: &mut Scratch) {
+        let n_states = self.state_len();
+        jac.iter_mut().for_each(|v| *v = 0.0);
+        let mut set = |row: usize, col: usize, value: f64| jac[col * n_states + row] += value;
+        let n = self.cylinders.len();
+        for i in 0..n {
+            scratch.algebra[i] = self.algebra(i, x, inputs.valve_commands[i]);
+        }
+        let beta = self.pump.bulk_modulus;
+        let ps_index = self.supply_pressure_index();
+        let alpha_index = ps_index + 1;
+        let p = &self.pump;
+        let mut system_flow = 0.0;
+        let mut d_system_flow_d_ps = 0.0;
+        for (i, c) in self.cylinders.iter().enumerate() {
+            let b = CYLINDER_STATES * i;
+            let a = scratch.algebra[i];
+            let (pos, vel) = (x[b + POSITION], x[b + VELOCITY]);
+            let (p1, p2) = (x[b + CAP_PRESSURE], x[b + ROD_PRESSURE]);
+            let (v1, floored1, v2, floored2) = Self::volumes(c, pos);
+            let (_, stop_dx, stop_dv) = Self::end_stop(c, pos, vel);
+            let leak = c.leakage * (p1 - p2);
+            // velocity row
+            set(b, b + VELOCITY, 1.0);
+            let sech2 = 1.0 - (c.k_tanh * vel).tanh().powi(2);
+            set(b + VELOCITY, b + POSITION, stop_dx / c.mass);
+            set(
+                b + VELOCITY,
+                b + VELOCITY,
+                (-c.coulomb * c.k_tanh * sech2 - c.viscous + stop_dv) / c.mass,
+            );
+            set(b + VELOCITY, b + CAP_PRESSURE, c.cap_area / c.mass);
+            set(b + VELOCITY, b + ROD_PRESSURE, -c.rod_area / c.mass);
+            // cap pressure row
+            let net1 = a.cap_flow - leak - c.cap_area * vel;
+            if !floored1 {
+                set(
+                    b + CAP_PRESSURE,
+                    b + POSITION,
+                    -beta * net1 * c.cap_area / (v1 * v1),
+                );
+            }
+            set(b + CAP_PRESSURE, b + VELOCITY, -beta * c.cap_area / v1);
+            set(
+                b + CAP_PRESSURE,
+                b + CAP_PRESSURE,
+                beta / v1 * (a.d_cap_flow[D_P1] - c.leakage),
+            );
+            set(
+                b + CAP_PRESSURE,
+                b + ROD_PRESSURE,
+                beta / v1 * (a.d_cap_flow[D_P2] + c.leakage),
+            );
+            set(b + CAP_PRESSURE, b + SPOOL, beta / v1 * a.d_cap_flow[D_XV]);
+            set(b + CAP_PRESSURE, ps_index, beta / v1 * a.d_cap_flow[D_PS]);
+            // rod pressure row
+            let net2 = a.rod_flow + leak + c.rod_area * vel;
+            if !floored2 {
+                set(
+                    b + ROD_PRESSURE,
+                    b + POSITION,
+                    beta * net2 * c.rod_area / (v2 * v2),
+                );
+            }
+            set(b + ROD_PRESSURE, b + VELOCITY, beta * c.rod_area / v2);
+            set(
+                b + ROD_PRESSURE,
+                b + CAP_PRESSURE,
+                beta / v2 * (a.d_rod_flow[D_P1] + c.leakage),
+            );
+            set(
+                b + ROD_PRESSURE,
+                b + ROD_PRESSURE,
+                beta / v2 * (a.d_rod_flow[D_P2] - c.leakage),
+            );
+            set(b + ROD_PRESSURE, b + SPOOL, beta / v2 * a.d_rod_flow[D_XV]);
+            set(b + ROD_PRESSURE, ps_index, beta / v2 * a.d_rod_flow[D_PS]);
+            // spool row
+            let inv_tau = 1.0 / c.time_constant;
+            set(
+                b + SPOOL,
+                b + CAP_PRESSURE,
+                a.d_spool_reference[D_P1] * inv_tau,
+            );
+            set(
+                b + SPOOL,
+                b + ROD_PRESSURE,
+                a.d_spool_reference[D_P2] * inv_tau,
+            );
+            set(b + SPOOL, b + SPOOL, -inv_tau);
+            set(b + SPOOL, ps_index, a.d_spool_reference[D_PS] * inv_tau);
+            system_flow += a.supply_flow;
+            d_system_flow_d_ps += a.d_supply_flow[D_PS];
+        }
+
+        let (ps, alpha) = (x[ps_index], x[alpha_index]);
+        let (load, leader) = self.load_sense(&scratch.algebra[..n]);
+        // swash row (eq 3.16)
+        let raw_swash = (load + p.margin - ps) / (p.time_constant * p.margin);
+        let (g_alpha, d_g_alpha) = if raw_swash > 0.0 {
+            let (g, dg) = gate(p.max_swash - alpha, p.swash_band);
+            (g, -dg)
+        } else {
+            gate(alpha - p.min_swash, p.swash_band)
+        };
+        let k_swash = g_alpha / (p.time_constant * p.margin);
+        set(alpha_index, alpha_index, raw_swash * d_g_alpha);
+        set(alpha_index, ps_index, -k_swash);
+        if let Some(l) = leader {
+            let b = CYLINDER_STATES * l;
+            let d = scratch.algebra[l].d_load_pressure;
+            set(alpha_index, b + CAP_PRESSURE, k_swash * d[D_P1]);
+            set(alpha_index, b + ROD_PRESSURE, k_swash * d[D_P2]);
+            set(alpha_index, b + SPOOL, k_swash * d[D_XV]);
+        }
+        // supply pressure row (eq 3.17)
+        let raw_pressure = beta / p.volume * (p.full_flow * alpha - system_flow - p.leakage * ps);
+        let (g_p, d_g_p) = if raw_pressure > 0.0 {
+            let (g, dg) = gate(p.max_pressure - ps, p.pressure_band);
+            (g, -dg)
+        } else {
+            gate(ps - p.tank_pressure, p.pressure_band)
+        };
+        let k_p = beta / p.volume * g_p;
+        set(
+            ps_index,
+            ps_index,
+            k_p * (-d_system_flow_d_ps - p.leakage) + raw_pressure * d_g_p,
+        );
+        set(ps_index, alpha_index, k_p * p.full_flow);
+        for i in 0..n {
+            let b = CYLINDER_STATES * i;
+            let d = scratch.algebra[i].d_supply_flow;
+            set(ps_index, b + CAP_PRESSURE, -k_p * d[D_P1]);
+            set(ps_index, b + ROD_PRESSURE, -k_p * d[D_P2]);
+            set(ps_index, b + SPOOL, -k_p * d[D_XV]);
+        }
+    }
+
+    /// Fills the per-cylinder and pump outputs (flows, forces, sensed pressure) at state `x`.
+    /// `cylinders` needs [`Self::actuator_count`] entries.
+    pub fn outputs(
+        &self,
+        x: &[f64],
+        inputs: &Inputs,
+        cylinders: &mut [CylinderOutputs],
+        pump: &mut PumpOutputs,
+        scratch: &mut Scratch,
+    ) {
+        let n = self.cylinders.len();
+        let mut system_flow = 0.0;
+        for (i, c) in self.cylinders.iter().enumerate() {
+            let a = self.algebra(i, x, inputs.valve_commands[i]);
+            scratch.algebra[i] = a;
+            let b = CYLINDER_STATES * i;
+            let (stop, _, _) = Self::end_stop(c, x[b + POSITION], x[b + VELOCITY]);
+            let xv = x[b + SPOOL];
+            cylinders[i] = CylinderOutputs {
+                position: x[b + POSITION],
+                velocity: x[b + VELOCITY],
+                cap_pressure: x[b + CAP_PRESSURE],
+                rod_pressure: x[b + ROD_PRESSURE],
+                spool_position: xv,
+                spool_reference: a.spool_reference,
+                cap_flow: a.cap_flow,
+                rod_flow: a.rod_flow,
+                valve_flow: if xv >= 0.0 {
+                    a.supply_flow
+                } else {
+                    -a.supply_flow
+                },
+                load_pressure: a.load_pressure,
+                end_stop_force: stop,
+            };
+            system_flow += a.supply_flow;
+        }
+        let ps_index = self.supply_pressure_index();
+        let (load, _) = self.load_sense(&scratch.algebra[..n]);
+        *pump = PumpOutputs {
+            supply_pressure: x[ps_index],
+            swash_angle: x[ps_index + 1],
+            pump_flow: self.pump.full_flow * x[ps_index + 1],
+            system_flow,
+            load_sense_pressure: load,
+        };
+    }
+
+    /// A rest state: every piston at `positions[i]` and still, spools centred, chamber
+    /// pressures in equilibrium with `forces[i]`, pump at its idle equilibrium. Written into
+    /// `x` ([`Self::state_len`] entries).
+    ///
+    /// With cross-piston leakage the only leak-free rest has equal chamber pressures,
+    /// P_C1 = P_C2 = F_ext / (A_C1 - A_C2). For a pulling load (that pressure below P_t) the cap
+    /// side is set to P_t and the rod side carries the load, P_C2 = (P_t A_C1 - F_ext) / A_C2;
+    /// leakage then lets the piston creep slowly. The pump rests where eq 3.16 is still:
+    /// P_s = P_LS + Delta P_LS with alpha_SP = c_s P_s / Q_full, unless a swash limit binds
+    /// (see [`pump_rest`]).
+    pub fn rest_state(&self, positions: &[f64], forces: &[f64], x: &mut [f64]) -> Result<()> {
+        let n = self.cylinders.len();
+        for (name, values) in [("positions", positions), ("forces", forces)] {
+            if values.len() != n {
+                return Err(Error::InvalidInput {
+                    field: name.to_owned(),
+                    value: values.len() as f64,
+                    reason: "length must equal the number of actuators",
+                });
+            }
+            if let Some((i, v)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+                return Err(Error::InvalidInput {
+                    field: format!("{name}[{i}]"),
+                    value: *v,
+                    reason: "must be finite",
+                });
+            }
+        }
+        let pt = self.pump.tank_pressure;
+        let mut load = match self.pump.rule {
+            LoadSensing::WorkingPort => pt,
+            LoadSensing::MaxChamber => f64::NEG_INFINITY,
+        };
+        for (i, c) in self.cylinders.iter().enumerate() {
+            let position = positions[i];
+            if !(0.0..=c.stroke).contains(&position) {
+                return Err(Error::InvalidInput {
+                    field: format!("positions[{i}]"),
+                    value: position,
+                    reason: "must lie within the stroke [0, x_c,max]",
+                });
+            }
+            let equal = forces[i] / (c.cap_area - c.rod_area);
+            let (p1, p2) = if equal >= pt {
+                (equal, equal)
+            } else {
+                (pt, (pt * c.cap_area - forces[i]) / c.rod_area)
+            };
+            let b = CYLINDER_STATES * i;
+            x[b + POSITION] = position;
+            x[b + VELOCITY] = 0.0;
+            x[b + CAP_PRESSURE] = p1;
+            x[b + ROD_PRESSURE] = p2;
+            x[b + SPOOL] = 0.0;
+            if self.pump.rule == LoadSensing::MaxChamber {
+                load = load.max(p1).max(p2);
+            }
+        }
+        let (ps, alpha) = pump_rest(&self.params.pump, load);
+        let index = self.supply_pressure_index();
+        x[index] = ps;
+        x[index + 1] = alpha;
+        Ok(())
+    }
+}
+
+/// Idle equilibrium (P_s, alpha_SP) of the pump for a sensed load pressure with no valve
+/// flow: P_s = P_LS + Delta P_LS held by alpha_SP = c_s P_s / Q_full, if that angle lies in
+/// [alpha_min, limit]. If the leakage cannot absorb alpha_min's flow, the pressure climbs to
+/// P_s,max (eq 3.17's upper saturation) with alpha_SP = alpha_min; if the pump cannot feed its
+/// leakage at the target, it settles at alpha_SP = limit with P_s = limit Q_full / c_s.
+pub fn pump_rest(pump: &crate::params::PumpParameters, load_pressure: f64) -> (f64, f64) {
+    let full = pump.full_displacement_flow();
+    let target = (load_pressure + pump.margin_pressure).min(pump.max_supply_pressure);
+    let needed = pump.leakage * target / full;
+    if needed < pump.min_swash_angle {
+        (pump.max_supply_pressure, pump.min_swash_angle)
+    } else if needed > pump.displacement_limit {
+        (
+            pump.displacement_limit * full / pump.leakage,
+            pump.displacement_limit,
+        )
+    } else if load_pressure + pump.margin_pressure > pump.max_supply_pressure {
+        // eq 3.16 still pushes alpha up: it sits at its limit while P_s is held at P_s,max
+        (pump.max_supply_pressure, pump.displacement_limit)
+    } else {
+        (target, needed)
+    }
+}
+
+/// Per-evaluation scratch space, allocated once per model size.
+#[derive(Debug, Clone)]
+pub struct Scratch {
+    algebra: Vec<CylinderAlgebra>,
+}
+
+impl Scratch {
+    /// Scratch space for a model with `actuators` actuators.
+    pub fn new(actuators: usize) -> Self {
+        Self {
+            algebra: vec![CylinderAlgebra::default(); actuators],
+        }
+    }
+}
+
+fn derive(params: &HydraulicParameters) -> (Vec<CylinderConstants>, PumpConstants) {
+    let root = (2.0 / params.fluid.density).sqrt();
+    let cylinders = params
+        .actuators
+        .iter()
+        .map(|a| {
+            let c = &a.cylinder;
+            let v = &a.valve;
+            CylinderConstants {
+                cap_area: c.cap_area,
+                rod_area: c.rod_side_area,
+                stroke: c.stroke,
+                dead_volume: c.dead_volume,
+                volume_floor: 0.01 * c.dead_volume,
+                mass: c.piston_mass,
+                viscous: c.viscous_damping,
+                coulomb: c.coulomb_friction,
+                k_tanh: c.friction_smoothing,
+                leakage: c.leakage,
+                stop_stiffness: c.end_stop.stiffness,
+                stop_damping: c.end_stop.damping,
+                stop_transition: c.end_stop.transition,
+                control: v.control,
+                time_constant: v.time_constant,
+                orifice_gain: v.discharge_coefficient * v.area_gradient * v.area_fraction * root,
+                feed_forward_gain: v.discharge_coefficient * v.area_gradient * root,
+                area_ratio: c.area_ratio(),
+                transition: v.laminar_transition_pressure,
+                sqrt_transition: v.laminar_transition_pressure.sqrt(),
+                max_opening: v.max_opening,
+                feed_forward_epsilon: v.feed_forward_min_pressure_drop,
+                load_sense_opening: v.load_sense_opening,
+            }
+        })
+        .collect();
+    let p = &params.pump;
+    let pump = PumpConstants {
+        bulk_modulus: params.fluid.bulk_modulus,
+        full_flow: p.full_displacement_flow(),
+        volume: p.volume,
+        leakage: p.leakage,
+        margin: p.margin_pressure,
+        time_constant: p.swash_time_constant,
+        min_swash: p.min_swash_angle,
+        max_swash: p.displacement_limit,
+        max_pressure: p.max_supply_pressure,
+        tank_pressure: p.tank_pressure,
+        rule: p.load_sensing,
+        swash_band: p.swash_saturation_band,
+        pressure_band: p.pressure_saturation_band,
+    };
+    (cylinders, pump)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::params::ActuatorParameters;
+    use proptest::prelude::*;
+
+    /// Central finite differences of `rhs`, with a step relative to each state's scale.
+    fn fd_jacobian(model: &HydraulicModel, x: &[f64], u: &Inputs) -> Vec<f64> {
+        let n = model.state_len();
+        let mut scales = vec![0.0; n];
+        model.state_scales(&mut scales);
+        let mut scratch = Scratch::new(model.actuator_count());
+        let mut jac = vec![0.0; n * n];
+        let (mut plus, mut minus) = (vec![0.0; n], vec![0.0; n]);
+        for col in 0..n {
+            let h = 1e-7 * scales[col];
+            let mut xp = x.to_vec();
+            xp[col] += h;
+            model.rhs(&xp, u, &mut plus, &mut scratch);
+            xp[col] -= 2.0 * h;
+            model.rhs(&xp, u, &mut minus, &mut scratch);
+            for row in 0..n {
+                jac[col * n + row] = (plus[row] - minus[row]) / (2.0 * h);
+            }
+        }
+        jac
+    }
+
+    /// Compares analytic and FD Jacobians entry by entry, scaled to order one.
+    fn assert_jacobian_matches(
+        model: &HydraulicModel,
+        x: &[f64],
+        u: &Inputs,
+    ) -> std::result::Result<(), TestCaseError> {
+        let n = model.state_len();
+        let mut scales = vec![0.0; n];
+        model.state_scales(&mut scales);
+        let mut analytic = vec![0.0; n * n];
+        model.jacobian(
+            x,
+            u,
+            &mut analytic,
+            &mut Scratch::new(model.actuator_count()),
+        );
+        let numeric = fd_jacobian(model, x, u);
+        // Largest scaled entry per row sets the tolerance of that row.
+        for row in 0..n {
+            let row_max = (0..n)
+                .map(|c| (numeric[c * n + row] * scales[c] / scales[row]).abs())
+                .fold(0.0f64, f64::max)
+                .max(1e-9);
+            for col in 0..n {
+                let a = analytic[col * n + row] * scales[col] / scales[row];
+                let f = numeric[col * n + row] * scales[col] / scales[row];
+                prop_assert!(
+                    (a - f).abs() <= 1e-5 * row_max + 1e-6 * a.abs(),
+                    "d f[{row}] / d x[{col}]: analytic {a:e}, finite difference {f:e} (row max {row_max:e})"
+                );
+            }
+        }
+        Ok(())
+    }
+
+    fn system(n: usize, control: ValveControl, rule: LoadSensing) -> HydraulicModel {
+        let mut params = HydraulicParameters::default();
+        params.pump.load_sensing = rule;
+        params.actuators = (0..n)
+            .map(|i| {
+                let mut a = ActuatorParameters::default();
+                a.valve.control = control;
+                a.cylinder.stroke = 0.3 + 0.05 * i as f64;
+                a
+            })
+            .collect();
+        HydraulicModel::new(params).expect("valid")
+    }
+
+    /// Distance of `v` from the kinks of the piecewise definitions, relative to `width`.
+    fn away(v: f64, kink: f64, width: f64) -> bool {
+        (v - kink).abs() > 1e-4 * width
+    }
+
+    prop_compose! {
+        fn cylinder_state()(x in -2e-5f64..0.35002, v in -0.3f64..0.3, p1 in -5e5f64..2.6e7, p2 in -5e5f64..2.6e7,
+                            xv in -4e-3f64..4e-3) -> [f64; 5] {
+            [x, v, p1, p2, xv]
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(200))]
+        #[test]
+        fn jacobian_matches_finite_differences(
+            cylinders in prop::collection::vec(cylinder_state(), 1..4),
+            ps in 1e5f64..2.79e7,
+            alpha in 0.0f64..1.0,
+            commands in prop::collection::vec(-3e-4f64..3e-4, 3),
+            forces in prop::collection::vec(-2e4f64..2e4, 3),
+            flow_control in any::<bool>(),
+            working_port in any::<bool>(),
+        ) {
+            let n = cylinders.len();
+            let control = if flow_control { ValveControl::Flow } else { ValveControl::SpoolPosition };
+            let rule = if working_port { LoadSensing::WorkingPort } else { LoadSensing::MaxChamber };
+            let model = system(n, control, rule);
+            let mut x: Vec<f64> = cylinders.iter().flatten().copied().collect();
+            x.push(ps);
+            x.push(alpha);
+            let scale = if flow_control { 1.0 } else { 4e-3 / 3e-4 };
+            let u = Inputs {
+                valve_commands: commands[..n].iter().map(|c| c * scale).collect(),
+                external_forces: forces[..n].to_vec(),
+            };
+            // Stay off the kinks (the Jacobian is one-sided there): spool sign, orifice
+            // transitions, end-stop edges, saturation bands, max() switches.
+            let pt = 2e4;
+            for (i, c) in cylinders.iter().enumerate() {
+                let stroke = 0.3 + 0.05 * i as f64;
+                prop_assume!(away(c[4], 0.0, 4e-3) && away(c[4].abs(), 5e-5, 5e-5));
+                for dp in [ps - c[2], ps - c[3], c[2], c[3]] {
+                    prop_assume!(away(dp.abs(), pt, pt) && away(dp, 0.0, pt));
+                }
+                prop_assume!(away(c[0], 0.0, 1e-5) && away(c[0], -1e-5, 1e-5));
+                prop_assume!(away(c[0], stroke, 1e-5) && away(c[0], stroke + 1e-5, 1e-5));
+                prop_assume!(away(c[2], c[3], 1e5));
+                prop_assume!(away(c[1], 0.0, 1e-2));
+            }
+            prop_assume!(away(alpha, 1.0, 1e-4) && away(alpha, 1.0 - 1e-4, 1e-4) && away(alpha, 1e-4, 1e-4));
+            // spool-reference saturation, and the max over the load-sense pressures
+            let mut scratch = Scratch::new(n);
+            let mut loads = Vec::new();
+            for i in 0..n {
+                let a = model.algebra(i, &x, u.valve_commands[i]);
+                prop_assume!(away(a.spool_reference.abs(), 4e-3, 4e-3));
+                loads.push(a.load_pressure);
+            }
+            loads.push(0.0);
+            loads.sort_by(f64::total_cmp);
+            if loads.len() > 1 {
+                prop_assume!(away(loads[loads.len() - 1], loads[loads.len() - 2], 1e5));
+            }
+            let mut dx = vec![0.0; model.state_len()];
+            model.rhs(&x, &u, &mut dx, &mut scratch);
+            // the signs of the saturated rates decide the gate branch: keep them clear of zero
+            let ps_i = model.supply_pressure_index();
+            prop_assume!(dx[ps_i].abs() > 1e3 || (ps > 1e4 && ps < 2.799e7));
+            assert_jacobian_matches(&model, &x, &u)?;
+        }
+    }
+
+    #[test]
+    fn jacobian_matches_at_the_nominal_operating_point() {
+        // extending with the flow-controlled valve, mid-stroke: no kink nearby
+        let model = system(1, ValveControl::Flow, LoadSensing::WorkingPort);
+        let x = [0.12, 0.11, 14.0e5, 20.0e5, 2.0e-3, 34.0e5, 0.42];
+        let u = Inputs {
+            valve_commands: vec![2.3e-4],
+            external_forces: vec![100.0],
+        };
+        assert_jacobian_matches(&model, &x, &u).expect("matches");
+        // the same against an end stop and with the pump saturated
+        let x = [0.35 + 3e-5, -0.01, 2.7e7, 1.0e5, 3.9e-3, 2.8e7 - 3e3, 0.9];
+        assert_jacobian_matches(&model, &x, &u).expect("matches");
+    }
+
+    #[test]
+    fn rest_state_is_an_equilibrium() {
+        for rule in [LoadSensing::WorkingPort, LoadSensing::MaxChamber] {
+            for force in [1.0, 100.0, 1.0e4, -500.0] {
+                let model = system(1, ValveControl::Flow, rule);
+                let mut x = vec![0.0; model.state_len()];
+                model.rest_state(&[0.1], &[force], &mut x).expect("rest");
+                let mut dx = vec![0.0; model.state_len()];
+                let u = Inputs {
+                    valve_commands: vec![0.0],
+                    external_forces: vec![force],
+                };
+                model.rhs(&x, &u, &mut dx, &mut Scratch::new(1));
+                assert!(dx[1].abs() < 1e-9, "acceleration {} for F = {force}", dx[1]);
+                assert!(
+                    dx[4] == 0.0 && dx[5].abs() < 1e-3 && dx[6].abs() < 1e-12,
+                    "{dx:?}"
+                );
+                if force >= 0.0 {
+                    // equal pressures: no leakage, pressures still
+                    assert!(dx[2].abs() < 1e-6 && dx[3].abs() < 1e-6, "{dx:?}");
+                }
+                if rule == LoadSensing::WorkingPort {
+                    assert!(
+                        (x[5] - 20e5).abs() < 1e-6,
+                        "idle pump at the margin: {}",
+                        x[5]
+                    );
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,578 @@
+//! Parameters of the hydraulic system: fluid, load-sensing pump, and one cylinder with its valve
+//! per actuator. SI units everywhere.
+//!
+//! The [`Default`] values are the thesis's single-actuator case: the constants of Table 3.2 and
+//! the nominal values of the Table 3.1 ranges (arithmetic mean of min and max for linearly scaled
+//! parameters, geometric mean for log-scaled ones). Fields the thesis does not give (end stops,
+//! regularisation, fault knobs) have documented defaults and may be left out of a RON file;
+//! the physical constants must be written out.
+//!
+//! Every struct rejects unknown fields, and [`HydraulicParameters::validate`] runs right after
+//! loading: an impossible value is an [`Error::InvalidParameter`] naming the field and value.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result, finite, non_negative, positive};
+
+/// Properties of the hydraulic fluid.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FluidParameters {
+    /// Density rho [kg/m^3]. Table 3.2: 850.
+    pub density: f64,
+    /// Effective bulk modulus beta [Pa]. Table 3.1 nominal: 1.0e9 (range 0.5e9..1.5e9).
+    pub bulk_modulus: f64,
+}
+
+impl Default for FluidParameters {
+    fn default() -> Self {
+        Self {
+            density: 850.0,
+            bulk_modulus: 1.0e9,
+        }
+    }
+}
+
+/// The mechanical end stops at x_c = 0 and x_c = x_c,max (not in the thesis).
+///
+/// Contact force on penetration `p` with penetration rate `p_dot`:
+/// `F = max(0, k r(p) + c w(p) p_dot)` with the C1 ramp `r(p) = p^2 / (2 d)` for `p < d` and
+/// `p - d/2` beyond, and the smoothstep weight `w(p)` rising from 0 to 1 over `0 <= p <= d`.
+/// The force is continuous and has a continuous slope in position, so BDF sees no jump at
+/// contact, and the damping cannot pull at the moment of touch.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EndStopParameters {
+    /// Contact stiffness k [N/m]. Default 2e9: the full 280 bar on the cap side (55 kN) pushes
+    /// the piston 0.03 mm past the stop.
+    pub stiffness: f64,
+    /// Contact damping c [N s/m]. Default 5e5 (about critical for a 30 kg piston on 2e9 N/m).
+    pub damping: f64,
+    /// Transition depth d over which stiffness and damping build up [m]. Default 1e-5.
+    pub transition: f64,
+}
+
+impl Default for EndStopParameters {
+    fn default() -> Self {
+        Self {
+            stiffness: 2.0e9,
+            damping: 5.0e5,
+            transition: 1.0e-5,
+        }
+    }
+}
+
+/// One double-acting cylinder (eqs 3.1-3.4).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CylinderParameters {
+    /// Piston (cap-end) area A_C1 [m^2]. Table 3.2: 1.963e-3.
+    pub cap_area: f64,
+    /// Annulus (rod-end) area A_C2 [m^2], smaller than `cap_area`. Table 3.2: 1.348e-3.
+    pub rod_side_area: f64,
+    /// Maximum stroke x_c,max [m]. Table 3.2: 0.35.
+    pub stroke: f64,
+    /// Dead volume V_0 of each chamber [m^3], including the hose to the valve
+    /// (Table 3.2: 7.720e-5, which already contains the 5.463e-5 cylinder hose volume).
+    pub dead_volume: f64,
+    /// Moving mass m_p [kg]. Table 3.1 nominal: 10 (range 1..100, log).
+    pub piston_mass: f64,
+    /// Viscous drag coefficient c_v [N s/m]. Table 3.1 nominal: sqrt(1 * 1000) = 31.62.
+    pub viscous_damping: f64,
+    /// Coulomb friction F_c [N]. Table 3.1 nominal: 31.62.
+    pub coulomb_friction: f64,
+    /// Cross-piston leakage coefficient c_l [m^3/(Pa s)]. Table 3.1 nominal: 1e-13.
+    pub leakage: f64,
+    /// Smoothing constant k_tanh of the friction model [s/m]. Default 1e3 (thesis).
+    #[serde(default = "default_friction_smoothing")]
+    pub friction_smoothing: f64,
+    /// End stops (default [`EndStopParameters::default`]).
+    #[serde(default)]
+    pub end_stop: EndStopParameters,
+}
+
+fn default_friction_smoothing() -> f64 {
+    1.0e3
+}
+
+impl Default for CylinderParameters {
+    fn default() -> Self {
+        Self {
+            cap_area: 1.963e-3,
+            rod_side_area: 1.348e-3,
+            stroke: 0.35,
+            dead_volume: 7.720e-5,
+            piston_mass: 10.0,
+            viscous_damping: 1000f64.sqrt(),
+            coulomb_friction: 1000f64.sqrt(),
+            leakage: 1.0e-13,
+            friction_smoothing: default_friction_smoothing(),
+            end_stop: EndStopParameters::default(),
+        }
+    }
+}
+
+impl CylinderParameters {
+    /// The area ratio A_r = A_C2 / A_C1 of the cylinder, also used for the valve's metering
+    /// area ratio as in the thesis (section 3.1.1).
+    pub fn area_ratio(&self) -> f64 {
+        self.rod_side_area / self.cap_area
+    }
+}
+
+/// How the valve's spool reference is produced.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ValveControl {
+    /// The command is the spool position reference x_v,ref [m] (open loop, eq 3.5).
+    SpoolPosition,
+    /// The command is a flow reference Q_v,ref [m^3/s], turned into a spool reference by the
+    /// feed-forward inversion of the orifice equation (eqs 3.9-3.10). Positive = into the cap
+    /// side (extend), negative = into the rod side (retract), as in the first-order model.
+    Flow,
+}
+
+/// A critically centred 4-way proportional valve with first-order spool (eqs 3.5-3.10).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ValveParameters {
+    /// Spool reference mode.
+    pub control: ValveControl,
+    /// Spool time constant tau_v [s]. Table 3.1 nominal: 0.125 (range 0.05..0.20).
+    pub time_constant: f64,
+    /// Discharge coefficient c_d [-]. Table 3.2: 0.67.
+    pub discharge_coefficient: f64,
+    /// Area gradient w_a of the rectangular metering edge [m]. Table 3.2: 2.5e-3.
+    pub area_gradient: f64,
+    /// Maximum spool opening x_v,max [m]. Table 3.2: 0.004.
+    pub max_opening: f64,
+    /// Pressure drop below which the orifice flow is regularised (laminar-like, C1 join) [Pa].
+    /// Default 2e4 (0.2 bar); above it the flow is exactly the turbulent orifice equation.
+    #[serde(default = "default_transition_pressure")]
+    pub laminar_transition_pressure: f64,
+    /// The epsilon of eq 3.9 that keeps the feed-forward's pressure drop positive [Pa].
+    /// Default 1e-6 (thesis).
+    #[serde(default = "default_feed_forward_epsilon")]
+    pub feed_forward_min_pressure_drop: f64,
+    /// Spool travel over which the valve's load-sense port opens [m] (working-port load
+    /// sensing only). Default 5e-5 (0.05 mm, 1.25 % of x_v,max).
+    #[serde(default = "default_load_sense_opening")]
+    pub load_sense_opening: f64,
+    /// Fault knob: the fraction of the metering area that actually opens (a clogged or worn
+    /// valve), 0 < f <= 1. The feed-forward does not know it, so a flow-controlled valve
+    /// delivers this fraction of its commanded flow. Default 1 (healthy).
+    #[serde(default = "one")]
+    pub area_fraction: f64,
+}
+
+fn default_transition_pressure() -> f64 {
+    2.0e4
+}
+fn default_feed_forward_epsilon() -> f64 {
+    1.0e-6
+}
+fn default_load_sense_opening() -> f64 {
+    5.0e-5
+}
+fn one() -> f64 {
+    1.0
+}
+
+impl Default for ValveParameters {
+    fn default() -> Self {
+        Self {
+            control: ValveControl::Flow,
+            time_constant: 0.125,
+            discharge_coefficient: 0.67,
+            area_gradient: 2.5e-3,
+            max_opening: 0.004,
+            laminar_transition_pressure: default_transition_pressure(),
+            feed_forward_min_pressure_drop: default_feed_forward_epsilon(),
+            load_sense_opening: default_load_sense_opening(),
+            area_fraction: 1.0,
+        }
+    }
+}
+
+/// Which pressure the pump's load-sense line sees (eqs 3.12/3.14).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum LoadSensing {
+    /// The thesis: the larger chamber pressure of every cylinder, whatever the spool does.
+    MaxChamber,
+    /// A real LS valve section: the working port that the spool connects to the pump (cap side
+    /// while extending, rod side while retracting), vented to tank when the spool is centred;
+    /// the port opens smoothly over [`ValveParameters::load_sense_opening`]. The highest of all
+    /// sections (and the tank pressure) is sensed, as through a chain of shuttle valves.
+    WorkingPort,
+}
+
+/// The load-sensing variable-displacement pump (eqs 3.11-3.17).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PumpParameters {
+    /// Displacement V_d per revolution [m^3/rev]. Table 3.2: 22e-6 (the table's "per rad" is a
+    /// typo: Q_p = V_d omega_s / (2 pi) alpha_SP).
+    pub displacement: f64,
+    /// Shaft speed omega_s [rad/s]. Table 3.2: 157.08 (1500 rpm).
+    pub shaft_speed: f64,
+    /// Volume V_s between pump and valves [m^3]. Table 3.2: 6.321e-5 (equal to the pump hose
+    /// dead volume, so the hose is this volume).
+    pub volume: f64,
+    /// Internal leakage coefficient c_s [m^3/(Pa s)]. Table 3.1 nominal: 1e-13.
+    pub leakage: f64,
+    /// Load-sense margin Delta P_LS [Pa]. Table 3.1 nominal: 20e5 (range 10..30 bar).
+    pub margin_pressure: f64,
+    /// Swash-plate time constant tau_LS [s]. Table 3.1 nominal: 0.325 (range 0.05..0.60).
+    pub swash_time_constant: f64,
+    /// Minimum normalised swash angle alpha_min [-] of eq 3.16. Default choice 0: with any
+    /// alpha_min > 0 the tiny leakage cannot absorb the minimum flow and an idle pump climbs
+    /// to P_s,max (see docs/hydraulics.md).
+    pub min_swash_angle: f64,
+    /// Maximum pump pressure P_s,max [Pa]. Table 3.2: 280e5.
+    pub max_supply_pressure: f64,
+    /// Tank pressure P_t [Pa]. Table 3.2: 0.
+    pub tank_pressure: f64,
+    /// Load-sense rule (default choice [`LoadSensing::WorkingPort`]).
+    pub load_sensing: LoadSensing,
+    /// Fault knob: the largest reachable swash angle, 0 < f <= 1 (a pump that can give only
+    /// this fraction of its maximum flow). Default 1 (healthy).
+    #[serde(default = "one")]
+    pub displacement_limit: f64,
+    /// Width of the smooth saturation band of the swash angle at its limits [-]. Default 1e-4.
+    #[serde(default = "default_swash_band")]
+    pub swash_saturation_band: f64,
+    /// Width of the smooth saturation band of the supply pressure at P_t and P_s,max [Pa].
+    /// Default 1e4 (0.1 bar).
+    #[serde(default = "default_pressure_band")]
+    pub pressure_saturation_band: f64,
+}
+
+fn default_swash_band() -> f64 {
+    1.0e-4
+}
+fn default_pressure_band() -> f64 {
+    1.0e4
+}
+
+impl Default for PumpParameters {
+    fn default() -> Self {
+        Self {
+            displacement: 22.0e-6,
+            shaft_speed: 157.08,
+            volume: 6.321e-5,
+            leakage: 1.0e-13,
+            margin_pressure: 20.0e5,
+            swash_time_constant: 0.325,
+            min_swash_angle: 0.0,
+            max_supply_pressure: 280.0e5,
+            tank_pressure: 0.0,
+            load_sensing: LoadSensing::WorkingPort,
+            displacement_limit: 1.0,
+            swash_saturation_band: default_swash_band(),
+            pressure_saturation_band: default_pressure_band(),
+        }
+    }
+}
+
+impl PumpParameters {
+    /// Pump flow at full swash, V_d omega_s / (2 pi) [m^3/s] (eq 3.13 with alpha_SP = 1).
+    pub fn full_displacement_flow(&self) -> f64 {
+        self.displacement * self.shaft_speed / std::f64::consts::TAU
+    }
+
+    /// The largest flow the pump can deliver now, with [`Self::displacement_limit`] [m^3/s].
+    pub fn max_flow(&self) -> f64 {
+        self.full_displacement_flow() * self.displacement_limit
+    }
+}
+
+/// One actuator: a cylinder and the valve section that meters it.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ActuatorParameters {
+    /// The cylinder.
+    pub cylinder: CylinderParameters,
+    /// Its valve.
+    pub valve: ValveParameters,
+}
+
+/// A hydraulic system: N actuators on one shared load-sensing pump.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HydraulicParameters {
+    /// The fluid.
+    pub fluid: FluidParameters,
+    /// The pump.
+    pub pump: PumpParameters,
+    /// The actuators, at least one (the arm has four; the sensitivity study uses one).
+    pub actuators: Vec<ActuatorParameters>,
+}
+
+impl Default for HydraulicParameters {
+    /// The thesis's single-actuator system (Table 3.2 constants, Table 3.1 nominal values).
+    fn default() -> Self {
+        Self::single(ActuatorParameters::default())
+    }
+}
+
+impl HydraulicParameters {
+    /// A system of one actuator with default fluid and pump.
+    pub fn single(actuator: ActuatorParameters) -> Self {
+        Self {
+            fluid: FluidParameters::default(),
+            pump: PumpParameters::default(),
+            actuators: vec![actuator],
+        }
+    }
+
+    /// Parses RON text and validates it; `source_name` names the file in errors.
+    pub fn from_ron_str(text: &str, source_name: &str) -> Result<Self> {
+        let params: Self = ron::from_str(text).map_err(|e| Error::Parse {
+            source_name: source_name.to_owned(),
+            message: e.to_string(),
+        })?;
+        params.validate().map_err(|e| match e {
+            Error::InvalidParameter {
+                field,
+                value,
+                reason,
+            } => Error::Parse {
+                source_name: source_name.to_owned(),
+                message: format!("invalid `{field}` = {value}: {reason}"),
+            },
+            other => Error::Parse {
+                source_name: source_name.to_owned(),
+                message: other.to_string(),
+            },
+        })?;
+        Ok(params)
+    }
+
+    /// Reads, parses and validates a RON file.
+    pub fn from_ron_file(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::Io {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        Self::from_ron_str(&text, &path.display().to_string())
+    }
+
+    /// Checks every field; the first impossible value is returned as an error naming it.
+    pub fn validate(&self) -> Result<()> {
+        positive("fluid.density", self.fluid.density)?;
+        positive("fluid.bulk_modulus", self.fluid.bulk_modulus)?;
+        self.validate_pump()?;
+        if self.actuators.is_empty() {
+            return Err(Error::InvalidStructure(
+                "`actuators` is empty: at least one actuator is needed".into(),
+            ));
+        }
+        for (i, actuator) in self.actuators.iter().enumerate() {
+            validate_cylinder(&format!("actuators[{i}].cylinder"), &actuator.cylinder)?;
+            validate_valve(&format!("actuators[{i}].valve"), &actuator.valve)?;
+        }
+        Ok(())
+    }
+
+    fn validate_pump(&self) -> Result<()> {
+        let p = &self.pump;
+        positive("pump.displacement", p.displacement)?;
+        positive("pump.shaft_speed", p.shaft_speed)?;
+        positive("pump.volume", p.volume)?;
+        non_negative("pump.leakage", p.leakage)?;
+        positive("pump.margin_pressure", p.margin_pressure)?;
+        positive("pump.swash_time_constant", p.swash_time_constant)?;
+        finite("pump.tank_pressure", p.tank_pressure)?;
+        finite("pump.max_supply_pressure", p.max_supply_pressure)?;
+        if p.max_supply_pressure <= p.tank_pressure + p.margin_pressure {
+            return Err(Error::InvalidParameter {
+                field: "pump.max_supply_pressure".into(),
+                value: p.max_supply_pressure,
+                reason: "must exceed tank_pressure + margin_pressure",
+            });
+        }
+        if !(p.displacement_limit.is_finite()
+            && p.displacement_limit > 0.0
+            && p.displacement_limit <= 1.0)
+        {
+            return Err(Error::InvalidParameter {
+                field: "pump.displacement_limit".into(),
+                value: p.displacement_limit,
+                reason: "must be in (0, 1]",
+            });
+        }
+        if !(p.min_swash_angle.is_finite()
+            && p.min_swash_angle >= 0.0
+            && p.min_swash_angle < p.displacement_limit)
+        {
+            return Err(Error::InvalidParameter {
+                field: "pump.min_swash_angle".into(),
+                value: p.min_swash_angle,
+                reason: "must be in [0, displacement_limit)",
+            });
+        }
+        positive("pump.swash_saturation_band", p.swash_saturation_band)?;
+        positive("pump.pressure_saturation_band", p.pressure_saturation_band)?;
+        Ok(())
+    }
+}
+
+fn validate_cylinder(prefix: &str, c: &CylinderParameters) -> Result<()> {
+    let f = |name: &str| format!("{prefix}.{name}");
+    positive(&f("cap_area"), c.cap_area)?;
+    positive(&f("rod_side_area"), c.rod_side_area)?;
+    if c.rod_side_area >= c.cap_area {
+        return Err(Error::InvalidParameter {
+            field: f("rod_side_area"),
+            value: c.rod_side_area,
+            reason: "must be smaller than cap_area (the rod takes part of the piston)",
+        });
+    }
+    positive(&f("stroke"), c.stroke)?;
+    positive(&f("dead_volume"), c.dead_volume)?;
+    positive(&f("piston_mass"), c.piston_mass)?;
+    non_negative(&f("viscous_damping"), c.viscous_damping)?;
+    non_negative(&f("coulomb_friction"), c.coulomb_friction)?;
+    non_negative(&f("leakage"), c.leakage)?;
+    positive(&f("friction_smoothing"), c.friction_smoothing)?;
+    positive(&f("end_stop.stiffness"), c.end_stop.stiffness)?;
+    non_negative(&f("end_stop.damping"), c.end_stop.damping)?;
+    positive(&f("end_stop.transition"), c.end_stop.transition)?;
+    if c.end_stop.transition >= 0.01 * c.stroke {
+        return Err(Error::InvalidParameter {
+            field: f("end_stop.transition"),
+            value: c.end_stop.transition,
+            reason: "must be below 1 % of the stroke",
+        });
+    }
+    Ok(())
+}
+
+fn validate_valve(prefix: &str, v: &ValveParameters) -> Result<()> {
+    let f = |name: &str| format!("{prefix}.{name}");
+    positive(&f("time_constant"), v.time_constant)?;
+    positive(&f("discharge_coefficient"), v.discharge_coefficient)?;
+    positive(&f("area_gradient"), v.area_gradient)?;
+    positive(&f("max_opening"), v.max_opening)?;
+    positive(
+        &f("laminar_transition_pressure"),
+        v.laminar_transition_pressure,
+    )?;
+    positive(
+        &f("feed_forward_min_pressure_drop"),
+        v.feed_forward_min_pressure_drop,
+    )?;
+    positive(&f("load_sense_opening"), v.load_sense_opening)?;
+    if v.load_sense_opening >= v.max_opening {
+        return Err(Error::InvalidParameter {
+            field: f("load_sense_opening"),
+            value: v.load_sense_opening,
+            reason: "must be smaller than max_opening",
+        });
+    }
+    if !(v.area_fraction.is_finite() && v.area_fraction > 0.0 && v.area_fraction <= 1.0) {
+        return Err(Error::InvalidParameter {
+            field: f("area_fraction"),
+            value: v.area_fraction,
+            reason: "must be in (0, 1]",
+        });
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_valid_and_match_the_tables() {
+        let p = HydraulicParameters::default();
+        p.validate().expect("defaults valid");
+        // V_d per revolution: 5.5e-4 m^3/s at full swash, a little above Qp_max = 5e-4.
+        let q = p.pump.full_displacement_flow();
+        assert!((q - 5.5e-4).abs() < 1e-6, "{q}");
+        assert!((p.actuators[0].cylinder.area_ratio() - 1.348 / 1.963).abs() < 1e-12);
+    }
+
+    fn field_of(e: Error) -> String {
+        match e {
+            Error::InvalidParameter { field, .. } => field,
+            other => panic!("expected an invalid parameter, got {other}"),
+        }
+    }
+
+    #[test]
+    fn impossible_values_are_named() {
+        let mut p = HydraulicParameters::default();
+        p.actuators[0].cylinder.rod_side_area = 2.0e-3;
+        assert_eq!(
+            field_of(p.validate().expect_err("must be rejected")),
+            "actuators[0].cylinder.rod_side_area"
+        );
+
+        let mut p = HydraulicParameters::default();
+        p.actuators[0].valve.max_opening = 0.0;
+        assert_eq!(
+            field_of(p.validate().expect_err("must be rejected")),
+            "actuators[0].valve.max_opening"
+        );
+
+        let mut p = HydraulicParameters::default();
+        p.actuators[0].cylinder.dead_volume = -1.0;
+        assert_eq!(
+            field_of(p.validate().expect_err("must be rejected")),
+            "actuators[0].cylinder.dead_volume"
+        );
+
+        let mut p = HydraulicParameters::default();
+        p.fluid.bulk_modulus = f64::NAN;
+        assert_eq!(
+            field_of(p.validate().expect_err("must be rejected")),
+            "fluid.bulk_modulus"
+        );
+
+        let mut p = HydraulicParameters::default();
+        p.pump.displacement_limit = 1.5;
+        assert_eq!(
+            field_of(p.validate().expect_err("must be rejected")),
+            "pump.displacement_limit"
+        );
+
+        let mut p = HydraulicParameters::default();
+        p.actuators.push(ActuatorParameters::default());
+        p.actuators[1].valve.area_fraction = 0.0;
+        assert_eq!(
+            field_of(p.validate().expect_err("must be rejected")),
+            "actuators[1].valve.area_fraction"
+        );
+
+        let mut p = HydraulicParameters::default();
+        p.actuators.clear();
+        assert!(matches!(p.validate(), Err(Error::InvalidStructure(_))));
+    }
+
+    #[test]
+    fn ron_round_trip_and_errors() {
+        let p = HydraulicParameters::default();
+        let text =
+            ron::ser::to_string_pretty(&p, ron::ser::PrettyConfig::default()).expect("serialise");
+        let back = HydraulicParameters::from_ron_str(&text, "mem.ron").expect("parse");
+        assert_eq!(back, p);
+
+        let bad = text.replacen("density", "densty", 1);
+        let msg = HydraulicParameters::from_ron_str(&bad, "bad.ron")
+            .expect_err("must be rejected")
+            .to_string();
+        assert!(msg.contains("bad.ron") && msg.contains("densty"), "{msg}");
+
+        let bad = text.replacen("stroke: 0.35", "stroke: -0.35", 1);
+        let msg = HydraulicParameters::from_ron_str(&bad, "neg.ron")
+            .expect_err("must be rejected")
+            .to_string();
+        assert!(
+            msg.contains("neg.ron") && msg.contains("actuators[0].cylinder.stroke"),
+            "{msg}"
+        );
+    }
+}

@@ -1,0 +1,816 @@
+//! The stiff integrator wrapper: diffsol's variable-order BDF with a dense nalgebra LU and the
+//! analytic Jacobian of [`HydraulicModel::jacobian`].
+//!
+//! Inputs are held over each call to [`Simulator::advance`] (zero-order hold). When an input or
+//! a parameter changed since the last interval, the solver restarts cleanly: the derivative is
+//! re-evaluated with the new inputs, the BDF history is dropped (first order) and the step size
+//! is reset to [`SolverSettings::restart_step`]. Without changes it continues its history.
+//!
+//! diffsol's solver object borrows its problem, so it is rebuilt at every interval from the
+//! state kept between intervals. That costs a few small allocations per control interval
+//! (the Jacobian and its LU are recomputed anyway at a restart); nothing is allocated per
+//! sample by this wrapper. The solver works on states scaled to order one
+//! ([`HydraulicModel::state_scales`]); everything visible outside is SI.
+
+use std::cell::RefCell;
+
+use diffsol::{
+    BdfState, ConstantOp, Matrix, NalgebraContext, NalgebraLU, NalgebraMat, NalgebraVec,
+    NonLinearOp, NonLinearOpJacobian, OdeBuilder, OdeEquations, OdeEquationsRef, OdeSolverMethod,
+    OdeSolverProblem, OdeSolverState, OdeSolverStopReason, Op, ParameterisedOp, RkState,
+    UnitCallable, Vector, VectorCommon,
+};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result, positive};
+use crate::model::{CylinderOutputs, HydraulicModel, Inputs, PumpOutputs, Scratch};
+use crate::params::HydraulicParameters;
+
+type Mat = NalgebraMat<f64>;
+type Vec64 = NalgebraVec<f64>;
+type Lu = NalgebraLU<f64>;
+
+/// The stiff integration method (all from diffsol, all with the analytic Jacobian).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum IntegrationMethod {
+    /// Variable-order (1-5) BDF. Fast, but its orders 3-5 are not A-stable: on lightly damped
+    /// piston modes (hundreds of Hz, little damping) at loose tolerances it can sustain a
+    /// spurious oscillation.
+    Bdf,
+    /// TR-BDF2, a one-step L-stable second-order SDIRK.
+    TrBdf2,
+    /// ESDIRK3(4), a one-step L-stable third-order SDIRK with an embedded fourth-order
+    /// estimate.
+    Esdirk34,
+}
+
+/// Tolerances and limits of the integrator. All absolute tolerances in SI units.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SolverSettings {
+    /// Integration method. Default [`IntegrationMethod::Esdirk34`].
+    pub method: IntegrationMethod,
+    /// Relative tolerance [-]. Default 1e-6.
+    pub relative_tolerance: f64,
+    /// Absolute tolerance on piston positions [m]. Default 1e-7.
+    pub position_tolerance: f64,
+    /// Absolute tolerance on piston velocities [m/s]. Default 1e-6.
+    pub velocity_tolerance: f64,
+    /// Absolute tolerance on pressures [Pa]. Default 10.
+    pub pressure_tolerance: f64,
+    /// Absolute tolerance on spool positions [m]. Default 1e-9.
+    pub spool_tolerance: f64,
+    /// Absolute tolerance on the swash angle [-]. Default 1e-7.
+    pub swash_tolerance: f64,
+    /// First step after a restart [s]. Default 1e-5.
+    pub restart_step: f64,
+    /// Most internal steps allowed in one call to `advance` before it fails. Default 200000.
+    pub max_steps_per_interval: usize,
+}
+
+impl Default for SolverSettings {
+    fn default() -> Self {
+        Self {
+            method: IntegrationMethod::Esdirk34,
+            relative_tolerance: 1.0e-6,
+            position_tolerance: 1.0e-7,
+            velocity_tolerance: 1.0e-6,
+            pressure_tolerance: 10.0,
+            spool_tolerance: 1.0e-9,
+            swash_tolerance: 1.0e-7,
+            restart_step: 1.0e-5,
+            max_steps_per_interval: 200_000,
+        }
+    }
+}
+
+impl SolverSettings {
+    /// Checks that every tolerance is positive and finite.
+    pub fn validate(&self) -> Result<()> {
+        positive("solver.relative_tolerance", self.relative_tolerance)?;
+        positive("solver.position_tolerance", self.position_tolerance)?;
+        positive("solver.velocity_tolerance", self.velocity_tolerance)?;
+        positive("solver.pressure_tolerance", self.pressure_tolerance)?;
+        positive("solver.spool_tolerance", self.spool_tolerance)?;
+        positive("solver.swash_tolerance", self.swash_tolerance)?;
+        positive("solver.restart_step", self.restart_step)?;
+        if self.max_steps_per_interval == 0 {
+            return Err(Error::InvalidParameter {
+                field: "solver.max_steps_per_interval".into(),
+                value: 0.0,
+                reason: "must be at least 1",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Counters of the integration, for reports and benchmarks.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct SimulatorStatistics {
+    /// Accepted internal steps.
+    pub steps: usize,
+    /// Calls to `advance` that integrated a non-empty interval.
+    pub intervals: usize,
+    /// Intervals that began with a restart (input or parameter change).
+    pub restarts: usize,
+}
+
+/// What an observer of [`Simulator::advance_observed`] is shown.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ObservationKind {
+    /// A point of the requested uniform sample grid (interpolated by the BDF polynomial).
+    Sample,
+    /// The end of an accepted internal step (for extremes that fall between samples).
+    Step,
+}
+
+/// A state seen during integration.
+#[derive(Debug, Clone, Copy)]
+pub struct Observation<'a> {
+    /// Time [s].
+    pub time: f64,
+    /// The full state vector (SI, layout of [`crate::model`]).
+    pub state: &'a [f64],
+    /// Sample or internal step.
+    pub kind: ObservationKind,
+}
+
+/// Work space of the equations (the solver calls them through `&self`).
+#[derive(Debug)]
+struct Work {
+    x: Vec<f64>,
+    dx: Vec<f64>,
+    jac: Vec<f64>,
+    scratch: Scratch,
+}
+
+/// The plant as diffsol equations: SI model, inputs held over the interval, state scaling.
+struct PlantEquations {
+    model: HydraulicModel,
+    inputs: Inputs,
+    scales: Vec<f64>,
+    initial: Vec<f64>,
+    work: RefCell<Work>,
+    ctx: NalgebraContext,
+}
+
+impl PlantEquations {
+    fn eval_rhs(&self, y: &[f64], out: &mut [f64]) {
+        let mut work = self.work.borrow_mut();
+        let Work { x, dx, scratch, .. } = &mut *work;
+        for ((x, y), s) in x.iter_mut().zip(y).zip(&self.scales) {
+            *x = y * s;
+        }
+        self.model.rhs(x, &self.inputs, dx, scratch);
+        for ((o, d), s) in out.iter_mut().zip(dx.iter()).zip(&self.scales) {
+            *o = d / s;
+        }
+    }
+
+    /// Scaled Jacobian `S^-1 J S` into the column-major slice `out` (n * n).
+    fn eval_jacobian(&self, y: &[f64], out: &mut [f64]) {
+        let n = self.scales.len();
+        let mut work = self.work.borrow_mut();
+        let Work {
+            x, jac, scratch, ..
+        } = &mut *work;
+        for ((x, y), s) in x.iter_mut().zip(y).zip(&self.scales) {
+            *x = y * s;
+        }
+        self.model.jacobian(x, &self.inputs, jac, scratch);
+        for col in 0..n {
+            for row in 0..n {
+                out[col * n + row] = jac[col * n + row] * self.scales[col] / self.scales[row];
+            }
+        }
+    }
+}
+
+struct PlantRhs<'a> {
+    eqn: &'a PlantEquations,
+}
+
+struct PlantInit<'a> {
+    eqn: &'a PlantEquations,
+}
+
+macro_rules! plant_op {
+    ($name:ident) => {
+        impl Op for $name<'_> {
+            type T = f64;
+            type V = Vec64;
+            type M = Mat;
+            type C = NalgebraContext;
+            fn context(&self) -> &Self::C {
+                &self.eqn.ctx
+            }
+            fn nstates(&self) -> usize {
+                self.eqn.scales.len()
+            }
+            fn nout(&self) -> usize {
+                self.eqn.scales.len()
+            }
+            fn nparams(&self) -> usize {
+                0
+            }
+        }
+    };
+}
+plant_op!(PlantRhs);
+plant_op!(PlantInit);
+
+impl Op for PlantEquations {
+    type T = f64;
+    type V = Vec64;
+    type M = Mat;
+    type C = NalgebraContext;
+    fn context(&self) -> &Self::C {
+        &self.ctx
+    }
+    fn nstates(&self) -> usize {
+        self.scales.len()
+    }
+    fn nout(&self) -> usize {
+        self.scales.len()
+    }
+    fn nparams(&self) -> usize {
+        0
+    }
+}
+
+impl NonLinearOp for PlantRhs<'_> {
+    fn call_inplace(&self, x: &Vec64, _t: f64, y: &mut Vec64) {
+        self.eqn
+            .eval_rhs(x.inner().as_slice(), y.inner_mut().as_mut_slice());
+    }
+}
+
+impl NonLinearOpJacobian for PlantRhs<'_> {
+    fn jac_mul_inplace(&self, x: &Vec64, _t: f64, v: &Vec64, y: &mut Vec64) {
+        let n = self.eqn.scales.len();
+        let mut jac = vec![0.0; n * n];
+        self.eqn.eval_jacobian(x.inner().as_slice(), &mut jac);
+        let v = v.inner().as_slice();
+        let y = y.inner_mut().as_mut_slice();
+        for (row, out) in y.iter_mut().enumerate() {
+            *out = (0..n).map(|col| jac[col * n + row] * v[col]).sum();
+        }
+    }
+
+    fn jacobian_inplace(&self, x: &Vec64, _t: f64, y: &mut Mat) {
+        self.eqn
+            .eval_jacobian(x.inner().as_slice(), y.inner_mut().as_mut_slice());
+    }
+}
+
+impl ConstantOp for PlantInit<'_> {
+    fn call_inplace(&self, _t: f64, y: &mut Vec64) {
+        y.inner_mut()
+            .as_mut_slice()
+            .copy_from_slice(&self.eqn.initial);
+    }
+}
+
+impl<'a> OdeEquationsRef<'a> for PlantEquations {
+    type Mass = ParameterisedOp<'a, UnitCallable<Mat>>;
+    type Rhs = PlantRhs<'a>;
+    type Root = ParameterisedOp<'a, UnitCallable<Mat>>;
+    type Init = PlantInit<'a>;
+    type Out = ParameterisedOp<'a, UnitCallable<Mat>>;
+    type Reset = ParameterisedOp<'a, UnitCallable<Mat>>;
+}
+
+impl OdeEquations for PlantEquations {
+    fn rhs(&self) -> PlantRhs<'_> {
+        PlantRhs { eqn: self }
+    }
+    fn mass(&self) -> Option<<Self as OdeEquationsRef<'_>>::Mass> {
+        None
+    }
+    fn root(&self) -> Option<<Self as OdeEquationsRef<'_>>::Root> {
+        None
+    }
+    fn out(&self) -> Option<<Self as OdeEquationsRef<'_>>::Out> {
+        None
+    }
+    fn init(&self) -> PlantInit<'_> {
+        PlantInit { eqn: self }
+    }
+    fn set_params(&mut self, _p: &Vec64) {}
+    fn get_params(&self, _p: &mut Vec64) {}
+}
+
+/// A running simulation of a [`HydraulicModel`]: holds the state between control intervals.
+pub struct Simulator {
+    problem: OdeSolverProblem<PlantEquations>,
+    solver_state: Option<SolverState>,
+    time: f64,
+    state: Vec<f64>,
+    interpolated: Vec64,
+    interpolated_si: Vec<f64>,
+    restart: bool,
+    settings: SolverSettings,
+    statistics: SimulatorStatistics,
+    cylinder_outputs: Vec<CylinderOutputs>,
+    pump_outputs: PumpOutputs,
+    output_scratch: Scratch,
+}
+
+impl std::fmt::Debug for Simulator {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Simulator")
+            .field("time", &self.time)
+            .field("state", &self.state)
+            .field("inputs", &self.problem.eqn.inputs)
+            .field("statistics", &self.statistics)
+            .finish_non_exhaustive()
+    }
+}
+
+fn integration_error(time: f64, e: impl std::fmt::Display) -> Error {
+    Error::Integration {
+        time,
+        message: e.to_string(),
+    }
+}
+
+impl Simulator {
+    /// A simulator of `params` starting at time 0 from the SI state `initial`, with zero inputs.
+    pub fn new(
+        params: HydraulicParameters,
+        initial: &[f64],
+        settings: SolverSettings,
+    ) -> Result<Self> {
+        settings.validate()?;
+        let model = HydraulicModel::new(params)?;
+        let n = model.state_len();
+        if initial.len() != n {
+            return Err(Error::InvalidInput {
+                field: "initial".into(),
+                value: initial.len() as f64,
+                reason: "length must be 5 * actuators + 2",
+            });
+        }
+        if let Some((i, v)) = initial.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(Error::InvalidInput {
+                field: format!("initial[{i}]"),
+                value: *v,
+                reason: "must be finite",
+            });
+        }
+        let mut scales = vec![0.0; n];
+        model.state_scales(&mut scales);
+        let atol: Vec<f64> = scales
+            .iter()
+            .enumerate()
+            .map(|(i, s)| settings_tolerance(&model, &settings, i) / s)
+            .collect();
+        let actuators = model.actuator_count();
+        let eqn = PlantEquations {
+            inputs: Inputs::zeros(actuators),
+            initial: initial.iter().zip(&scales).map(|(x, s)| x / s).collect(),
+            work: RefCell::new(Work {
+                x: vec![0.0; n],
+                dx: vec![0.0; n],
+                jac: vec![0.0; n * n],
+                scratch: Scratch::new(actuators),
+            }),
+            scales,
+            model,
+            ctx: NalgebraContext::default(),
+        };
+        let mut problem = OdeBuilder::<Mat>::new()
+            .rtol(settings.relative_tolerance)
+            .atol(atol)
+            .h0(settings.restart_step)
+            .build_from_eqn(eqn)
+            .map_err(|e| integration_error(0.0, e))?;
+        problem.ode_options.max_number_timesteps = settings.max_steps_per_interval;
+        let solver_state = Some(fresh_state(
+            &problem,
+            settings.method,
+            0.0,
+            settings.restart_step,
+        )?);
+        Ok(Self {
+            interpolated: Vec64::zeros(n, *problem.context()),
+            problem,
+            solver_state,
+            time: 0.0,
+            state: initial.to_vec(),
+            interpolated_si: vec![0.0; n],
+            restart: true,
+            settings,
+            statistics: SimulatorStatistics::default(),
+            cylinder_outputs: vec![CylinderOutputs::default(); actuators],
+            pump_outputs: PumpOutputs::default(),
+            output_scratch: Scratch::new(actuators),
+        })
+    }
+
+    /// A simulator starting from [`HydraulicModel::rest_state`] with the given piston positions
+    /// [m] and external forces [N] (the forces are also set as the held inputs).
+    pub fn at_rest(
+        params: HydraulicParameters,
+        positions: &[f64],
+        forces: &[f64],
+        settings: SolverSettings,
+    ) -> Result<Self> {
+        let model = HydraulicModel::new(params.clone())?;
+        let mut x = vec![0.0; model.state_len()];
+        model.rest_state(positions, forces, &mut x)?;
+        let mut sim = Self::new(params, &x, settings)?;
+        sim.set_inputs(&vec![0.0; forces.len()], forces)?;
+        Ok(sim)
+    }
+
+    /// Simulated time [s].
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    /// The current state (SI, layout of [`crate::model`]).
+    pub fn state(&self) -> &[f64] {
+        &self.state
+    }
+
+    /// The model (parameters, right-hand side, Jacobian).
+    pub fn model(&self) -> &HydraulicModel {
+        &self.problem.eqn.model
+    }
+
+    /// The held inputs.
+    pub fn inputs(&self) -> &Inputs {
+        &self.problem.eqn.inputs
+    }
+
+    /// Integration counters.
+    pub fn statistics(&self) -> SimulatorStatistics {
+        self.statistics
+    }
+
+    /// Number of actuators.
+    pub fn actuator_count(&self) -> usize {
+        self.problem.eqn.model.actuator_count()
+    }
+
+    fn check_index(&self, name: &str, i: usize, value: f64) -> Result<()> {
+        if i >= self.actuator_count() {
+            return Err(Error::InvalidInput {
+                field: format!("{name}[{i}]"),
+                value,
+                reason: "no such actuator",
+            });
+        }
+        if !value.is_finite() {
+            return Err(Error::InvalidInput {
+                field: format!("{name}[{i}]"),
+                value,
+                reason: "must be finite",
+            });
+        }
+        Ok(())
+    }
+
+    /// Sets the command of valve `i` (x_v,ref [m] or Q_v,ref [m^3/s] by its control mode),
+    /// held from now on. NaN or infinite values are rejected.
+    pub fn set_valve_command(&mut self, i: usize, value: f64) -> Result<()> {
+        self.check_index("valve_commands", i, value)?;
+        let slot = &mut self.problem.eqn.inputs.valve_commands[i];
+        if *slot != value {
+            *slot = value;
+            self.restart = true;
+        }
+        Ok(())
+    }
+
+    /// Sets the external force on cylinder `i` [N], held from now on.
+    pub fn set_external_force(&mut self, i: usize, value: f64) -> Result<()> {
+        self.check_index("external_forces", i, value)?;
+        let slot = &mut self.problem.eqn.inputs.external_forces[i];
+        if *slot != value {
+            *slot = value;
+            self.restart = true;
+        }
+        Ok(())
+    }
+
+    /// Sets every valve command and external force at once (slices of length N); nothing is
+    /// changed if any value is rejected.
+    pub fn set_inputs(&mut self, valve_commands: &[f64], external_forces: &[f64]) -> Result<()> {
+        let candidate = Inputs {
+            valve_commands: valve_commands.to_vec(),
+            external_forces: external_forces.to_vec(),
+        };
+        candidate.validate(self.actuator_count())?;
+        for i in 0..self.actuator_count() {
+            self.set_valve_command(i, valve_commands[i])?;
+            self.set_external_force(i, external_forces[i])?;
+        }
+        Ok(())
+    }
+
+    /// The parameters in use.
+    pub fn parameters(&self) -> &HydraulicParameters {
+        self.problem.eqn.model.parameters()
+    }
+
+    /// Replaces the parameters between two intervals (fault knobs, for example); validated
+    /// first, the number of actuators must stay. The next interval restarts the solver.
+    pub fn set_parameters(&mut self, params: HydraulicParameters) -> Result<()> {
+        self.problem.eqn.model.set_parameters(params)?;
+        self.restart = true;
+        Ok(())
+    }
+
+    /// Edits a copy of the parameters with `edit`, validates and applies it (a `params_mut`
+    /// that cannot leave the model invalid).
+    pub fn update_parameters(&mut self, edit: impl FnOnce(&mut HydraulicParameters)) -> Result<()> {
+        let mut params = self.parameters().clone();
+        edit(&mut params);
+        self.set_parameters(params)
+    }
+
+    /// Outputs (flows, sensed pressure, end-stop forces) at the current state and inputs.
+    pub fn outputs(&mut self) -> (&[CylinderOutputs], &PumpOutputs) {
+        let eqn = &self.problem.eqn;
+        eqn.model.outputs(
+            &self.state,
+            &eqn.inputs,
+            &mut self.cylinder_outputs,
+            &mut self.pump_outputs,
+            &mut self.output_scratch,
+        );
+        (&self.cylinder_outputs, &self.pump_outputs)
+    }
+
+    /// Integrates `duration` seconds with the held inputs.
+    pub fn advance(&mut self, duration: f64) -> Result<()> {
+        self.advance_impl(duration, None)
+    }
+
+    /// Integrates `duration` seconds with the held inputs, showing `observer` every internal
+    /// step and every point `k * sample_interval` (absolute time) inside `(t, t + duration]`.
+    pub fn advance_observed(
+        &mut self,
+        duration: f64,
+        sample_interval: f64,
+        observer: &mut dyn FnMut(Observation<'_>),
+    ) -> Result<()> {
+        positive("sample_interval", sample_interval).map_err(|_| Error::InvalidInput {
+            field: "sample_interval".into(),
+            value: sample_interval,
+            reason: "must be finite and > 0",
+        })?;
+        self.advance_impl(duration, Some((sample_interval, observer)))
+    }
+
+    fn advance_impl(&mut self, duration: f64, mut observer: SampledObserver<'_>) -> Result<()> {
+        if !(duration.is_finite() && duration >= 0.0) {
+            return Err(Error::InvalidInput {
+                field: "duration".into(),
+                value: duration,
+                reason: "must be finite and >= 0",
+            });
+        }
+        let t_end = self.time + duration;
+        if duration <= 1e-12 * (1.0 + self.time.abs()) {
+            return Ok(());
+        }
+        let Some(state) = self.solver_state.take() else {
+            return Err(integration_error(
+                self.time,
+                "no solver state (internal error)",
+            ));
+        };
+        let result = run_interval(
+            &self.problem,
+            state,
+            IntervalSetup {
+                t_end,
+                restart: self.restart,
+                restart_step: self.settings.restart_step,
+                start: self.time,
+            },
+            IntervalIo {
+                scales: &self.problem.eqn.scales,
+                si_state: &mut self.state,
+                interpolated: &mut self.interpolated,
+                interpolated_si: &mut self.interpolated_si,
+                observer: &mut observer,
+                statistics: &mut self.statistics,
+            },
+        );
+        match result {
+            Ok(state) => {
+                self.solver_state = Some(state);
+                self.statistics.intervals += 1;
+                if self.restart {
+                    self.statistics.restarts += 1;
+                }
+                self.restart = false;
+                self.time = t_end;
+                Ok(())
+            }
+            Err((time, message)) => {
+                // Rebuild a solver state from the last accepted state so that the caller may
+                // continue (for example with other inputs) after counting the failure.
+                let eqn = &mut self.problem.eqn;
+                eqn.initial = self
+                    .state
+                    .iter()
+                    .zip(&eqn.scales)
+                    .map(|(x, s)| x / s)
+                    .collect();
+                self.solver_state = Some(fresh_state(
+                    &self.problem,
+                    self.settings.method,
+                    self.time,
+                    self.settings.restart_step,
+                )?);
+                self.restart = true;
+                Err(Error::Integration { time, message })
+            }
+        }
+    }
+}
+
+struct IntervalSetup {
+    t_end: f64,
+    restart: bool,
+    restart_step: f64,
+    start: f64,
+}
+
+/// The state a method keeps between intervals.
+enum SolverState {
+    Bdf(BdfState<Vec64>),
+    TrBdf2(RkState<Vec64>),
+    Esdirk34(RkState<Vec64>),
+}
+
+/// A solver state for `method` at time `t` from the equations' `initial` vector.
+fn fresh_state(
+    problem: &OdeSolverProblem<PlantEquations>,
+    method: IntegrationMethod,
+    t: f64,
+    h: f64,
+) -> Result<SolverState> {
+    fn build<S: OdeSolverState<Vec64>>(
+        problem: &OdeSolverProblem<PlantEquations>,
+        t: f64,
+        h: f64,
+    ) -> Result<S> {
+        let mut state = S::new_without_initialise(problem).map_err(|e| integration_error(t, e))?;
+        let s = state.as_mut();
+        *s.t = t;
+        *s.h = h;
+        Ok(state)
+    }
+    Ok(match method {
+        IntegrationMethod::Bdf => SolverState::Bdf(build(problem, t, h)?),
+        IntegrationMethod::TrBdf2 => SolverState::TrBdf2(build(problem, t, h)?),
+        IntegrationMethod::Esdirk34 => SolverState::Esdirk34(build(problem, t, h)?),
+    })
+}
+
+fn settings_tolerance(model: &HydraulicModel, s: &SolverSettings, index: usize) -> f64 {
+    let pump = model.supply_pressure_index();
+    if index == pump {
+        s.pressure_tolerance
+    } else if index == pump + 1 {
+        s.swash_tolerance
+    } else {
+        match index % crate::model::CYLINDER_STATES {
+            crate::model::POSITION => s.position_tolerance,
+            crate::model::VELOCITY => s.velocity_tolerance,
+            crate::model::SPOOL => s.spool_tolerance,
+            _ => s.pressure_tolerance,
+        }
+    }
+}
+
+/// An optional observer with its sample interval [s].
+type SampledObserver<'f> = Option<(f64, &'f mut dyn FnMut(Observation<'_>))>;
+
+/// Buffers and counters an interval writes into.
+struct IntervalIo<'o, 'f> {
+    scales: &'o [f64],
+    si_state: &'o mut [f64],
+    interpolated: &'o mut Vec64,
+    interpolated_si: &'o mut [f64],
+    observer: &'o mut SampledObserver<'f>,
+    statistics: &'o mut SimulatorStatistics,
+}
+
+type IntervalResult<T> = std::result::Result<T, (f64, String)>;
+
+/// Integrates one interval with the method of `state`; on failure returns time and message.
+fn run_interval(
+    problem: &OdeSolverProblem<PlantEquations>,
+    state: SolverState,
+    setup: IntervalSetup,
+    io: IntervalIo<'_, '_>,
+) -> IntervalResult<SolverState> {
+    let fail = |e: diffsol::DiffsolError| (setup.start, e.to_string());
+    Ok(match state {
+        SolverState::Bdf(s) => SolverState::Bdf(drive(
+            problem.bdf_solver::<Lu>(s).map_err(fail)?,
+            problem,
+            &setup,
+            io,
+        )?),
+        SolverState::TrBdf2(s) => SolverState::TrBdf2(drive(
+            problem.tr_bdf2_solver::<Lu>(s).map_err(fail)?,
+            problem,
+            &setup,
+            io,
+        )?),
+        SolverState::Esdirk34(s) => SolverState::Esdirk34(drive(
+            problem.esdirk34_solver::<Lu>(s).map_err(fail)?,
+            problem,
+            &setup,
+            io,
+        )?),
+    })
+}
+
+/// Steps `solver` to the end of the interval, restarting first if asked, and feeds the
+/// observer.
+fn drive<'a, S: OdeSolverMethod<'a, PlantEquations>>(
+    mut solver: S,
+    problem: &'a OdeSolverProblem<PlantEquations>,
+    setup: &IntervalSetup,
+    io: IntervalIo<'_, '_>,
+) -> IntervalResult<S::State> {
+    let fail = |t: f64, e: &dyn std::fmt::Display| (t, e.to_string());
+    if setup.restart {
+        let rhs = problem.eqn.rhs();
+        let s = solver.state_mut();
+        rhs.call_inplace(s.y, *s.t, s.dy);
+        *s.h = setup.restart_step.min(setup.t_end - setup.start);
+    }
+    solver
+        .set_stop_time(setup.t_end)
+        .map_err(|e| fail(setup.start, &e))?;
+    let mut next_sample = io
+        .observer
+        .as_ref()
+        .map(|(dt, _)| ((setup.start / dt + 1e-9).floor() + 1.0, *dt));
+    loop {
+        let reason = solver.step().map_err(|e| fail(solver.state().t, &e))?;
+        io.statistics.steps += 1;
+        // to SI (into the caller's buffer), reject non-finite states
+        let t_now = {
+            let s = solver.state();
+            for ((x, y), scale) in io
+                .si_state
+                .iter_mut()
+                .zip(s.y.inner().as_slice())
+                .zip(io.scales)
+            {
+                *x = y * scale;
+            }
+            s.t
+        };
+        if let Some(i) = io.si_state.iter().position(|v| !v.is_finite()) {
+            return Err((t_now, format!("state entry {i} became non-finite")));
+        }
+        if let (Some((k, dt)), Some((_, obs))) = (next_sample.as_mut(), io.observer.as_mut()) {
+            loop {
+                let t_sample = *k * *dt;
+                if t_sample > t_now + 1e-9 * *dt {
+                    break;
+                }
+                let t_query = t_sample.min(t_now);
+                solver
+                    .interpolate_inplace(t_query, io.interpolated)
+                    .map_err(|e| fail(t_query, &e))?;
+                for ((x, y), s) in io
+                    .interpolated_si
+                    .iter_mut()
+                    .zip(io.interpolated.inner().as_slice())
+                    .zip(io.scales)
+                {
+                    *x = y * s;
+                }
+                obs(Observation {
+                    time: t_sample,
+                    state: io.interpolated_si,
+                    kind: ObservationKind::Sample,
+                });
+                *k += 1.0;
+            }
+            obs(Observation {
+                time: t_now,
+                state: io.si_state,
+                kind: ObservationKind::Step,
+            });
+        }
+        if let OdeSolverStopReason::TstopReached = reason {
+            break;
+        }
+    }
+    Ok(solver.into_state())
+}
