@@ -10,6 +10,7 @@
 mod morris;
 mod plot;
 mod progress;
+mod step;
 mod workspace;
 
 use clap::{Parser, Subcommand};
@@ -31,6 +32,9 @@ enum Command {
     /// The reachable workspace of the arm: XZ plot with the arm in a few poses, the suggested
     /// square, sample CSV and a summary (linkage margins, gravity-holding forces).
     Workspace(workspace::Args),
+    /// The thesis's open-loop step test (eqs 3.18-3.19): spool-controlled, flow-controlled and
+    /// first-order models; CSV, PNG plots and summary.json.
+    Step(step::Args),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -38,5 +42,6 @@ fn main() -> anyhow::Result<()> {
     match cli.command {
         Command::Morris(args) => morris::run(args),
         Command::Workspace(args) => workspace::run(args),
+        Command::Step(args) => step::run(args),
     }
 }

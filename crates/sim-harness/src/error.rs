@@ -15,6 +15,36 @@ pub enum Error {
         /// What would have been accepted.
         expected: String,
     },
+    /// The hydraulic plant rejected its parameters or inputs, or its integration failed.
+    #[error(transparent)]
+    Hydraulics(#[from] hydro_model::Error),
+    /// A parameter name that a study does not know.
+    #[error("unknown parameter `{name}`; expected one of: {expected}")]
+    UnknownParameter {
+        /// The name given.
+        name: String,
+        /// The accepted names, comma separated.
+        expected: String,
+    },
+    /// A file could not be parsed; `message` holds line and column where known.
+    #[error("{source_name}: {message}")]
+    Parse {
+        /// File name (or `<string>`).
+        source_name: String,
+        /// Parser message with position, or the rejected field.
+        message: String,
+    },
+    /// A file could not be read.
+    #[error("reading {path}: {message}")]
+    Io {
+        /// The path that failed.
+        path: String,
+        /// The operating system's message.
+        message: String,
+    },
+    /// A metric could not be computed from the given series.
+    #[error("metric: {0}")]
+    Metric(String),
 }
 
 impl Error {
@@ -27,3 +57,6 @@ impl Error {
         }
     }
 }
+
+/// Result type of this crate.
+pub type Result<T, E = Error> = std::result::Result<T, E>;

@@ -4,6 +4,11 @@
 //! This crate composes the others; `xtask` reaches every library of the workspace through the
 //! re-exports below, so the command line depends on this crate and `sensitivity` only.
 //!
+//! Modules:
+//! - [`step`]: the thesis's open-loop step test of one actuator (eqs 3.18-3.19) with the
+//!   spool-controlled, flow-controlled and first-order models, and its metrics (rise time,
+//!   eq 3.23 RMSE, plausibility), as used by `cargo xtask step` and the sensitivity study.
+//!
 //! The closed loop itself is being built (see the open issue "The closed loop").
 
 pub use arm_dynamics;
@@ -17,5 +22,6 @@ pub mod error;
 pub mod estimator;
 pub mod operator;
 pub mod sensors;
+pub mod step;
 
 pub use error::Error;
