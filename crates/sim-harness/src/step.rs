@@ -82,12 +82,8 @@ impl Default for StepTestParameters {
     }
 }
 
-fn invalid(field: &str, value: f64, reason: &'static str) -> Error {
-    Error::InvalidParameter {
-        field: field.to_owned(),
-        value,
-        reason,
-    }
+fn invalid(field: &str, value: f64, expected: &str) -> Error {
+    Error::invalid(field, value, expected)
 }
 
 impl StepTestParameters {
