@@ -48,15 +48,16 @@ pub enum IntegrationMethod {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SolverSettings {
-    /// Integration method. Default [`IntegrationMethod::Esdirk34`].
+    /// Integration method. Default [`IntegrationMethod::TrBdf2`] (cheapest per accuracy here,
+    /// measured against BDF and ESDIRK3(4) on the step test and the four-cylinder benchmark).
     pub method: IntegrationMethod,
-    /// Relative tolerance [-]. Default 1e-6.
+    /// Relative tolerance [-]. Default 1e-5.
     pub relative_tolerance: f64,
     /// Absolute tolerance on piston positions [m]. Default 1e-7.
     pub position_tolerance: f64,
-    /// Absolute tolerance on piston velocities [m/s]. Default 1e-6.
+    /// Absolute tolerance on piston velocities [m/s]. Default 1e-5.
     pub velocity_tolerance: f64,
-    /// Absolute tolerance on pressures [Pa]. Default 10.
+    /// Absolute tolerance on pressures [Pa]. Default 100.
     pub pressure_tolerance: f64,
     /// Absolute tolerance on spool positions [m]. Default 1e-9.
     pub spool_tolerance: f64,
@@ -71,11 +72,11 @@ pub struct SolverSettings {
 impl Default for SolverSettings {
     fn default() -> Self {
         Self {
-            method: IntegrationMethod::Esdirk34,
-            relative_tolerance: 1.0e-6,
+            method: IntegrationMethod::TrBdf2,
+            relative_tolerance: 1.0e-5,
             position_tolerance: 1.0e-7,
-            velocity_tolerance: 1.0e-6,
-            pressure_tolerance: 10.0,
+            velocity_tolerance: 1.0e-5,
+            pressure_tolerance: 100.0,
             spool_tolerance: 1.0e-9,
             swash_tolerance: 1.0e-7,
             restart_step: 1.0e-5,
@@ -114,6 +115,14 @@ pub struct SimulatorStatistics {
     pub intervals: usize,
     /// Intervals that began with a restart (input or parameter change).
     pub restarts: usize,
+    /// Newton iterations (each one linear solve with the factorised iteration matrix).
+    pub newton_iterations: usize,
+    /// Jacobian evaluations with LU factorisations.
+    pub linear_solver_setups: usize,
+    /// Steps rejected by the local error test.
+    pub error_test_failures: usize,
+    /// Newton convergence failures.
+    pub newton_failures: usize,
 }
 
 /// What an observer of [`Simulator::advance_observed`] is shown.
@@ -812,5 +821,10 @@ fn drive<'a, S: OdeSolverMethod<'a, PlantEquations>>(
             break;
         }
     }
+    let st = solver.get_statistics();
+    io.statistics.newton_iterations += st.number_of_nonlinear_solver_iterations;
+    io.statistics.linear_solver_setups += st.number_of_linear_solver_setups;
+    io.statistics.error_test_failures += st.number_of_error_test_failures;
+    io.statistics.newton_failures += st.number_of_nonlinear_solver_fails;
     Ok(solver.into_state())
 }

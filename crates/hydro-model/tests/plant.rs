@@ -194,8 +194,14 @@ fn volumes_balance_the_integrated_flows() {
         params.pump.volume,
         params.pump.leakage,
     );
-    let mut sim =
-        Simulator::at_rest(params, &[0.1], &[1000.0], SolverSettings::default()).expect("sim");
+    // tight tolerances: this checks the model's continuity, not the integrator's error
+    let tight = SolverSettings {
+        relative_tolerance: 1e-8,
+        pressure_tolerance: 0.1,
+        velocity_tolerance: 1e-8,
+        ..SolverSettings::default()
+    };
+    let mut sim = Simulator::at_rest(params, &[0.1], &[1000.0], tight).expect("sim");
     let dt = 1e-4;
     let mut points = Vec::new();
     let first = {

@@ -1,0 +1,112 @@
+//! Speed of the plant integration. Targets (issue 2, release build on the project machine):
+//! the single-actuator 3 s step test under 5 ms, and the four-cylinder system on one pump over
+//! 1 s in 20 ms control intervals (inputs changing every interval) under 20 ms.
+
+use std::hint::black_box;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use hydro_model::{
+    ActuatorParameters, HydraulicParameters, Observation, ObservationKind, Simulator,
+    SolverSettings,
+};
+
+/// The flow reference of eq 3.19 for the nominal valve.
+fn step_flow() -> f64 {
+    0.5 * 0.004 * 0.67 * 2.5e-3 * (2.0 * 20e5 / 850.0f64).sqrt()
+}
+
+/// The thesis's step test with the flow-controlled valve, sampling the position every 1 ms
+/// as the sensitivity study does.
+fn step_test(positions: &mut Vec<f64>) -> f64 {
+    positions.clear();
+    let mut sim = Simulator::at_rest(
+        HydraulicParameters::default(),
+        &[0.1],
+        &[100.0],
+        SolverSettings::default(),
+    )
+    .expect("valid");
+    let mut observe = |o: Observation<'_>| {
+        if o.kind == ObservationKind::Sample {
+            positions.push(o.state[0]);
+        }
+    };
+    for (length, command) in [(0.5, 0.0), (0.5, step_flow()), (2.0, 0.0)] {
+        sim.set_valve_command(0, command).expect("finite");
+        sim.advance_observed(length, 1e-3, &mut observe)
+            .expect("integrates");
+    }
+    sim.state()[0]
+}
+
+/// Four differently sized cylinders (an arm-like set) on one pump.
+fn four_cylinders() -> HydraulicParameters {
+    let geometry = [
+        (7.85e-3, 0.6),
+        (4.9e-3, 0.5),
+        (3.1e-3, 0.45),
+        (1.963e-3, 0.35),
+    ];
+    HydraulicParameters {
+        actuators: geometry
+            .iter()
+            .map(|&(area, stroke)| {
+                let mut a = ActuatorParameters::default();
+                a.cylinder.cap_area = area;
+                a.cylinder.rod_side_area = 0.6 * area;
+                a.cylinder.stroke = stroke;
+                a.cylinder.piston_mass = 20.0;
+                a
+            })
+            .collect(),
+        ..HydraulicParameters::default()
+    }
+}
+
+/// 1 s in 50 intervals of 20 ms; every interval sets new flow references and gravity-like
+/// forces (zero-order hold), so every interval restarts the solver.
+fn four_cylinder_second(params: &HydraulicParameters) -> f64 {
+    let base_forces = [40e3, 15e3, -2e3, 3e3];
+    let mut sim = Simulator::at_rest(
+        params.clone(),
+        &[0.3, 0.25, 0.2, 0.15],
+        &base_forces,
+        SolverSettings::default(),
+    )
+    .expect("valid");
+    let mut flows = [0.0; 4];
+    let mut forces = [0.0; 4];
+    for k in 0..50 {
+        let phase = 0.2 * k as f64;
+        flows = [
+            8e-5 * phase.sin(),
+            -5e-5 * phase.cos(),
+            4e-5,
+            3e-5 * (0.5 * phase).sin(),
+        ];
+        for (f, base) in forces.iter_mut().zip(base_forces) {
+            *f = base * (1.0 + 0.02 * phase.sin());
+        }
+        sim.set_inputs(&flows, &forces).expect("finite");
+        sim.advance(0.02).expect("integrates");
+    }
+    black_box(flows);
+    sim.state()[0]
+}
+
+fn benches(c: &mut Criterion) {
+    let mut group = c.benchmark_group("plant");
+    group.sample_size(40);
+    let mut positions = Vec::with_capacity(3001);
+    group.bench_function("step_test_3s_single_actuator", |b| {
+        b.iter(|| black_box(step_test(&mut positions)))
+    });
+    let params = four_cylinders();
+    group.bench_function("four_cylinders_1s_in_20ms_intervals", |b| {
+        b.iter(|| black_box(four_cylinder_second(&params)))
+    });
+    group.finish();
+}
+
+criterion_group!(plant, benches);
+criterion_main!(plant);
