@@ -137,8 +137,8 @@ pub(crate) fn cholesky(a: &mut DMatrix<f64>) -> bool {
     true
 }
 
-/// Solves `L L' x = b` in place, `L` from [`cholesky`].
-pub(crate) fn cholesky_solve(l: &DMatrix<f64>, b: &mut [f64]) {
+/// Solves `L y = b` in place (forward substitution), `L` from [`cholesky`].
+pub(crate) fn forward_substitute(l: &DMatrix<f64>, b: &mut [f64]) {
     let size = l.nrows();
     let values = l.as_slice();
     for i in 0..size {
@@ -148,20 +148,50 @@ pub(crate) fn cholesky_solve(l: &DMatrix<f64>, b: &mut [f64]) {
         }
         b[i] = sum / values[i + i * size];
     }
+}
+
+/// Solves `L' x = y` in place (backward substitution), `L` from [`cholesky`].
+pub(crate) fn backward_substitute(l: &DMatrix<f64>, b: &mut [f64]) {
+    let size = l.nrows();
+    let values = l.as_slice();
     for i in (0..size).rev() {
+        let column = &values[i * size..(i + 1) * size];
         let mut sum = b[i];
         for k in i + 1..size {
-            sum -= values[k + i * size] * b[k];
+            sum -= column[k] * b[k];
         }
-        b[i] = sum / values[i + i * size];
+        b[i] = sum / column[i];
     }
 }
 
-/// Solves `L L' X = B` in place for every column of `B`.
-pub(crate) fn cholesky_solve_columns(l: &DMatrix<f64>, b: &mut DMatrix<f64>) {
+/// Solves `L L' x = b` in place, `L` from [`cholesky`].
+#[cfg(test)]
+pub(crate) fn cholesky_solve(l: &DMatrix<f64>, b: &mut [f64]) {
+    forward_substitute(l, b);
+    backward_substitute(l, b);
+}
+
+/// Solves `L Y = B` in place for every column of `B`.
+pub(crate) fn forward_substitute_columns(l: &DMatrix<f64>, b: &mut DMatrix<f64>) {
     let rows = b.nrows();
+    if rows == 0 {
+        return;
+    }
     for column in b.as_mut_slice().chunks_exact_mut(rows) {
-        cholesky_solve(l, column);
+        forward_substitute(l, column);
+    }
+}
+
+/// `target = source'`.
+pub(crate) fn transpose_into(source: &DMatrix<f64>, target: &mut DMatrix<f64>) {
+    let (rows, cols) = source.shape();
+    debug_assert_eq!(target.shape(), (cols, rows));
+    let values = source.as_slice();
+    let out = target.as_mut_slice();
+    for j in 0..cols {
+        for i in 0..rows {
+            out[j + i * cols] = values[i + j * rows];
+        }
     }
 }
 

@@ -32,7 +32,10 @@ use std::time::Instant;
 use nalgebra::{DMatrix, DVector};
 
 use crate::config::SolverSettings;
-use crate::dense::{cholesky, cholesky_solve, cholesky_solve_columns, gemm, gemv, symmetrize};
+use crate::dense::{
+    backward_substitute, cholesky, forward_substitute, forward_substitute_columns, gemm, gemv,
+    symmetrize, transpose_into,
+};
 use crate::problem::{ProblemData, ScaledSolution, SoftBounds, StepData};
 use crate::solution::SolveStatus;
 
@@ -45,6 +48,30 @@ const STEP_FRACTION: f64 = 0.99;
 const REDUCED_FACTOR: f64 = 100.0;
 /// Smallest starting row slack and multiplier.
 const MINIMUM_START: f64 = 1e-8;
+
+/// `max_j -step_j / value_j` over positive `value`s (0 if no step decreases), with four
+/// independent accumulators so that the loop is not one long dependency chain.
+fn largest_decrease(values: &[f64], steps: &[f64]) -> f64 {
+    let mut lanes = [0.0f64; 4];
+    let mut value_chunks = values.chunks_exact(4);
+    let mut step_chunks = steps.chunks_exact(4);
+    for (value4, step4) in (&mut value_chunks).zip(&mut step_chunks) {
+        for lane in 0..4 {
+            let ratio = -step4[lane] / value4[lane];
+            if ratio > lanes[lane] {
+                lanes[lane] = ratio;
+            }
+        }
+    }
+    let mut largest = lanes[0].max(lanes[1]).max(lanes[2].max(lanes[3]));
+    for (value, step) in value_chunks.remainder().iter().zip(step_chunks.remainder()) {
+        let ratio = -step / value;
+        if ratio > largest {
+            largest = ratio;
+        }
+    }
+    largest
+}
 
 /// Box rows of one group of variables (the states of stages `1..N`, or the inputs of stages
 /// `0..N-1`), each row triple `[upper, lower, slack >= 0]` per (stage, slot).
@@ -62,8 +89,8 @@ struct BoxGroup {
     /// Slack values and steps, `[stage * slots + slot]` (unused when hard).
     eps: Vec<f64>,
     d_eps: Vec<f64>,
-    /// Elimination cache per (stage, slot): `H_ee`, `H_ev`, and the linear term `g_e`.
-    h_ee: Vec<f64>,
+    /// Elimination cache per (stage, slot): `1 / H_ee`, `H_ev`, and the linear term `g_e`.
+    h_ee_inverse: Vec<f64>,
     h_ev: Vec<f64>,
     g_e: Vec<f64>,
 }
@@ -93,7 +120,7 @@ impl BoxGroup {
             first_row,
             eps: vec![0.0; stages * slots],
             d_eps: vec![0.0; stages * slots],
-            h_ee: vec![0.0; stages * slots],
+            h_ee_inverse: vec![0.0; stages * slots],
             h_ev: vec![0.0; stages * slots],
             g_e: vec![0.0; stages * slots],
         }
@@ -126,8 +153,8 @@ struct TotalGroup {
     first_row: usize,
     phi: Vec<f64>,
     d_phi: Vec<f64>,
-    /// Elimination cache per stage: `d_i`, `e_i` per input, `gamma`, `g_phi`.
-    d: Vec<f64>,
+    /// Elimination cache per stage: `1 / d_i`, `e_i` per input, `gamma`, `g_phi`.
+    d_inverse: Vec<f64>,
     e: Vec<f64>,
     gamma: Vec<f64>,
     g_phi: Vec<f64>,
@@ -190,7 +217,12 @@ pub(crate) struct RiccatiBackend {
     residual: Vec<f64>,
     complementarity: Vec<f64>,
     weight: Vec<f64>,
+    inverse_s: Vec<f64>,
     y: Vec<f64>,
+    /// 1 on active rows, 0 on inactive ones.
+    activity: Vec<f64>,
+    /// Row products `a_j' dz` of the current direction.
+    product: Vec<f64>,
     // Gradients and costates (for the dual residual).
     gradient_x: Vec<DVector<f64>>,
     gradient_u: Vec<DVector<f64>>,
@@ -210,13 +242,20 @@ pub(crate) struct RiccatiBackend {
     pvv: Vec<DMatrix<f64>>,
     px: Vec<DVector<f64>>,
     pv: Vec<DVector<f64>>,
+    /// Cholesky factor `L` of `H_uu` per stage.
     huu: Vec<DMatrix<f64>>,
-    hux: Vec<DMatrix<f64>>,
-    kx: Vec<DMatrix<f64>>,
-    kv: Vec<DMatrix<f64>>,
-    kff: Vec<DVector<f64>>,
+    /// `L^-1 H_ux` per stage.
+    yx: Vec<DMatrix<f64>>,
+    /// `L^-1 H_uv` per stage.
+    yv: Vec<DMatrix<f64>>,
+    /// `L^-1 g_u` per stage (vector part).
+    z: Vec<DVector<f64>>,
+    two_r_plus_s: DMatrix<f64>,
+    minus_two_s: DMatrix<f64>,
     work_nm: DMatrix<f64>,
     work_nn: DMatrix<f64>,
+    work_nn_transposed: DMatrix<f64>,
+    work_mn: DMatrix<f64>,
     work_mm: DMatrix<f64>,
     work_n: DVector<f64>,
     work_m: DVector<f64>,
@@ -255,7 +294,7 @@ impl RiccatiBackend {
                 first_row: rows,
                 phi: vec![0.0; horizon * m],
                 d_phi: vec![0.0; horizon * m],
-                d: vec![0.0; horizon * m],
+                d_inverse: vec![0.0; horizon * m],
                 e: vec![0.0; horizon * m],
                 gamma: vec![0.0; horizon],
                 g_phi: vec![0.0; horizon * m],
@@ -267,6 +306,10 @@ impl RiccatiBackend {
         states.mark_active(horizon, &mut active);
         inputs.mark_active(horizon, &mut active);
         let active_count = active.iter().filter(|&&flag| flag).count();
+        let activity = active
+            .iter()
+            .map(|&flag| if flag { 1.0 } else { 0.0 })
+            .collect();
 
         let finite_max = |values: &[f64]| {
             values
@@ -315,7 +358,10 @@ impl RiccatiBackend {
             residual: vec![0.0; rows],
             complementarity: vec![0.0; rows],
             weight: vec![0.0; rows],
+            inverse_s: vec![0.0; rows],
             y: vec![0.0; rows],
+            activity,
+            product: vec![0.0; rows],
             gradient_x: vectors(horizon + 1, n),
             gradient_u: vectors(horizon, m),
             costate: vectors(horizon + 1, n),
@@ -333,12 +379,15 @@ impl RiccatiBackend {
             px: vectors(horizon + 1, n),
             pv: vectors(horizon + 1, m),
             huu: matrices(horizon, m, m),
-            hux: matrices(horizon, m, n),
-            kx: matrices(horizon, m, n),
-            kv: matrices(horizon, m, m),
-            kff: vectors(horizon, m),
+            yx: matrices(horizon, m, n),
+            yv: matrices(horizon, m, m),
+            z: vectors(horizon, m),
+            two_r_plus_s: (&problem.r + &problem.s) * 2.0,
+            minus_two_s: &problem.s * -2.0,
             work_nm: DMatrix::zeros(n, m),
             work_nn: DMatrix::zeros(n, n),
+            work_nn_transposed: DMatrix::zeros(n, n),
+            work_mn: DMatrix::zeros(m, n),
             work_mm: DMatrix::zeros(m, m),
             work_n: DVector::zeros(n),
             work_m: DVector::zeros(m),
@@ -386,21 +435,25 @@ impl RiccatiBackend {
             let mu = measures.gap / self.active_count.max(1) as f64;
 
             // Predictor (affine scaling) direction.
-            for j in 0..self.s.len() {
-                self.complementarity[j] = if self.active[j] {
-                    self.s[j] * self.lambda[j]
-                } else {
-                    0.0
-                };
+            // (Inactive rows have s = 1, lambda = 0 and zero steps: they add nothing.)
+            for ((complementarity, s), lambda) in self
+                .complementarity
+                .iter_mut()
+                .zip(&self.s)
+                .zip(&self.lambda)
+            {
+                *complementarity = s * lambda;
             }
             self.direction(data);
             let alpha_affine = self.step_length().min(1.0);
             let mut mu_affine = 0.0;
-            for j in 0..self.s.len() {
-                if self.active[j] {
-                    mu_affine += (self.s[j] + alpha_affine * self.ds[j])
-                        * (self.lambda[j] + alpha_affine * self.dlambda[j]);
-                }
+            for ((s, ds), (lambda, dlambda)) in self
+                .s
+                .iter()
+                .zip(&self.ds)
+                .zip(self.lambda.iter().zip(&self.dlambda))
+            {
+                mu_affine += (s + alpha_affine * ds) * (lambda + alpha_affine * dlambda);
             }
             mu_affine /= self.active_count.max(1) as f64;
             let sigma = if mu > 0.0 {
@@ -412,13 +465,15 @@ impl RiccatiBackend {
             // Corrector (centring plus second-order) direction.
             self.ds_affine.copy_from_slice(&self.ds);
             self.dlambda_affine.copy_from_slice(&self.dlambda);
-            for j in 0..self.s.len() {
-                self.complementarity[j] = if self.active[j] {
-                    self.s[j] * self.lambda[j] + self.ds_affine[j] * self.dlambda_affine[j]
-                        - sigma * mu
-                } else {
-                    0.0
-                };
+            let target = sigma * mu;
+            for (((complementarity, (s, lambda)), (ds, dlambda)), activity) in self
+                .complementarity
+                .iter_mut()
+                .zip(self.s.iter().zip(&self.lambda))
+                .zip(self.ds_affine.iter().zip(&self.dlambda_affine))
+                .zip(&self.activity)
+            {
+                *complementarity = s * lambda + ds * dlambda - target * activity;
             }
             self.direction(data);
             let alpha = (STEP_FRACTION * self.step_length()).min(1.0);
@@ -626,11 +681,10 @@ impl RiccatiBackend {
         for gradient in self.gradient_x.iter().skip(1).chain(&self.gradient_u) {
             dual_scale = dual_scale.max(gradient.amax());
         }
-        for j in 0..self.s.len() {
-            if self.active[j] {
-                dual_scale = dual_scale.max(self.lambda[j]);
-            }
-        }
+        dual_scale = self
+            .lambda
+            .iter()
+            .fold(dual_scale, |acc, lambda| acc.max(*lambda));
 
         // Box rows.
         let mut slack_dual: f64 = 0.0;
@@ -727,12 +781,12 @@ impl RiccatiBackend {
             dual = dual.max(self.work_m.amax());
         }
 
-        let mut gap = 0.0;
-        for j in 0..self.s.len() {
-            if self.active[j] {
-                gap += self.s[j] * self.lambda[j];
-            }
-        }
+        let gap: f64 = self
+            .s
+            .iter()
+            .zip(&self.lambda)
+            .map(|(s, lambda)| s * lambda)
+            .sum();
         Measures {
             primal,
             dual,
@@ -746,12 +800,15 @@ impl RiccatiBackend {
     /// and the Riccati factorisation. Returns `false` on a non-positive-definite pivot.
     fn factor(&mut self, data: &StepData) -> bool {
         let (n, m, horizon) = (self.n, self.m, self.horizon);
-        for j in 0..self.s.len() {
-            self.weight[j] = if self.active[j] {
-                self.lambda[j] / self.s[j]
-            } else {
-                0.0
-            };
+        // Inactive rows: s = 1, lambda = 0, so the weight is zero.
+        for ((inverse_s, weight), (s, lambda)) in self
+            .inverse_s
+            .iter_mut()
+            .zip(self.weight.iter_mut())
+            .zip(self.s.iter().zip(&self.lambda))
+        {
+            *inverse_s = 1.0 / s;
+            *weight = lambda * *inverse_s;
         }
         for k in 0..=horizon {
             self.state_diagonal[k].fill(0.0);
@@ -775,7 +832,7 @@ impl RiccatiBackend {
                         let h_ev = w_lower - w_upper;
                         let h_ee = 2.0 * group.quadratic[slot] + w_upper + w_lower + w_slack;
                         group.h_ev[index] = h_ev;
-                        group.h_ee[index] = h_ee;
+                        group.h_ee_inverse[index] = 1.0 / h_ee;
                         // (w+ + w-) - (w- - w+)^2 / h_ee, written without cancellation (the
                         // weights of active rows grow without bound near the solution).
                         let outer = 2.0 * group.quadratic[slot] + w_slack;
@@ -802,7 +859,7 @@ impl RiccatiBackend {
                     let c = total.coefficient[i];
                     let d = w_plus + w_minus;
                     let e = c * (w_minus - w_plus);
-                    total.d[stage * m + i] = d;
+                    total.d_inverse[stage * m + i] = 1.0 / d;
                     total.e[stage * m + i] = e;
                     inverse_sum += 1.0 / d;
                     // c^2 d - e^2 / d = 4 c^2 w+ w- / (w+ + w-).
@@ -811,9 +868,9 @@ impl RiccatiBackend {
                 let gamma = w_sum / (1.0 + w_sum * inverse_sum);
                 total.gamma[stage] = gamma;
                 for i in 0..m {
-                    let ratio_i = total.e[stage * m + i] / total.d[stage * m + i];
+                    let ratio_i = total.e[stage * m + i] * total.d_inverse[stage * m + i];
                     for j in 0..m {
-                        let ratio_j = total.e[stage * m + j] / total.d[stage * m + j];
+                        let ratio_j = total.e[stage * m + j] * total.d_inverse[stage * m + j];
                         self.input_block[stage][(i, j)] += gamma * ratio_i * ratio_j;
                     }
                 }
@@ -835,14 +892,11 @@ impl RiccatiBackend {
             // H_uu = 2R + 2S + input_block + B' (Pxx B + Pxv) + Pxv' B + Pvv.
             let huu = &mut self.huu[k];
             huu.copy_from(&self.pvv[k + 1]);
-            *huu += &self.two_r;
-            *huu += &self.two_s;
+            *huu += &self.two_r_plus_s;
             *huu += &self.input_block[k];
             gemm(1.0, huu, 1.0, b, true, &self.work_nm);
             gemm(1.0, huu, 1.0, &self.pxv[k + 1], true, b);
             symmetrize(huu);
-            // H_ux = (Pxx B + Pxv)' A.
-            gemm(0.0, &mut self.hux[k], 1.0, &self.work_nm, true, a);
             // Near the solution the weights of active rows grow without bound and H_uu can lose
             // positive definiteness to rounding: then regularise it (the direction becomes an
             // inexact Newton step, which the iteration tolerates) and retry.
@@ -861,32 +915,32 @@ impl RiccatiBackend {
             if !factored {
                 return false;
             }
-            self.kx[k].copy_from(&self.hux[k]);
-            cholesky_solve_columns(&self.huu[k], &mut self.kx[k]);
-            self.kv[k].copy_from(&self.two_s);
-            self.kv[k].neg_mut();
-            cholesky_solve_columns(&self.huu[k], &mut self.kv[k]);
+            // Y_x = L^-1 H_ux with H_ux = (Pxx B + Pxv)' A (computed as the transpose of
+            // work_nm times A, which skips A's zeros), Y_v = L^-1 H_uv with H_uv = -2S.
+            transpose_into(&self.work_nm, &mut self.work_mn);
+            gemm(0.0, &mut self.yx[k], 1.0, &self.work_mn, false, a);
+            forward_substitute_columns(&self.huu[k], &mut self.yx[k]);
+            self.yv[k].copy_from(&self.minus_two_s);
+            forward_substitute_columns(&self.huu[k], &mut self.yv[k]);
             if k == 0 {
                 break;
             }
-            // Value function of stage k.
+            // Value function of stage k: Pxx = Q + A' Pxx A - Yx' Yx, Pxv = -Yx' Yv,
+            // Pvv = 2S - Yv' Yv (A' Pxx A as (Pxx A)' A, skipping A's zeros).
             gemm(0.0, &mut self.work_nn, 1.0, &self.pxx[k + 1], false, a);
+            transpose_into(&self.work_nn, &mut self.work_nn_transposed);
             let (before, _) = self.pxx.split_at_mut(k + 1);
             let pxx = &mut before[k];
-            pxx.copy_from(if k == horizon {
-                &self.two_pf
-            } else {
-                &self.two_q
-            });
+            pxx.copy_from(&self.two_q);
             for i in 0..n {
                 pxx[(i, i)] += self.state_diagonal[k][i];
             }
-            gemm(1.0, pxx, 1.0, a, true, &self.work_nn);
-            gemm(1.0, pxx, -1.0, &self.hux[k], true, &self.kx[k]);
+            gemm(1.0, pxx, 1.0, &self.work_nn_transposed, false, a);
+            gemm(1.0, pxx, -1.0, &self.yx[k], true, &self.yx[k]);
             symmetrize(pxx);
-            gemm(0.0, &mut self.pxv[k], -1.0, &self.hux[k], true, &self.kv[k]);
+            gemm(0.0, &mut self.pxv[k], -1.0, &self.yx[k], true, &self.yv[k]);
             self.pvv[k].copy_from(&self.two_s);
-            gemm(1.0, &mut self.pvv[k], 1.0, &self.two_s, false, &self.kv[k]);
+            gemm(1.0, &mut self.pvv[k], -1.0, &self.yv[k], true, &self.yv[k]);
             symmetrize(&mut self.pvv[k]);
         }
         true
@@ -895,79 +949,87 @@ impl RiccatiBackend {
     /// The Newton direction for the current `complementarity` targets.
     fn direction(&mut self, data: &StepData) {
         let (m, horizon) = (self.m, self.horizon);
-        for j in 0..self.s.len() {
-            self.y[j] = if self.active[j] {
-                self.lambda[j]
-                    + (self.lambda[j] * self.residual[j] - self.complementarity[j]) / self.s[j]
-            } else {
-                0.0
-            };
+        // y = lambda + (lambda res - complementarity) / s; zero on inactive rows, where lambda,
+        // complementarity and the residual are zero.
+        for ((((y, lambda), residual), complementarity), inverse_s) in self
+            .y
+            .iter_mut()
+            .zip(&self.lambda)
+            .zip(&self.residual)
+            .zip(&self.complementarity)
+            .zip(&self.inverse_s)
+        {
+            *y = lambda + (lambda * residual - complementarity) * inverse_s;
         }
-        // Linear terms: cost gradient (without the lambda terms, which y replaces) + A_in' y.
+        // Linear terms: cost gradient (without the lambda terms, which y replaces) + A_in' y,
+        // with the eliminated eps and phi folded in.
         for k in 1..=horizon {
             self.linear_x[k].copy_from(&self.gradient_x[k]);
         }
         for k in 0..horizon {
             self.linear_u[k].copy_from(&self.gradient_u[k]);
         }
+        let (y, lambda) = (&self.y[..], &self.lambda[..]);
         for (group_index, group) in [&mut self.states, &mut self.inputs].into_iter().enumerate() {
             let is_state = group_index == 0;
+            let first_row = group.first_row;
             for stage in 0..horizon {
+                let linear = if is_state {
+                    &mut self.linear_x[stage + 1]
+                } else {
+                    &mut self.linear_u[stage]
+                };
                 for slot in 0..group.slots {
                     let index = stage * group.slots + slot;
-                    let row = group.first_row + 3 * index;
-                    // Replace lambda by y in the gradient.
-                    let mut addition = (self.y[row + UPPER] - self.lambda[row + UPPER])
-                        - (self.y[row + LOWER] - self.lambda[row + LOWER]);
+                    let row = first_row + 3 * index;
+                    let (y_upper, y_lower) = (y[row + UPPER], y[row + LOWER]);
+                    let mut addition =
+                        (y_upper - lambda[row + UPPER]) - (y_lower - lambda[row + LOWER]);
                     if group.soft {
                         let g_e = 2.0 * group.quadratic[slot] * group.eps[index]
                             + group.linear[slot]
-                            - self.y[row + UPPER]
-                            - self.y[row + LOWER]
-                            - self.y[row + SLACK];
+                            - y_upper
+                            - y_lower
+                            - y[row + SLACK];
                         group.g_e[index] = g_e;
-                        addition -= group.h_ev[index] * g_e / group.h_ee[index];
+                        addition -= group.h_ev[index] * g_e * group.h_ee_inverse[index];
                     }
-                    let variable = group.variable[slot];
-                    if is_state {
-                        self.linear_x[stage + 1][variable] += addition;
-                    } else {
-                        self.linear_u[stage][variable] += addition;
-                    }
+                    linear[group.variable[slot]] += addition;
                 }
             }
         }
         if let Some(total) = &mut self.total {
             for stage in 0..horizon {
                 let sum_row = total.sum(stage);
+                let linear = &mut self.linear_u[stage];
                 let mut weighted = 0.0;
                 for i in 0..m {
                     let (plus, minus) = (total.plus(stage, i), total.minus(stage, i));
-                    let c = total.coefficient[i];
-                    self.linear_u[stage][i] += c
-                        * ((self.y[plus] - self.lambda[plus])
-                            - (self.y[minus] - self.lambda[minus]));
-                    let g_phi = -self.y[plus] - self.y[minus] + self.y[sum_row];
+                    linear[i] += total.coefficient[i]
+                        * ((y[plus] - lambda[plus]) - (y[minus] - lambda[minus]));
+                    let g_phi = -y[plus] - y[minus] + y[sum_row];
                     total.g_phi[stage * m + i] = g_phi;
-                    weighted += g_phi / total.d[stage * m + i];
+                    weighted += g_phi * total.d_inverse[stage * m + i];
                 }
+                let gamma_weighted = total.gamma[stage] * weighted;
                 for i in 0..m {
-                    let d = total.d[stage * m + i];
-                    let solved = total.g_phi[stage * m + i] / d - total.gamma[stage] * weighted / d;
-                    self.linear_u[stage][i] -= total.e[stage * m + i] * solved;
+                    let index = stage * m + i;
+                    let solved = (total.g_phi[index] - gamma_weighted) * total.d_inverse[index];
+                    linear[i] -= total.e[index] * solved;
                 }
             }
         }
 
-        // Riccati recursion, vector part.
+        // Riccati recursion, vector part: z_k = L^-1 (lin_u + pv + B' px),
+        // px_k = lin_x + A' px - Yx' z, pv_k = -Yv' z.
         self.px[horizon].copy_from(&self.linear_x[horizon]);
         self.pv[horizon].fill(0.0);
         for k in (0..horizon).rev() {
-            let kff = &mut self.kff[k];
-            kff.copy_from(&self.linear_u[k]);
-            *kff += &self.pv[k + 1];
-            gemv(1.0, kff, 1.0, &data.b[k], true, &self.px[k + 1]);
-            cholesky_solve(&self.huu[k], kff.as_mut_slice());
+            let z = &mut self.z[k];
+            z.copy_from(&self.linear_u[k]);
+            *z += &self.pv[k + 1];
+            gemv(1.0, z, 1.0, &data.b[k], true, &self.px[k + 1]);
+            forward_substitute(&self.huu[k], z.as_mut_slice());
             if k == 0 {
                 break;
             }
@@ -975,17 +1037,18 @@ impl RiccatiBackend {
             let px = &mut before[k];
             px.copy_from(&self.linear_x[k]);
             gemv(1.0, px, 1.0, &data.a[k], true, &after[0]);
-            gemv(1.0, px, -1.0, &self.hux[k], true, &self.kff[k]);
-            gemv(0.0, &mut self.pv[k], 1.0, &self.two_s, false, &self.kff[k]);
+            gemv(1.0, px, -1.0, &self.yx[k], true, &self.z[k]);
+            gemv(0.0, &mut self.pv[k], -1.0, &self.yv[k], true, &self.z[k]);
         }
-        // Forward pass: du_k = -(Kx dx_k + Kv dv_k + kff_k), dx_{k+1} = A dx_k + B du_k.
+        // Forward pass: du_k = -L^-T (Yx dx_k + Yv dv_k + z_k), dx_{k+1} = A dx_k + B du_k.
         self.dx[0].fill(0.0);
         self.dv.fill(0.0);
         for k in 0..horizon {
             let du = &mut self.du[k];
-            du.copy_from(&self.kff[k]);
-            gemv(1.0, du, 1.0, &self.kx[k], false, &self.dx[k]);
-            gemv(1.0, du, 1.0, &self.kv[k], false, &self.dv);
+            du.copy_from(&self.z[k]);
+            gemv(1.0, du, 1.0, &self.yx[k], false, &self.dx[k]);
+            gemv(1.0, du, 1.0, &self.yv[k], false, &self.dv);
+            backward_substitute(&self.huu[k], du.as_mut_slice());
             du.neg_mut();
             let (before, after) = self.dx.split_at_mut(k + 1);
             gemv(0.0, &mut after[0], 1.0, &data.a[k], false, &before[k]);
@@ -993,92 +1056,87 @@ impl RiccatiBackend {
             self.dv.copy_from(du);
         }
 
-        // Recover the eliminated steps, then the row slack and multiplier steps.
+        // Recover the eliminated steps and the row products a_j' dz.
+        let product = &mut self.product[..];
         for (group_index, group) in [&mut self.states, &mut self.inputs].into_iter().enumerate() {
             let is_state = group_index == 0;
             for stage in 0..horizon {
+                let step = if is_state {
+                    &self.dx[stage + 1]
+                } else {
+                    &self.du[stage]
+                };
                 for slot in 0..group.slots {
                     let index = stage * group.slots + slot;
-                    let variable = group.variable[slot];
-                    let d_value = if is_state {
-                        self.dx[stage + 1][variable]
-                    } else {
-                        self.du[stage][variable]
-                    };
+                    let d_value = step[group.variable[slot]];
                     let d_eps = if group.soft {
-                        -(group.g_e[index] + group.h_ev[index] * d_value) / group.h_ee[index]
+                        -(group.g_e[index] + group.h_ev[index] * d_value)
+                            * group.h_ee_inverse[index]
                     } else {
                         0.0
                     };
                     group.d_eps[index] = d_eps;
                     let row = group.first_row + 3 * index;
-                    let products = [d_value - d_eps, -d_value - d_eps, -d_eps];
-                    for (kind, product) in products.into_iter().enumerate() {
-                        let j = row + kind;
-                        if self.active[j] {
-                            self.ds[j] = -self.residual[j] - product;
-                            self.dlambda[j] = -(self.complementarity[j]
-                                + self.lambda[j] * self.ds[j])
-                                / self.s[j];
-                        } else {
-                            self.ds[j] = 0.0;
-                            self.dlambda[j] = 0.0;
-                        }
-                    }
+                    product[row + UPPER] = d_value - d_eps;
+                    product[row + LOWER] = -d_value - d_eps;
+                    product[row + SLACK] = -d_eps;
                 }
             }
         }
         if let Some(total) = &mut self.total {
             for stage in 0..horizon {
                 // d_phi = -M^-1 (g_phi + E du), M = D + w_sum 1 1'.
+                let du = &self.du[stage];
                 let mut weighted = 0.0;
                 for i in 0..m {
                     let index = stage * m + i;
-                    total.d_phi[index] = total.g_phi[index] + total.e[index] * self.du[stage][i];
-                    weighted += total.d_phi[index] / total.d[index];
+                    total.d_phi[index] = total.g_phi[index] + total.e[index] * du[i];
+                    weighted += total.d_phi[index] * total.d_inverse[index];
                 }
+                let gamma_weighted = total.gamma[stage] * weighted;
                 let mut phi_step_sum = 0.0;
                 for i in 0..m {
                     let index = stage * m + i;
-                    let d = total.d[index];
                     total.d_phi[index] =
-                        -(total.d_phi[index] / d - total.gamma[stage] * weighted / d);
+                        -(total.d_phi[index] - gamma_weighted) * total.d_inverse[index];
                     phi_step_sum += total.d_phi[index];
+                    let c_du = total.coefficient[i] * du[i];
+                    product[total.plus(stage, i)] = c_du - total.d_phi[index];
+                    product[total.minus(stage, i)] = -c_du - total.d_phi[index];
                 }
-                for i in 0..m {
-                    let index = stage * m + i;
-                    let c_du = total.coefficient[i] * self.du[stage][i];
-                    for (j, product) in [
-                        (total.plus(stage, i), c_du - total.d_phi[index]),
-                        (total.minus(stage, i), -c_du - total.d_phi[index]),
-                    ] {
-                        self.ds[j] = -self.residual[j] - product;
-                        self.dlambda[j] =
-                            -(self.complementarity[j] + self.lambda[j] * self.ds[j]) / self.s[j];
-                    }
-                }
-                let j = total.sum(stage);
-                self.ds[j] = -self.residual[j] - phi_step_sum;
-                self.dlambda[j] =
-                    -(self.complementarity[j] + self.lambda[j] * self.ds[j]) / self.s[j];
+                product[total.sum(stage)] = phi_step_sum;
             }
+        }
+        // ds = -residual - a' dz (zero on inactive rows), dlambda = -(complementarity + lambda ds) / s.
+        for (
+            (((((ds, dlambda), residual), product), activity), complementarity),
+            (lambda, inverse_s),
+        ) in self
+            .ds
+            .iter_mut()
+            .zip(self.dlambda.iter_mut())
+            .zip(&self.residual)
+            .zip(&self.product)
+            .zip(&self.activity)
+            .zip(&self.complementarity)
+            .zip(self.lambda.iter().zip(&self.inverse_s))
+        {
+            *ds = (-residual - product) * activity;
+            *dlambda = -(complementarity + lambda * *ds) * inverse_s;
         }
     }
 
     /// The largest step in `(0, 1]` keeping every active `s` and `lambda` non-negative.
     fn step_length(&self) -> f64 {
-        let mut alpha: f64 = 1.0 / STEP_FRACTION;
-        for j in 0..self.s.len() {
-            if self.active[j] {
-                if self.ds[j] < 0.0 {
-                    alpha = alpha.min(-self.s[j] / self.ds[j]);
-                }
-                if self.dlambda[j] < 0.0 {
-                    alpha = alpha.min(-self.lambda[j] / self.dlambda[j]);
-                }
-            }
+        // 1 / alpha_max = max_j (-ds_j / s_j, -dlambda_j / lambda_j); inactive rows give 0 or
+        // NaN (0 / 0), which the comparison ignores.
+        let largest =
+            largest_decrease(&self.s, &self.ds).max(largest_decrease(&self.lambda, &self.dlambda));
+        if largest > STEP_FRACTION {
+            1.0 / largest
+        } else {
+            1.0 / STEP_FRACTION
         }
-        alpha
     }
 
     fn take_step(&mut self, alpha: f64) {
@@ -1098,11 +1156,14 @@ impl RiccatiBackend {
                 *phi += alpha * step;
             }
         }
-        for j in 0..self.s.len() {
-            if self.active[j] {
-                self.s[j] += alpha * self.ds[j];
-                self.lambda[j] += alpha * self.dlambda[j];
-            }
+        for ((s, ds), (lambda, dlambda)) in self
+            .s
+            .iter_mut()
+            .zip(&self.ds)
+            .zip(self.lambda.iter_mut().zip(&self.dlambda))
+        {
+            *s += alpha * ds;
+            *lambda += alpha * dlambda;
         }
     }
 
