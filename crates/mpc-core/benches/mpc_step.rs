@@ -201,9 +201,11 @@ fn report(fixture: &Fixture) {
     println!(
         "(errors are against Clarabel at tolerance 1e-10; rel = error / valve limit {VALVE_FLOW_MAX:e} m^3/s; {CYLINDERS} inputs)"
     );
-    let directory =
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../target/mpc-core-bench");
+    let directory = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../target")
+        .join("mpc-core-bench");
     if std::fs::create_dir_all(&directory).is_ok() {
+        let directory = directory.canonicalize().unwrap_or(directory);
         let _ = std::fs::write(directory.join("steps.csv"), csv);
         let _ = std::fs::write(directory.join("summary.json"), json);
         println!("wrote {}", directory.display());

@@ -248,6 +248,31 @@ mod tests {
         assert!((b - DMatrix::from_row_slice(2, 1, &[h * h / 2.0, h])).amax() < 1e-15);
     }
 
+    proptest::proptest! {
+        /// Random (also unstable and stiff-ish) models: `[A B; 0 I]` must equal the exponential of
+        /// the augmented matrix computed by nalgebra's independent Pade implementation.
+        #[test]
+        fn matches_nalgebra_exponential(
+            values in proptest::collection::vec(-1.0f64..1.0, 30),
+            n in 1usize..5,
+            m in 1usize..3,
+            log_interval in -3.0f64..1.0,
+            magnitude in 0.1f64..30.0,
+        ) {
+            let interval = 10f64.powf(log_interval);
+            let ac = DMatrix::from_fn(n, n, |i, j| magnitude * values[(i * 5 + j) % 30]);
+            let bc = DMatrix::from_fn(n, m, |i, j| values[(i * 3 + j + 17) % 30]);
+            let (a, b) = discretize_zoh(&ac, &bc, interval).expect("valid model");
+            let mut augmented = DMatrix::zeros(n + m, n + m);
+            augmented.view_mut((0, 0), (n, n)).copy_from(&(&ac * interval));
+            augmented.view_mut((0, n), (n, m)).copy_from(&(&bc * interval));
+            let exponential = augmented.exp();
+            let scale = exponential.amax().max(1.0);
+            proptest::prop_assert!((&a - exponential.view((0, 0), (n, n))).amax() <= 1e-11 * scale);
+            proptest::prop_assert!((&b - exponential.view((0, n), (n, m))).amax() <= 1e-11 * scale);
+        }
+    }
+
     #[test]
     fn rejects_bad_input() {
         let ac = DMatrix::from_element(1, 1, f64::NAN);

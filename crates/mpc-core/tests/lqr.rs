@@ -11,8 +11,10 @@ use proptest::prelude::*;
 /// Random test case.
 #[derive(Debug, Clone)]
 struct Case {
-    a: DMatrix<f64>,
-    b: DMatrix<f64>,
+    /// `A_k`, `k = 0..N-1` (equal for a time-invariant case).
+    a: Vec<DMatrix<f64>>,
+    /// `B_k`, `k = 0..N-1`.
+    b: Vec<DMatrix<f64>>,
     q: DMatrix<f64>,
     pf: DMatrix<f64>,
     r: DMatrix<f64>,
@@ -29,6 +31,11 @@ fn square_psd(values: &[f64], size: usize, shift: f64) -> DMatrix<f64> {
 }
 
 fn case() -> impl Strategy<Value = Case> {
+    case_varying(0.0)
+}
+
+/// Cases whose model changes from stage to stage by up to `variation`.
+fn case_varying(variation: f64) -> impl Strategy<Value = Case> {
     (
         1usize..5,
         1usize..4,
@@ -37,7 +44,7 @@ fn case() -> impl Strategy<Value = Case> {
         0.0f64..1.0,
         0.0f64..2.0,
     )
-        .prop_map(|(n, m, horizon, values, move_weight, instability)| {
+        .prop_map(move |(n, m, horizon, values, move_weight, instability)| {
             let at = |k: usize| values[k % values.len()];
             // Spectral radius up to about 1 + instability: stable and unstable models.
             let a = DMatrix::from_fn(n, n, |i, j| {
@@ -46,6 +53,20 @@ fn case() -> impl Strategy<Value = Case> {
             let b = DMatrix::from_fn(n, m, |i, j| {
                 at(i * 3 + j * 13 + 2) + if i == j { 1.0 } else { 0.0 }
             });
+            let a = (0..horizon)
+                .map(|k| {
+                    a.map_with_location(|i, j, value| {
+                        value + variation * at(k * 7 + i * 3 + j + 31)
+                    })
+                })
+                .collect();
+            let b = (0..horizon)
+                .map(|k| {
+                    b.map_with_location(|i, j, value| {
+                        value * (1.0 + variation * at(k * 5 + i + j * 3 + 37))
+                    })
+                })
+                .collect();
             Case {
                 q: square_psd(&values, n, 0.1),
                 pf: square_psd(&values[5..], n, 0.5),
@@ -75,15 +96,18 @@ fn matrix_weight(matrix: &DMatrix<f64>) -> Weight {
 /// `sum_{k=1}^{N-1} |x_k - r_k|_Q^2 + |x_N - r_N|_Pf^2 + sum_{k=0}^{N-1} |u_k|_R^2 + |u_k - u_{k-1}|_S^2`,
 /// by dynamic programming on `z = [x; u_{k-1}]`: `V_k(z) = z' P_k z + 2 p_k' z + const`.
 fn lqr_first_input(case: &Case) -> DVector<f64> {
-    let (n, m) = (case.a.nrows(), case.b.ncols());
+    let (n, m) = (case.a[0].nrows(), case.b[0].ncols());
     let size = n + m;
-    let mut a_bar = DMatrix::zeros(size, size);
-    a_bar.view_mut((0, 0), (n, n)).copy_from(&case.a);
-    let mut b_bar = DMatrix::zeros(size, m);
-    b_bar.view_mut((0, 0), (n, m)).copy_from(&case.b);
-    b_bar
-        .view_mut((n, 0), (m, m))
-        .copy_from(&DMatrix::identity(m, m));
+    let augmented = |k: usize| {
+        let mut a_bar = DMatrix::zeros(size, size);
+        a_bar.view_mut((0, 0), (n, n)).copy_from(&case.a[k]);
+        let mut b_bar = DMatrix::zeros(size, m);
+        b_bar.view_mut((0, 0), (n, m)).copy_from(&case.b[k]);
+        b_bar
+            .view_mut((n, 0), (m, m))
+            .copy_from(&DMatrix::identity(m, m));
+        (a_bar, b_bar)
+    };
     // Stage cost z' Qbar z + 2 z' Nbar u + u' Rbar u + 2 qbar' z.
     let mut q_bar = DMatrix::zeros(size, size);
     q_bar.view_mut((0, 0), (n, n)).copy_from(&case.q);
@@ -100,6 +124,7 @@ fn lqr_first_input(case: &Case) -> DVector<f64> {
         .copy_from(&(-&case.pf * &case.references[case.horizon - 1]));
     let mut first_input = DVector::zeros(m);
     for k in (0..case.horizon).rev() {
+        let (a_bar, b_bar) = augmented(k);
         let g = &r_bar + b_bar.transpose() * &p * &b_bar;
         let h = n_bar.transpose() + b_bar.transpose() * &p * &a_bar;
         let g_inverse = g.try_inverse().expect("R + S + B'PB is positive definite");
@@ -124,7 +149,7 @@ fn lqr_first_input(case: &Case) -> DVector<f64> {
 }
 
 fn controller(case: &Case, backend: Backend, limits: Option<f64>) -> Mpc {
-    let (n, m) = (case.a.nrows(), case.b.ncols());
+    let (n, m) = (case.a[0].nrows(), case.b[0].ncols());
     let config = MpcConfig {
         horizon: case.horizon,
         state_weight: matrix_weight(&case.q),
@@ -143,7 +168,9 @@ fn controller(case: &Case, backend: Backend, limits: Option<f64>) -> Mpc {
         ..SolverSettings::default()
     };
     let mut mpc = Mpc::new(config, settings).expect("valid configuration");
-    mpc.set_model(&case.a, &case.b).expect("valid model");
+    for (k, (a, b)) in case.a.iter().zip(&case.b).enumerate() {
+        mpc.set_stage_model(k, a, b).expect("valid model");
+    }
     for (k, reference) in case.references.iter().enumerate() {
         mpc.set_reference(k + 1, reference.as_slice())
             .expect("valid reference");
@@ -186,6 +213,12 @@ proptest! {
         assert_matches_lqr(&case, Backend::Clarabel, None)?;
     }
 
+    /// A model that changes over the horizon (as a scheduled piston area does).
+    #[test]
+    fn time_varying_model_equals_time_varying_lqr(case in case_varying(0.3), backend_choice in 0usize..2) {
+        assert_matches_lqr(&case, [Backend::Riccati, Backend::Clarabel][backend_choice], None)?;
+    }
+
     /// Limits far outside the trajectory change nothing.
     #[test]
     fn inactive_limits_leave_the_lqr_input(case in case()) {
@@ -201,8 +234,8 @@ proptest! {
 #[test]
 fn scalar_closed_form() {
     let case = Case {
-        a: DMatrix::from_element(1, 1, 1.0),
-        b: DMatrix::from_element(1, 1, 1.0),
+        a: vec![DMatrix::from_element(1, 1, 1.0)],
+        b: vec![DMatrix::from_element(1, 1, 1.0)],
         q: DMatrix::from_element(1, 1, 1.0),
         pf: DMatrix::from_element(1, 1, 3.0),
         r: DMatrix::from_element(1, 1, 1.0),
