@@ -42,7 +42,7 @@ fn reference_settings() -> SolverSettings {
     }
 }
 
-/// The solvers compared: (bench id, settings).
+/// The solvers timed by criterion: (bench id, settings).
 fn solvers() -> Vec<(&'static str, SolverSettings)> {
     let mut list = vec![
         ("mpc-core", SolverSettings::default()),
@@ -106,6 +106,27 @@ fn percentile(sorted: &[f64], fraction: f64) -> f64 {
     sorted[index]
 }
 
+/// The solvers of the report: the criterion ones, plus OSQP at a tighter tolerance (to show
+/// what OSQP's accuracy costs; too slow to be worth a criterion run).
+fn report_solvers() -> Vec<(&'static str, SolverSettings, usize)> {
+    let mut list: Vec<_> = solvers()
+        .into_iter()
+        .map(|(name, settings)| (name, settings, REPEATS))
+        .collect();
+    #[cfg(feature = "osqp")]
+    list.push((
+        "osqp-1e-7",
+        SolverSettings {
+            backend: Backend::Osqp,
+            tolerance: 1e-7,
+            admm_max_iterations: 100_000,
+            ..SolverSettings::default()
+        },
+        1,
+    ));
+    list
+}
+
 fn report(fixture: &Fixture) {
     let mut csv =
         String::from("solver,step,wall_time_s,iterations,first_input_error_m3_per_s,status\n");
@@ -118,16 +139,16 @@ fn report(fixture: &Fixture) {
         "mpc_step report: {STEPS} steps x {REPEATS} repeats, thesis-sized problem (n = 8, m = 4, N = 10)"
     );
     println!(
-        "{:<10} {:>10} {:>10} {:>10} {:>10} {:>8} {:>12} {:>10} {:>6}",
+        "{:<11} {:>10} {:>10} {:>10} {:>10} {:>8} {:>12} {:>10} {:>6}",
         "solver", "p50 ms", "p99 ms", "mean ms", "cpu ms", "iters", "max |du0|", "rel", "fails"
     );
     let mut summaries = Vec::new();
-    for (name, settings) in solvers() {
+    for (name, settings, repeats) in report_solvers() {
         let mut mpc = Mpc::new(hydraulic::thesis_config(), settings).expect("valid configuration");
-        let mut times = Vec::with_capacity(STEPS * REPEATS);
+        let mut times = Vec::with_capacity(STEPS * repeats);
         let (mut iterations, mut failures, mut max_error) = (0u64, 0usize, 0.0f64);
         let cpu_start = thread_cpu_seconds();
-        for repeat in 0..REPEATS {
+        for repeat in 0..repeats {
             for (step, (record, expected)) in fixture
                 .records
                 .iter()
@@ -172,7 +193,7 @@ fn report(fixture: &Fixture) {
             }
         }
         let cpu = match (cpu_start, thread_cpu_seconds()) {
-            (Some(start), Some(end)) => Some((end - start) / (STEPS * REPEATS) as f64),
+            (Some(start), Some(end)) => Some((end - start) / (STEPS * repeats) as f64),
             _ => None,
         };
         let mean = times.iter().sum::<f64>() / times.len() as f64;
@@ -180,7 +201,7 @@ fn report(fixture: &Fixture) {
         let (p50, p99) = (percentile(&times, 0.5), percentile(&times, 0.99));
         let mean_iterations = iterations as f64 / STEPS as f64;
         println!(
-            "{:<10} {:>10.3} {:>10.3} {:>10.3} {:>10} {:>8.1} {:>12.3e} {:>10.2e} {:>6}",
+            "{:<11} {:>10.3} {:>10.3} {:>10.3} {:>10} {:>8.1} {:>12.3e} {:>10.2e} {:>6}",
             name,
             p50 * 1e3,
             p99 * 1e3,

@@ -8,8 +8,9 @@ use nalgebra::{DMatrix, DVector};
 /// `c = beta c + alpha op(a) b`, `op(a) = a'` when `transpose_a` is set.
 ///
 /// Written for the tiny dense blocks of the Riccati recursion: every inner loop runs over
-/// contiguous column slices (no bounds checks, vectorisable), and zero entries of `b` are skipped
-/// in the non-transposed form (model matrices are often sparse).
+/// contiguous column slices, sizes up to 16 are dispatched (once per call) to kernels with the
+/// inner length fixed at compile time so that they unroll and vectorise, and zero entries of `b`
+/// are skipped in the non-transposed form (model matrices are often sparse).
 pub(crate) fn gemm(
     beta: f64,
     c: &mut DMatrix<f64>,
@@ -23,30 +24,117 @@ pub(crate) fn gemm(
     debug_assert_eq!(if transpose_a { a.ncols() } else { a.nrows() }, rows);
     debug_assert_eq!(if transpose_a { a.nrows() } else { a.ncols() }, inner);
     debug_assert_eq!(b.ncols(), c.ncols());
-    let a_rows = a.nrows();
-    let a_values = a.as_slice();
     let c_values = c.as_mut_slice();
     scale(c_values, beta);
     if rows == 0 || inner == 0 {
         return;
     }
-    for (column, b_column) in c_values
-        .chunks_exact_mut(rows)
-        .zip(b.as_slice().chunks_exact(inner))
-    {
-        if transpose_a {
-            for (target, a_column) in column.iter_mut().zip(a_values.chunks_exact(a_rows)) {
-                *target += alpha * dot(a_column, b_column);
-            }
-        } else {
-            for (a_column, b_value) in a_values.chunks_exact(a_rows).zip(b_column) {
-                let factor = alpha * b_value;
-                if factor != 0.0 {
-                    for (target, value) in column.iter_mut().zip(a_column) {
-                        *target += value * factor;
-                    }
+    let (a_values, b_values) = (a.as_slice(), b.as_slice());
+    if transpose_a {
+        dispatch!(
+            inner,
+            gemm_tn_fixed,
+            gemm_tn_any,
+            (c_values, rows, alpha, a_values, b_values, inner)
+        );
+    } else {
+        dispatch!(
+            rows,
+            gemm_nn_fixed,
+            gemm_nn_any,
+            (c_values, rows, alpha, a_values, b_values, inner)
+        );
+    }
+}
+
+/// Calls `$fixed::<N>` for `N = $size` in 1..=16, else `$any`.
+macro_rules! dispatch {
+    ($size:expr, $fixed:ident, $any:ident, ($($argument:expr),*)) => {
+        match $size {
+            1 => $fixed::<1>($($argument),*),
+            2 => $fixed::<2>($($argument),*),
+            3 => $fixed::<3>($($argument),*),
+            4 => $fixed::<4>($($argument),*),
+            5 => $fixed::<5>($($argument),*),
+            6 => $fixed::<6>($($argument),*),
+            7 => $fixed::<7>($($argument),*),
+            8 => $fixed::<8>($($argument),*),
+            9 => $fixed::<9>($($argument),*),
+            10 => $fixed::<10>($($argument),*),
+            11 => $fixed::<11>($($argument),*),
+            12 => $fixed::<12>($($argument),*),
+            13 => $fixed::<13>($($argument),*),
+            14 => $fixed::<14>($($argument),*),
+            15 => $fixed::<15>($($argument),*),
+            16 => $fixed::<16>($($argument),*),
+            _ => $any($($argument),*),
+        }
+    };
+}
+use dispatch;
+
+/// `c[:, j] += alpha sum_l a[:, l] b[l, j]` with columns of `a` and `c` of length `R`.
+fn gemm_nn_fixed<const R: usize>(
+    c: &mut [f64],
+    _rows: usize,
+    alpha: f64,
+    a: &[f64],
+    b: &[f64],
+    inner: usize,
+) {
+    let (a_columns, _) = a.as_chunks::<R>();
+    let (c_columns, _) = c.as_chunks_mut::<R>();
+    for (column, b_column) in c_columns.iter_mut().zip(b.chunks_exact(inner)) {
+        for (a_column, b_value) in a_columns.iter().zip(b_column) {
+            let factor = alpha * b_value;
+            if factor != 0.0 {
+                for r in 0..R {
+                    column[r] += a_column[r] * factor;
                 }
             }
+        }
+    }
+}
+
+fn gemm_nn_any(c: &mut [f64], rows: usize, alpha: f64, a: &[f64], b: &[f64], inner: usize) {
+    for (column, b_column) in c.chunks_exact_mut(rows).zip(b.chunks_exact(inner)) {
+        for (a_column, b_value) in a.chunks_exact(rows).zip(b_column) {
+            let factor = alpha * b_value;
+            if factor != 0.0 {
+                for (target, value) in column.iter_mut().zip(a_column) {
+                    *target += value * factor;
+                }
+            }
+        }
+    }
+}
+
+/// `c[i, j] += alpha a[:, i]' b[:, j]` with columns of `a` and `b` of length `L`.
+fn gemm_tn_fixed<const L: usize>(
+    c: &mut [f64],
+    rows: usize,
+    alpha: f64,
+    a: &[f64],
+    b: &[f64],
+    _inner: usize,
+) {
+    let (a_columns, _) = a.as_chunks::<L>();
+    let (b_columns, _) = b.as_chunks::<L>();
+    for (column, b_column) in c.chunks_exact_mut(rows).zip(b_columns) {
+        for (target, a_column) in column.iter_mut().zip(a_columns) {
+            let mut sum = 0.0;
+            for l in 0..L {
+                sum += a_column[l] * b_column[l];
+            }
+            *target += alpha * sum;
+        }
+    }
+}
+
+fn gemm_tn_any(c: &mut [f64], rows: usize, alpha: f64, a: &[f64], b: &[f64], inner: usize) {
+    for (column, b_column) in c.chunks_exact_mut(rows).zip(b.chunks_exact(inner)) {
+        for (target, a_column) in column.iter_mut().zip(a.chunks_exact(inner)) {
+            *target += alpha * dot(a_column, b_column);
         }
     }
 }
@@ -76,27 +164,28 @@ pub(crate) fn gemv(
     transpose_a: bool,
     x: &DVector<f64>,
 ) {
-    let a_rows = a.nrows();
-    let a_values = a.as_slice();
-    let x_values = x.as_slice();
+    let rows = a.nrows();
     let y_values = y.as_mut_slice();
     scale(y_values, beta);
-    if a_rows == 0 {
+    if rows == 0 {
         return;
     }
+    let (a_values, x_values) = (a.as_slice(), x.as_slice());
+    // A matrix-vector product is a matrix product with one column.
     if transpose_a {
-        for (target, column) in y_values.iter_mut().zip(a_values.chunks_exact(a_rows)) {
-            *target += alpha * dot(column, x_values);
-        }
+        dispatch!(
+            rows,
+            gemm_tn_fixed,
+            gemm_tn_any,
+            (y_values, a.ncols(), alpha, a_values, x_values, rows)
+        );
     } else {
-        for (column, x) in a_values.chunks_exact(a_rows).zip(x_values) {
-            let factor = alpha * x;
-            if factor != 0.0 {
-                for (target, value) in y_values.iter_mut().zip(column) {
-                    *target += value * factor;
-                }
-            }
-        }
+        dispatch!(
+            rows,
+            gemm_nn_fixed,
+            gemm_nn_any,
+            (y_values, rows, alpha, a_values, x_values, a.ncols())
+        );
     }
 }
 
