@@ -1,7 +1,8 @@
 //! The nonlinear hydraulic plant of a demolition-robot arm: double-acting cylinders, critically
 //! centred 4-way valves (spool-position or flow controlled) and one shared load-sensing
 //! variable-displacement pump, as a stiff ODE with an analytic Jacobian; its integration with
-//! diffsol's BDF; and the first-order control model used by the MPC.
+//! diffsol (TR-BDF2 by default, BDF and ESDIRK3(4) selectable, see [`IntegrationMethod`]); and
+//! the first-order control model used by the MPC.
 //!
 //! # Main types
 //! - [`HydraulicParameters`] (with [`FluidParameters`], [`PumpParameters`], and per actuator

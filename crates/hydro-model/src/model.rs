@@ -56,27 +56,33 @@ impl Inputs {
 
     /// Checks lengths and finiteness; errors name the entry.
     pub fn validate(&self, n: usize) -> Result<()> {
-        for (name, values) in [
-            ("valve_commands", &self.valve_commands),
-            ("external_forces", &self.external_forces),
-        ] {
-            if values.len() != n {
-                return Err(Error::InvalidInput {
-                    field: name.to_owned(),
-                    value: values.len() as f64,
-                    reason: "length must equal the number of actuators",
-                });
-            }
-            if let Some((i, v)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-                return Err(Error::InvalidInput {
-                    field: format!("{name}[{i}]"),
-                    value: *v,
-                    reason: "must be finite",
-                });
-            }
-        }
-        Ok(())
+        validate_inputs(&self.valve_commands, &self.external_forces, n)
     }
+}
+
+/// Checks that both input slices have `n` finite entries, without allocating; errors name the
+/// entry.
+pub fn validate_inputs(valve_commands: &[f64], external_forces: &[f64], n: usize) -> Result<()> {
+    for (name, values) in [
+        ("valve_commands", valve_commands),
+        ("external_forces", external_forces),
+    ] {
+        if values.len() != n {
+            return Err(Error::InvalidInput {
+                field: name.to_owned(),
+                value: values.len() as f64,
+                reason: "length must equal the number of actuators",
+            });
+        }
+        if let Some((i, v)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(Error::InvalidInput {
+                field: format!("{name}[{i}]"),
+                value: *v,
+                reason: "must be finite",
+            });
+        }
+    }
+    Ok(())
 }
 
 /// Derived constants of one actuator.

@@ -508,11 +508,7 @@ impl Simulator {
     /// Sets every valve command and external force at once (slices of length N); nothing is
     /// changed if any value is rejected.
     pub fn set_inputs(&mut self, valve_commands: &[f64], external_forces: &[f64]) -> Result<()> {
-        let candidate = Inputs {
-            valve_commands: valve_commands.to_vec(),
-            external_forces: external_forces.to_vec(),
-        };
-        candidate.validate(self.actuator_count())?;
+        crate::model::validate_inputs(valve_commands, external_forces, self.actuator_count())?;
         for i in 0..self.actuator_count() {
             self.set_valve_command(i, valve_commands[i])?;
             self.set_external_force(i, external_forces[i])?;

@@ -431,6 +431,14 @@ fn failures_are_errors_and_the_simulator_recovers() {
 }
 
 #[test]
+fn simulators_can_move_between_threads() {
+    fn is_send<T: Send>() {}
+    is_send::<Simulator>();
+    is_send::<HydraulicModel>();
+    is_send::<Error>();
+}
+
+#[test]
 fn fault_knobs_change_between_intervals() {
     let q = step_flow();
     let mut sim = flow_system(100.0, 0.02);
