@@ -528,3 +528,46 @@ fn four_cylinders_share_one_pump() {
     );
     assert!(x[SPOOL].abs() > 0.0);
 }
+
+mod random_operation {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(12))]
+        /// Whatever the (finite, in-range) commands and loads, interval after interval: the
+        /// integration succeeds, the piston stays within its stroke (end stops), the supply
+        /// pressure within [P_t, P_s,max] and the swash angle within [0, 1], up to the solver's
+        /// tolerance.
+        #[test]
+        fn random_commands_keep_the_plant_within_its_limits(
+            commands in prop::collection::vec((-3.5e-4f64..3.5e-4, -2.0e4f64..2.0e4), 8),
+            start in 0.02f64..0.33,
+            spool in any::<bool>(),
+        ) {
+            let mut params = HydraulicParameters::default();
+            if spool {
+                params.actuators[0].valve.control = ValveControl::SpoolPosition;
+            }
+            let mut sim = Simulator::at_rest(params, &[start], &[commands[0].1.abs()], SolverSettings::default())
+                .expect("sim");
+            let mut worst = (0.0f64, f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+            for (command, force) in commands {
+                let command = if spool { command / 3.5e-4 * 0.004 } else { command };
+                sim.set_inputs(&[command], &[force]).expect("inputs");
+                let mut observe = |o: Observation<'_>| {
+                    let x = o.state;
+                    worst.0 = worst.0.max((-x[POSITION]).max(x[POSITION] - 0.35));
+                    worst.1 = worst.1.min(x[5]);
+                    worst.2 = worst.2.max(x[5]);
+                    worst.3 = worst.3.min(x[6]);
+                    worst.4 = worst.4.max(x[6]);
+                };
+                sim.advance_observed(0.05, 1e-2, &mut observe).expect("integration");
+            }
+            prop_assert!(worst.0 < 2e-4, "penetration {}", worst.0);
+            prop_assert!(worst.1 > -1e3 && worst.2 < 280e5 + 1e3, "P_s in [{}, {}]", worst.1, worst.2);
+            prop_assert!(worst.3 > -1e-5 && worst.4 < 1.0 + 1e-5, "alpha in [{}, {}]", worst.3, worst.4);
+        }
+    }
+}
