@@ -538,7 +538,7 @@ mod random_operation {
         /// Whatever the (finite, in-range) commands and loads, interval after interval: the
         /// integration succeeds, the piston stays within its stroke (end stops), the supply
         /// pressure within [P_t, P_s,max] and the swash angle within [0, 1], up to the solver's
-        /// tolerance.
+        /// tolerance: never past the smooth saturation bands (0.1 bar in P_s, 1e-4 in alpha).
         #[test]
         fn random_commands_keep_the_plant_within_its_limits(
             commands in prop::collection::vec((-3.5e-4f64..3.5e-4, -2.0e4f64..2.0e4), 8),
@@ -566,8 +566,9 @@ mod random_operation {
                 sim.advance_observed(0.05, 1e-2, &mut observe).expect("integration");
             }
             prop_assert!(worst.0 < 2e-4, "penetration {}", worst.0);
-            prop_assert!(worst.1 > -1e3 && worst.2 < 280e5 + 1e3, "P_s in [{}, {}]", worst.1, worst.2);
-            prop_assert!(worst.3 > -1e-5 && worst.4 < 1.0 + 1e-5, "alpha in [{}, {}]", worst.3, worst.4);
+            prop_assert!(worst.1 > -1e4 && worst.2 < 280e5 + 1e4, "P_s in [{}, {}]", worst.1, worst.2);
+            // the integrator may step past a limit by its tolerance (rtol 1e-5), not past the band
+            prop_assert!(worst.3 > -1e-4 && worst.4 < 1.0 + 1e-4, "alpha in [{}, {}]", worst.3, worst.4);
         }
     }
 }

@@ -25,9 +25,11 @@ pub const TABLE_3_1_PARAMETERS: [&str; 10] = [
     "tau_v", "tau_ls", "c_v", "f_c", "c_s", "c_l", "dp_ls", "m_p", "beta", "f_ext",
 ];
 
-/// Pressures may leave [0, P_s,max] by this much before a run counts as implausible [Pa]
-/// (0.01 bar: the integrator's tolerance on the saturated supply pressure).
-pub const PLAUSIBILITY_TOLERANCE: f64 = 1.0e3;
+/// Pressures may leave [0, P_s,max] by this much before a run counts as implausible [Pa]:
+/// 0.1 bar, the width of the supply pressure's smooth saturation band
+/// (`PumpParameters::pressure_saturation_band`), which the integrator can step into by its
+/// tolerance (about 0.01 bar at 280 bar) when the pump sits at P_s,max.
+pub const PLAUSIBILITY_TOLERANCE: f64 = 1.0e4;
 
 /// Every setting of the step test. SI units. `Default` is the thesis's nominal case.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
