@@ -8,6 +8,7 @@
 //! times slower.
 
 mod morris;
+mod oat;
 mod plot;
 mod progress;
 mod step;
@@ -26,9 +27,13 @@ struct Cli {
 /// The commands. One module per command.
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Morris screening: `morris sample` draws a design, `morris analyze` analyses its outputs
-    /// (SALib's file layout).
+    /// Morris screening: bare `morris` runs the hydraulic study (Table 3.1, rise time and RMSE);
+    /// `morris sample` draws a design, `morris run --shard I/N` evaluates a slice of it with the
+    /// hydraulic model, `morris analyze` analyses outputs (SALib's file layout).
     Morris(morris::Args),
+    /// The one-at-a-time study of Table 3.1, both valve variants: piston trajectories per
+    /// parameter (PNG, CSV) and the plausibility table (CSV, markdown).
+    Oat(oat::Args),
     /// The reachable workspace of the arm: XZ plot with the arm in a few poses, the suggested
     /// square, sample CSV and a summary (linkage margins, gravity-holding forces).
     Workspace(workspace::Args),
@@ -41,6 +46,7 @@ fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Morris(args) => morris::run(args),
+        Command::Oat(args) => oat::run(args),
         Command::Workspace(args) => workspace::run(args),
         Command::Step(args) => step::run(args),
     }

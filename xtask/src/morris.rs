@@ -1,36 +1,51 @@
-//! `cargo xtask morris`: Morris screening from the command line, compatible with SALib's
-//! file layout so that models run elsewhere can be screened here.
+//! `cargo xtask morris`: Morris screening from the command line: the thesis's hydraulic study,
+//! and SALib's file layout so that models run elsewhere can be screened here.
 //!
+//! - `morris [--r 200] [--seed S] [--out DIR]` runs the hydraulic study (section 3.1.3: the
+//!   flow-controlled step test over the ten Table 3.1 parameters, rise time and RMSE) with a
+//!   progress bar and writes `morris.json`, the design and outputs, the elementary effects and
+//!   the convergence (CSV) and the figures (the mu*-sigma plane and the mu* convergence of each
+//!   metric, the thesis's Figures 4.5-4.8, PNG) into `DIR` (default `target/morris`).
 //! - `morris sample --problem P.ron --r R [--levels 4] [--delta D] [--seed S] [--out design.csv]`
 //!   draws a design (stdout by default).
+//! - `morris run --design design.csv --shard I/N [--out outputs.csv]` evaluates one contiguous
+//!   slice of a design with the hydraulic model and writes its outputs (stdout by default), for
+//!   batch schedulers; the shards' outputs concatenated in order are the whole design's.
 //! - `morris analyze --problem P.ron --design design.csv --outputs outputs.csv [more.csv ...]
 //!   [--seed S] [--plots DIR]` prints the indices as JSON (the shape of `morris.json`) and, with
 //!   `--plots`, writes the mu*-sigma plane and the mu* convergence of every metric as PNG beside
 //!   their data.
 //!
-//! The hydraulic study itself (bare `cargo xtask morris`, `morris run --shard I/N`) arrives with
-//! the hydraulic step test. Everything here is wiring: the method and the file formats live in
-//! the `sensitivity` crate.
+//! Everything here is wiring: the method and the file formats live in the `sensitivity` crate,
+//! the hydraulic model in `sim_harness::study`.
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
+use std::time::Instant;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use clap::Subcommand;
 use sensitivity::morris::{
     AnalysisSettings, Convergence, DEFAULT_SEED, MorrisAnalysis, MorrisDesign, MorrisSettings,
     ParameterIndices, THESIS_LEVELS, Trajectories, analyze,
 };
-use sensitivity::{ParameterSpace, files};
+use sensitivity::{ParameterSpace, Shard, files};
+use sim_harness::step::StepTestParameters;
+use sim_harness::study::{HydraulicStudy, MorrisStudy, metric_unit};
 
 use crate::plot::{Panel, Series, save_png};
+use crate::progress;
 
-/// Morris elementary-effects screening: draw a design, analyse a design's outputs.
+/// Morris elementary-effects screening: the hydraulic study (no subcommand), or draw a design,
+/// evaluate a shard of it, analyse a design's outputs.
 #[derive(Debug, clap::Args)]
+#[command(args_conflicts_with_subcommands = true)]
 pub struct Args {
     #[command(subcommand)]
     command: Option<Action>,
+    #[command(flatten)]
+    study: StudyArgs,
 }
 
 /// The `morris` subcommands.
@@ -39,11 +54,65 @@ enum Action {
     /// Draw a Morris design (SALib's layout: a header of parameter names, trajectories of k + 1
     /// rows, physical units) and write it as CSV.
     Sample(SampleArgs),
+    /// Evaluate one contiguous shard of a design with the hydraulic step-test model and write
+    /// its outputs CSV (rise_time [s], rmse [m]; NaN for a failed run).
+    Run(RunArgs),
     /// Analyse the outputs of a design: print mu, mu*, sigma, the mu* confidence and the number
     /// of elementary effects used, per metric and parameter, as JSON.
     Analyze(AnalyzeArgs),
 }
 
+/// The model of the hydraulic study: the step test and the parameter space.
+#[derive(Debug, Clone, clap::Args)]
+struct ModelArgs {
+    /// Step-test parameter file (RON): the constants and settings of the test [default:
+    /// scenarios/hydraulics/step_test.ron].
+    #[arg(long)]
+    params: Option<PathBuf>,
+    /// Problem file (RON) with the swept parameters, a subset of tau_v, tau_ls, c_v, f_c, c_s,
+    /// c_l, dp_ls, m_p, beta, f_ext in SI units [default: scenarios/morris/thesis_table_3_1.ron].
+    #[arg(long)]
+    problem: Option<PathBuf>,
+}
+
+/// Arguments of the hydraulic study (bare `cargo xtask morris`).
+#[derive(Debug, clap::Args)]
+struct StudyArgs {
+    /// The number of trajectories r (r (k + 1) simulations; the thesis: 200).
+    #[arg(long, default_value_t = 200)]
+    r: usize,
+    /// Seed of the design (and of the bootstrap of the mu* confidence).
+    #[arg(long, default_value_t = DEFAULT_SEED)]
+    seed: u64,
+    /// The number of grid levels p (the thesis: 4).
+    #[arg(long, default_value_t = THESIS_LEVELS)]
+    levels: usize,
+    /// The step Delta in unit space [default: 1/(p - 1), the thesis's 1/3].
+    #[arg(long)]
+    delta: Option<f64>,
+    /// Output folder [default: target/morris in the workspace].
+    #[arg(long)]
+    out: Option<PathBuf>,
+    #[command(flatten)]
+    model: ModelArgs,
+}
+
+/// Arguments of `morris run`.
+#[derive(Debug, clap::Args)]
+struct RunArgs {
+    /// The design CSV (a header of parameter names; SI units; trajectories of k + 1 rows).
+    #[arg(long)]
+    design: PathBuf,
+    /// The shard I/N to evaluate: rows floor(I n / N) .. floor((I + 1) n / N) of the n design
+    /// rows, I counting from 0 (as SLURM_ARRAY_TASK_ID).
+    #[arg(long, default_value = "0/1")]
+    shard: Shard,
+    /// Write the outputs here instead of to standard output.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    #[command(flatten)]
+    model: ModelArgs,
+}
 /// Arguments of `morris sample`.
 #[derive(Debug, clap::Args)]
 struct SampleArgs {
@@ -100,12 +169,203 @@ struct AnalyzeArgs {
 pub fn run(args: Args) -> Result<()> {
     match args.command {
         Some(Action::Sample(a)) => sample(&a),
+        Some(Action::Run(a)) => run_shard(&a),
         Some(Action::Analyze(a)) => analyze_files(&a),
-        None => bail!(
-            "the hydraulic Morris study (bare `cargo xtask morris`) arrives with the hydraulic step test; \
-             for now use `cargo xtask morris sample` and `cargo xtask morris analyze` (see `--help`)"
-        ),
+        None => study(&args.study),
     }
+}
+
+fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .map_or_else(|| PathBuf::from("."), Path::to_path_buf)
+}
+
+impl ModelArgs {
+    fn problem_path(&self) -> PathBuf {
+        self.problem
+            .clone()
+            .unwrap_or_else(|| workspace_root().join("scenarios/morris/thesis_table_3_1.ron"))
+    }
+
+    /// Loads the step test and the space and computes the nominal trajectories.
+    fn study(&self) -> Result<HydraulicStudy> {
+        let params_path = self
+            .params
+            .clone()
+            .unwrap_or_else(|| workspace_root().join("scenarios/hydraulics/step_test.ron"));
+        let params = StepTestParameters::from_ron_file(&params_path)?;
+        let space = ParameterSpace::load(&self.problem_path())?;
+        HydraulicStudy::new(params, space).with_context(|| {
+            format!(
+                "setting up the study of {} on {}",
+                self.problem_path().display(),
+                params_path.display()
+            )
+        })
+    }
+}
+
+/// The hydraulic Morris study: design, evaluation with a progress bar, analysis, files.
+fn study(args: &StudyArgs) -> Result<()> {
+    let started = Instant::now();
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| workspace_root().join("target/morris"));
+    let study = args.model.study()?;
+    let settings = MorrisSettings::new(args.r, args.levels, args.delta, args.seed);
+    settings.validate()?;
+    let runs = args.r * (study.space().len() + 1);
+    let bar = progress::bar(runs as u64, "morris");
+    let analysis_settings = AnalysisSettings {
+        seed: args.seed,
+        ..AnalysisSettings::default()
+    };
+    let result = study.run_morris(settings, &analysis_settings, |done, _| {
+        bar.set_position(done as u64);
+    })?;
+    bar.finish_and_clear();
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let report = result.report();
+    let json = serde_json::to_string_pretty(&report)?;
+    std::fs::write(out.join("morris.json"), format!("{json}\n"))
+        .with_context(|| format!("writing {}", out.join("morris.json").display()))?;
+    write_table_file(&out.join("design.csv"), result.design.physical())?;
+    write_table_file(&out.join("outputs.csv"), &result.evaluation.outputs)?;
+    write_data(&out, &result.analysis)?;
+    // The figures show the RMSE in mm (its effects are in m per unit range in the files).
+    let figures = write_figures(&out, &in_plot_units(&result.analysis), |m| {
+        format!("{} per unit range", plot_unit(m))
+    })?;
+    print_summary(&result, &out, &figures, started.elapsed().as_secs_f64());
+    Ok(())
+}
+
+/// The unit of a study metric in the figures.
+fn plot_unit(metric: &str) -> &'static str {
+    match metric {
+        "rmse" => "mm",
+        other => metric_unit(other),
+    }
+}
+
+/// A copy of `analysis` with the RMSE (effects, indices, convergence) in mm.
+fn in_plot_units(analysis: &MorrisAnalysis) -> MorrisAnalysis {
+    let mut scaled = analysis.clone();
+    for metric in scaled.metrics.iter_mut().filter(|m| m.metric == "rmse") {
+        let to_mm = 1e3;
+        metric.effects.iter_mut().for_each(|e| *e *= to_mm);
+        for i in &mut metric.indices {
+            i.mu *= to_mm;
+            i.mu_star *= to_mm;
+            i.sigma *= to_mm;
+            i.mu_star_conf *= to_mm;
+        }
+        for curve in &mut metric.convergence.mu_star {
+            curve.iter_mut().for_each(|v| *v *= to_mm);
+        }
+    }
+    scaled
+}
+
+fn print_summary(result: &MorrisStudy, out: &Path, figures: &[PathBuf], total_s: f64) {
+    let a = &result.analysis;
+    println!(
+        "morris: {} runs (r = {}, k = {}), {} failed, {} implausible; {:.2} s evaluation on {} threads ({:.0} runs/s), {:.2} s in all",
+        a.runs,
+        a.trajectories,
+        a.parameters.len(),
+        a.failed_runs,
+        result.implausible_runs,
+        result.evaluation_wall_time_s,
+        result.threads,
+        result.runs_per_second(),
+        total_s
+    );
+    for failure in result.evaluation.failures.iter().take(10) {
+        println!(
+            "  failed run {} (design row): {}",
+            failure.run, failure.reason
+        );
+    }
+    if result.evaluation.failures.len() > 10 {
+        println!(
+            "  ... and {} more (all in morris.json)",
+            result.evaluation.failures.len() - 10
+        );
+    }
+    for metric in &a.metrics {
+        let unit = plot_unit(&metric.metric);
+        let scale = if unit == "mm" { 1e3 } else { 1.0 };
+        println!(
+            "  {:<10} {:>12} {:>12} {:>12} {:>12} {:>5}",
+            metric.metric,
+            format!("mu [{unit}]"),
+            format!("mu* [{unit}]"),
+            format!("sigma [{unit}]"),
+            "conf",
+            "n"
+        );
+        let mut order: Vec<&ParameterIndices> = metric.indices.iter().collect();
+        order.sort_by(|x, y| y.mu_star.total_cmp(&x.mu_star));
+        for i in order {
+            println!(
+                "  {:<10} {:>12.4} {:>12.4} {:>12.4} {:>12.4} {:>5}",
+                i.name,
+                i.mu * scale,
+                i.mu_star * scale,
+                i.sigma * scale,
+                i.mu_star_conf * scale,
+                i.n_effects
+            );
+        }
+    }
+    println!("results in {}", out.display());
+    for f in figures {
+        println!("  {}", f.display());
+    }
+}
+
+fn write_table_file(path: &Path, table: &sensitivity::Table) -> Result<()> {
+    let file = File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    files::write_table(BufWriter::new(file), table)
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
+
+/// `morris run`: one shard of a design through the hydraulic model.
+fn run_shard(args: &RunArgs) -> Result<()> {
+    let started = Instant::now();
+    let study = args.model.study()?;
+    let design = files::read_design(&args.design, study.space())?;
+    let rows = args.shard.rows(design.rows());
+    let bar = progress::bar(rows.len() as u64, &format!("shard {}", args.shard));
+    let evaluation = study.evaluate_rows(&design, rows.clone(), |done, _| {
+        bar.set_position(done as u64);
+    })?;
+    bar.finish_and_clear();
+    match &args.out {
+        Some(path) => write_table_file(path, &evaluation.outputs)?,
+        None => files::write_table(std::io::stdout().lock(), &evaluation.outputs)?,
+    }
+    eprintln!(
+        "morris run: shard {} = design rows {}..{} of {} ({} runs), {} failed, {:.2} s",
+        args.shard,
+        rows.start,
+        rows.end,
+        design.rows(),
+        rows.len(),
+        evaluation.failures.len(),
+        started.elapsed().as_secs_f64()
+    );
+    for failure in &evaluation.failures {
+        eprintln!(
+            "  failed run {} (design row): {}",
+            failure.run, failure.reason
+        );
+    }
+    Ok(())
 }
 
 fn sample(args: &SampleArgs) -> Result<()> {
@@ -400,6 +660,63 @@ mod tests {
         if std::env::var_os("KEEP_PLOT").is_none() {
             std::fs::remove_dir_all(&dir)?;
         }
+        Ok(())
+    }
+
+    #[test]
+    fn hydraulic_study_and_shards_write_their_files() -> Result<()> {
+        let dir = std::env::temp_dir().join(format!("xtask-morris-study-{}", std::process::id()));
+        let model = ModelArgs {
+            params: None,
+            problem: None,
+        };
+        // The whole study, r = 2 (22 step tests).
+        study(&StudyArgs {
+            r: 2,
+            seed: 9,
+            levels: THESIS_LEVELS,
+            delta: None,
+            out: Some(dir.clone()),
+            model: model.clone(),
+        })?;
+        let json: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("morris.json"))?)?;
+        assert_eq!(json["runs"], 22);
+        assert_eq!(json["failed_runs"], 0);
+        assert!(json["wall_time_s"].as_f64().is_some_and(|t| t > 0.0));
+        assert_eq!(
+            json["metrics"]["rise_time"].as_array().map(Vec::len),
+            Some(10)
+        );
+        for name in [
+            "design.csv",
+            "outputs.csv",
+            "elementary_effects.csv",
+            "convergence.csv",
+            "mu_star_sigma_rise_time.png",
+            "mu_star_sigma_rmse.png",
+            "convergence_rise_time.png",
+            "convergence_rmse.png",
+        ] {
+            assert!(std::fs::metadata(dir.join(name))?.len() > 100, "{name}");
+        }
+        // The study's design in two shards through `morris run`: the outputs, stacked, are
+        // the study's own, value for value.
+        let shards: Vec<PathBuf> = (0..2).map(|i| dir.join(format!("shard_{i}.csv"))).collect();
+        for (i, out) in shards.iter().enumerate() {
+            run_shard(&RunArgs {
+                design: dir.join("design.csv"),
+                shard: Shard::new(i, 2)?,
+                out: Some(out.clone()),
+                model: model.clone(),
+            })?;
+        }
+        let stacked = files::read_outputs(&shards)?;
+        let whole = files::read_outputs(&[dir.join("outputs.csv")])?;
+        assert_eq!(stacked.rows(), 22);
+        let bits = |t: &Table| t.data().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&stacked), bits(&whole));
+        std::fs::remove_dir_all(&dir)?;
         Ok(())
     }
 

@@ -8,6 +8,9 @@
 //! - [`step`]: the thesis's open-loop step test of one actuator (eqs 3.18-3.19) with the
 //!   spool-controlled, flow-controlled and first-order models, and its metrics (rise time,
 //!   eq 3.23 RMSE, plausibility), as used by `cargo xtask step` and the sensitivity study.
+//! - [`study`]: the hydraulic sensitivity study (sections 3.1.2-3.1.3, Table 3.1, eqs
+//!   3.20-3.23): the step test as a model over the ten Table 3.1 parameters, OAT for both
+//!   valve variants and Morris screening, as used by `cargo xtask oat` and `cargo xtask morris`.
 //!
 //! The closed loop itself is being built (see the open issue "The closed loop").
 
@@ -23,5 +26,6 @@ pub mod estimator;
 pub mod operator;
 pub mod sensors;
 pub mod step;
+pub mod study;
 
 pub use error::Error;
