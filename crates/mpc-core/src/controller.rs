@@ -15,6 +15,15 @@ use crate::projection::InputProjector;
 use crate::riccati::RiccatiBackend;
 use crate::solution::{Failure, Solution, SolveStatus};
 
+/// The continuous model a stage's discrete model came from (to skip repeated discretisation).
+#[derive(Debug, Clone)]
+struct ContinuousCache {
+    a: DMatrix<f64>,
+    b: DMatrix<f64>,
+    interval: f64,
+    valid: bool,
+}
+
 enum BackendImpl {
     Riccati(Box<RiccatiBackend>),
     Clarabel(Box<ClarabelBackend>),
@@ -49,6 +58,7 @@ pub struct Mpc {
     discretizer: Discretizer,
     work_a: DMatrix<f64>,
     work_b: DMatrix<f64>,
+    continuous_cache: Vec<ContinuousCache>,
     model_errors: Vec<Option<Error>>,
     reference_errors: Vec<Option<Error>>,
     input_reference_errors: Vec<Option<Error>>,
@@ -112,6 +122,14 @@ impl Mpc {
             discretizer: Discretizer::new(n, m),
             work_a: DMatrix::zeros(n, n),
             work_b: DMatrix::zeros(n, m),
+            continuous_cache: (0..horizon)
+                .map(|_| ContinuousCache {
+                    a: DMatrix::zeros(n, n),
+                    b: DMatrix::zeros(n, m),
+                    interval: 0.0,
+                    valid: false,
+                })
+                .collect(),
             model_errors: (0..horizon)
                 .map(|stage| {
                     Some(Error::MissingData {
@@ -193,6 +211,7 @@ impl Mpc {
         b: &DMatrix<f64>,
     ) -> Result<(), Error> {
         self.check_stage("stage", stage, 0)?;
+        self.continuous_cache[stage].valid = false;
         let result = self.write_stage_model(stage, a, b);
         self.model_errors[stage] = result.clone().err();
         result
@@ -235,24 +254,32 @@ impl Mpc {
         }
         let state_scale = &self.problem.state_scale;
         let input_scale = &self.problem.input_scale;
+        // Only a real change counts: the sparse backends then skip their matrix update.
+        let mut changed = false;
         let scaled_a = &mut self.data.a[stage];
         for j in 0..n {
             for i in 0..n {
-                scaled_a[(i, j)] = a[(i, j)] * state_scale[j] / state_scale[i];
+                let value = a[(i, j)] * state_scale[j] / state_scale[i];
+                changed |= scaled_a[(i, j)] != value;
+                scaled_a[(i, j)] = value;
             }
         }
         let scaled_b = &mut self.data.b[stage];
         for j in 0..m {
             for i in 0..n {
-                scaled_b[(i, j)] = b[(i, j)] * input_scale[j] / state_scale[i];
+                let value = b[(i, j)] * input_scale[j] / state_scale[i];
+                changed |= scaled_b[(i, j)] != value;
+                scaled_b[(i, j)] = value;
             }
         }
-        self.data.model_changed = true;
+        self.data.model_changed |= changed;
         Ok(())
     }
 
     /// Discretises `(A_c, B_c)` by zero-order hold over `interval` seconds (eqs 2.63-2.65) and
-    /// sets it as the model of every stage. Allocation-free.
+    /// sets it as the model of every stage. Allocation-free; a model identical to the one each
+    /// stage already has from this function is not discretised again (so a scheduled model that
+    /// rarely switches costs almost nothing per step).
     ///
     /// # Errors
     /// As [`Discretizer::discretize`] and [`Mpc::set_model`].
@@ -262,6 +289,11 @@ impl Mpc {
         continuous_b: &DMatrix<f64>,
         interval: f64,
     ) -> Result<(), Error> {
+        if (0..self.problem.horizon)
+            .all(|stage| self.cached(stage, continuous_a, continuous_b, interval))
+        {
+            return Ok(());
+        }
         let discretized = self.discretizer.discretize(
             continuous_a,
             continuous_b,
@@ -272,15 +304,18 @@ impl Mpc {
         if let Err(error) = discretized {
             for stage in 0..self.problem.horizon {
                 self.model_errors[stage] = Some(error.clone());
+                self.continuous_cache[stage].valid = false;
             }
             return Err(error);
         }
-        let (a, b) = (
-            std::mem::take(&mut self.work_a),
-            std::mem::take(&mut self.work_b),
-        );
-        let result = self.set_model(&a, &b);
-        (self.work_a, self.work_b) = (a, b);
+        let mut result = Ok(());
+        for stage in 0..self.problem.horizon {
+            if let Err(error) =
+                self.install_discretized(stage, continuous_a, continuous_b, interval)
+            {
+                result = Err(error);
+            }
+        }
         result
     }
 
@@ -296,6 +331,9 @@ impl Mpc {
         interval: f64,
     ) -> Result<(), Error> {
         self.check_stage("stage", stage, 0)?;
+        if self.cached(stage, continuous_a, continuous_b, interval) {
+            return Ok(());
+        }
         let discretized = self.discretizer.discretize(
             continuous_a,
             continuous_b,
@@ -305,14 +343,52 @@ impl Mpc {
         );
         if let Err(error) = discretized {
             self.model_errors[stage] = Some(error.clone());
+            self.continuous_cache[stage].valid = false;
             return Err(error);
         }
+        self.install_discretized(stage, continuous_a, continuous_b, interval)
+    }
+
+    /// Whether stage `stage` holds, valid, the discretisation of exactly this continuous model.
+    fn cached(
+        &self,
+        stage: usize,
+        continuous_a: &DMatrix<f64>,
+        continuous_b: &DMatrix<f64>,
+        interval: f64,
+    ) -> bool {
+        let cache = &self.continuous_cache[stage];
+        cache.valid
+            && self.model_errors[stage].is_none()
+            && cache.interval == interval
+            && cache.a == *continuous_a
+            && cache.b == *continuous_b
+    }
+
+    /// Installs `work_a`, `work_b` (just discretised from the given continuous model) as the
+    /// model of `stage` and remembers the continuous model.
+    fn install_discretized(
+        &mut self,
+        stage: usize,
+        continuous_a: &DMatrix<f64>,
+        continuous_b: &DMatrix<f64>,
+        interval: f64,
+    ) -> Result<(), Error> {
         let (a, b) = (
             std::mem::take(&mut self.work_a),
             std::mem::take(&mut self.work_b),
         );
-        let result = self.set_stage_model(stage, &a, &b);
+        let result = self.write_stage_model(stage, &a, &b);
         (self.work_a, self.work_b) = (a, b);
+        self.model_errors[stage] = result.clone().err();
+        let cache = &mut self.continuous_cache[stage];
+        cache.valid = result.is_ok();
+        if cache.valid {
+            // The discretisation succeeded, so the shapes match the cache's.
+            cache.a.copy_from(continuous_a);
+            cache.b.copy_from(continuous_b);
+            cache.interval = interval;
+        }
         result
     }
 
@@ -412,6 +488,9 @@ impl Mpc {
     /// slack, the status, iterations and time. On any failure (invalid data, a non-finite
     /// `x0` or `u_prev`, a solver status other than solved, the time limit) the [`Failure`]
     /// holds the error and the fallback input, which is always finite and admissible.
+    ///
+    /// Both borrow the controller: copy the input out (or call [`Mpc::last_solution`] later) before
+    /// calling other methods.
     ///
     /// # Errors
     /// A [`Failure`] as described.

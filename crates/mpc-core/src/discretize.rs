@@ -17,6 +17,7 @@
 use nalgebra::DMatrix;
 
 use crate::Error;
+use crate::dense::gemm;
 
 /// Largest number of squarings accepted (a norm of `A_c h` up to about `2^40`).
 const MAX_SQUARINGS: i32 = 40;
@@ -110,17 +111,27 @@ impl Discretizer {
         }
         self.augmented *= 0.5f64.powi(squarings);
 
-        // Taylor series: sum_k M^k / k! (eq 2.64).
+        // Taylor series: sum_k M^k / k! (eq 2.64), until the terms no longer change the sum.
+        // (The products use this crate's small-matrix kernel: nalgebra's would allocate.)
         self.sum.fill_with_identity();
         self.term.fill_with_identity();
         for k in 1..=TAYLOR_TERMS {
-            self.term.mul_to(&self.augmented, &mut self.product);
-            self.product /= k as f64;
+            gemm(
+                0.0,
+                &mut self.product,
+                1.0 / k as f64,
+                &self.term,
+                false,
+                &self.augmented,
+            );
             std::mem::swap(&mut self.term, &mut self.product);
             self.sum += &self.term;
+            if self.term.amax() <= f64::EPSILON * 1e-3 {
+                break;
+            }
         }
         for _ in 0..squarings {
-            self.sum.mul_to(&self.sum, &mut self.product);
+            gemm(0.0, &mut self.product, 1.0, &self.sum, false, &self.sum);
             std::mem::swap(&mut self.sum, &mut self.product);
         }
 

@@ -1,0 +1,86 @@
+//! Model updates: a continuous model set per stage gives exactly the controller that the
+//! discretised model gives, the per-stage cache never serves a stale model, and the plan changes
+//! when (and only when) the model does.
+
+#[path = "common/hydraulic.rs"]
+mod hydraulic;
+
+use hydraulic::{CYLINDERS, INTERVAL, continuous_model, thesis_config};
+use mpc_core::{Mpc, SolverSettings, discretize_zoh};
+
+fn solve(mpc: &mut Mpc) -> Vec<f64> {
+    let mut x0 = hydraulic::initial_state();
+    x0[CYLINDERS] = 1e-4;
+    mpc.set_constant_reference(&hydraulic::reference(0.5))
+        .expect("valid reference");
+    mpc.solve(&x0, &[0.0; CYLINDERS])
+        .expect("solvable")
+        .inputs()
+        .to_vec()
+}
+
+#[test]
+fn continuous_and_discrete_models_give_the_same_plan() {
+    let extend = continuous_model(&[1.0; CYLINDERS]);
+    let retract = continuous_model(&[-1.0, 1.0, -1.0, 1.0]);
+    let extend_discrete = discretize_zoh(&extend.0, &extend.1, INTERVAL).expect("valid model");
+    let retract_discrete = discretize_zoh(&retract.0, &retract.1, INTERVAL).expect("valid model");
+
+    let mut continuous =
+        Mpc::new(thesis_config(), SolverSettings::default()).expect("valid configuration");
+    let mut discrete =
+        Mpc::new(thesis_config(), SolverSettings::default()).expect("valid configuration");
+    continuous
+        .set_continuous_model(&extend.0, &extend.1, INTERVAL)
+        .expect("valid model");
+    discrete
+        .set_model(&extend_discrete.0, &extend_discrete.1)
+        .expect("valid model");
+    let plan = solve(&mut continuous);
+    assert_eq!(plan, solve(&mut discrete));
+
+    // Setting the same continuous model again reuses the cached discretisation: same plan.
+    continuous
+        .set_continuous_model(&extend.0, &extend.1, INTERVAL)
+        .expect("valid model");
+    assert_eq!(plan, solve(&mut continuous));
+
+    // Rescheduling one stage changes the plan exactly as the discrete model does.
+    continuous
+        .set_stage_continuous_model(3, &retract.0, &retract.1, INTERVAL)
+        .expect("valid model");
+    discrete
+        .set_stage_model(3, &retract_discrete.0, &retract_discrete.1)
+        .expect("valid model");
+    let rescheduled = solve(&mut continuous);
+    assert_eq!(rescheduled, solve(&mut discrete));
+    assert_ne!(rescheduled, plan, "the model change must reach the plan");
+
+    // A discrete model set in between invalidates the cache of that stage.
+    continuous
+        .set_stage_model(3, &extend_discrete.0, &extend_discrete.1)
+        .expect("valid model");
+    assert_eq!(plan, solve(&mut continuous));
+    continuous
+        .set_stage_continuous_model(3, &retract.0, &retract.1, INTERVAL)
+        .expect("valid model");
+    assert_eq!(rescheduled, solve(&mut continuous));
+
+    // So does a failed update: the stage stays invalid until a valid model arrives.
+    let mut bad = retract.0.clone();
+    bad[(0, 0)] = f64::NAN;
+    assert!(
+        continuous
+            .set_stage_continuous_model(3, &bad, &retract.1, INTERVAL)
+            .is_err()
+    );
+    assert!(
+        continuous
+            .solve(&hydraulic::initial_state(), &[0.0; CYLINDERS])
+            .is_err()
+    );
+    continuous
+        .set_stage_continuous_model(3, &retract.0, &retract.1, INTERVAL)
+        .expect("valid model");
+    assert_eq!(rescheduled, solve(&mut continuous));
+}
