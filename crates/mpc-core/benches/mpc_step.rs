@@ -14,7 +14,8 @@
 //! Before the criterion runs, a report prints for each solver the per-step wall-clock p50/p99,
 //! the CPU time per step, the iterations and the largest error of the first input against the
 //! reference solve; it also writes `target/mpc-core-bench/steps.csv` (one row per solver and
-//! step) and `summary.json`.
+//! step) and `summary.json`. A second pass times the solvers interleaved step by step (so that
+//! load from other processes hits all alike) and prints the ratios of the medians.
 //!
 //! `cargo bench -p mpc-core --features osqp` (OSQP needs cmake to build).
 
@@ -233,6 +234,49 @@ fn report(fixture: &Fixture) {
     }
 }
 
+/// Wall-clock times with the solvers interleaved step by step, so that load from other processes
+/// hits all of them alike; the ratios to mpc-core's median come from this pass.
+fn interleaved(fixture: &Fixture) {
+    let solvers = solvers();
+    let mut controllers: Vec<Mpc> = solvers
+        .iter()
+        .map(|(_, settings)| {
+            Mpc::new(hydraulic::thesis_config(), settings.clone()).expect("valid configuration")
+        })
+        .collect();
+    let mut times = vec![Vec::with_capacity(STEPS * REPEATS); solvers.len()];
+    for _ in 0..REPEATS {
+        for record in &fixture.records {
+            for (mpc, times) in controllers.iter_mut().zip(&mut times) {
+                let start = Instant::now();
+                hydraulic::load(mpc, record);
+                let input = match mpc.solve(&record.x0, &record.u_prev) {
+                    Ok(solution) => solution.first_input()[0],
+                    Err(failure) => failure.fallback_input[0],
+                };
+                times.push(start.elapsed().as_secs_f64());
+                black_box(input);
+            }
+        }
+    }
+    let medians: Vec<f64> = times
+        .iter_mut()
+        .map(|times| {
+            times.sort_by(f64::total_cmp);
+            percentile(times, 0.5)
+        })
+        .collect();
+    println!("interleaved ({STEPS} steps x {REPEATS}, solvers alternating every step):");
+    for ((name, _), (times, median)) in solvers.iter().zip(times.iter().zip(&medians)) {
+        println!(
+            "  {name:<10} p50 {:.3} ms  p99 {:.3} ms  p50 / mpc-core p50 = {:.2}",
+            median * 1e3,
+            percentile(times, 0.99) * 1e3,
+            median / medians[0]
+        );
+    }
+}
+
 fn bench_steps(criterion: &mut Criterion, fixture: &Fixture) {
     let mut group = criterion.benchmark_group("mpc_step");
     for (name, settings) in solvers() {
@@ -257,6 +301,7 @@ fn bench_steps(criterion: &mut Criterion, fixture: &Fixture) {
 fn benches(criterion: &mut Criterion) {
     let fixture = fixture();
     report(&fixture);
+    interleaved(&fixture);
     bench_steps(criterion, &fixture);
 }
 

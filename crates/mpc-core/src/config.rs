@@ -500,6 +500,12 @@ pub struct SolverSettings {
     pub accept_reduced_accuracy: bool,
     /// What to return when a step fails. Default: [`Fallback::Hold`].
     pub fallback: Fallback,
+    /// Riccati backend only: start each solve from the previous solution shifted by one stage
+    /// (states re-simulated from the new measured state, slacks and multipliers pushed away from
+    /// zero), instead of Mehrotra's cold starting point. In a receding-horizon loop consecutive
+    /// problems differ little and this saves about a third of the iterations; if a warm-started
+    /// solve fails it is repeated once from the cold start. Default: `true`.
+    pub warm_start: bool,
     /// OSQP only: ADMM iteration limit per solve (ADMM needs far more, and far cheaper,
     /// iterations than an interior-point method). Default: 4000 (OSQP's own default).
     pub admm_max_iterations: u32,
@@ -517,6 +523,7 @@ impl Default for SolverSettings {
             time_limit: None,
             accept_reduced_accuracy: false,
             fallback: Fallback::Hold,
+            warm_start: true,
             admm_max_iterations: 4000,
             clarabel_iterative_refinement: false,
         }

@@ -46,6 +46,9 @@ const SLACK: usize = 2;
 const STEP_FRACTION: f64 = 0.99;
 /// Reduced-accuracy factor on the tolerance.
 const REDUCED_FACTOR: f64 = 100.0;
+/// Smallest row slack and multiplier of a warm start (scaled units): the previous solution's
+/// complementary pairs are pushed this far from zero so that the active set can change.
+const WARM_START_THRESHOLD: f64 = 1e-2;
 /// Smallest starting row slack and multiplier.
 const MINIMUM_START: f64 = 1e-8;
 
@@ -193,6 +196,10 @@ pub(crate) struct RiccatiBackend {
     horizon: usize,
     tolerance: f64,
     max_iterations: u32,
+    /// Whether the iterate holds the solution of the previous step.
+    has_previous: bool,
+    /// Start from the previous solution (see [`SolverSettings::warm_start`]).
+    warm_start: bool,
     /// Scale of the bounds and of the linear cost terms, for the relative criteria.
     bound_scale: f64,
     linear_scale: f64,
@@ -337,6 +344,8 @@ impl RiccatiBackend {
             horizon,
             tolerance: settings.tolerance,
             max_iterations: settings.max_iterations,
+            has_previous: false,
+            warm_start: settings.warm_start,
             bound_scale,
             linear_scale,
             u: vectors(horizon, m),
@@ -402,10 +411,39 @@ impl RiccatiBackend {
         deadline: Option<Instant>,
         out: &mut ScaledSolution,
     ) -> (SolveStatus, u32) {
-        if !self.initialize(problem, data) {
+        let warm = self.warm_start && self.has_previous;
+        if warm {
+            self.warm_start_point(data, WARM_START_THRESHOLD);
+        } else if !self.initialize(problem, data) {
             self.extract(out);
+            self.has_previous = false;
             return (SolveStatus::NumericalError, 0);
         }
+        let (mut status, mut iterations) = self.iterate(data, deadline, self.max_iterations);
+        if warm && !matches!(status, SolveStatus::Solved | SolveStatus::TimeLimit) {
+            // The previous solution was a bad start for this problem: start cold once.
+            if self.initialize(problem, data) {
+                let (cold_status, cold_iterations) = self.iterate(
+                    data,
+                    deadline,
+                    self.max_iterations.saturating_sub(iterations),
+                );
+                status = cold_status;
+                iterations += cold_iterations;
+            }
+        }
+        self.extract(out);
+        self.has_previous = status == SolveStatus::Solved;
+        (status, iterations)
+    }
+
+    /// Interior-point iterations from the current point, at most `max_iterations`.
+    fn iterate(
+        &mut self,
+        data: &StepData,
+        deadline: Option<Instant>,
+        max_iterations: u32,
+    ) -> (SolveStatus, u32) {
         let mut iterations = 0;
         let status = loop {
             let measures = self.measure(data);
@@ -419,7 +457,7 @@ impl RiccatiBackend {
                 break SolveStatus::Solved;
             }
             let out_of_time = deadline.is_some_and(|deadline| Instant::now() >= deadline);
-            if iterations >= self.max_iterations || out_of_time {
+            if iterations >= max_iterations || out_of_time {
                 break if self.converged(measures, REDUCED_FACTOR) {
                     SolveStatus::ReducedAccuracy
                 } else if out_of_time {
@@ -479,8 +517,59 @@ impl RiccatiBackend {
             let alpha = (STEP_FRACTION * self.step_length()).min(1.0);
             self.take_step(alpha);
         };
-        self.extract(out);
         (status, iterations)
+    }
+
+    /// Starts from the previous solution shifted by one stage (states re-simulated from the new
+    /// initial state so that the dynamics hold), with every slack and multiplier pushed up to at
+    /// least `threshold`.
+    fn warm_start_point(&mut self, data: &StepData, threshold: f64) {
+        let (m, horizon) = (self.m, self.horizon);
+        for k in 0..horizon.saturating_sub(1) {
+            let (before, after) = self.u.split_at_mut(k + 1);
+            before[k].copy_from(&after[0]);
+        }
+        self.x[0].copy_from(&data.initial_state);
+        for k in 0..horizon {
+            let (before, after) = self.x.split_at_mut(k + 1);
+            gemv(0.0, &mut after[0], 1.0, &data.a[k], false, &before[k]);
+            gemv(1.0, &mut after[0], 1.0, &data.b[k], false, &self.u[k]);
+        }
+        for group in [&mut self.states, &mut self.inputs] {
+            let slots = group.slots;
+            group.eps.copy_within(slots.., 0);
+            let rows = 3 * slots * horizon;
+            self.s.copy_within(
+                group.first_row + 3 * slots..group.first_row + rows,
+                group.first_row,
+            );
+            self.lambda.copy_within(
+                group.first_row + 3 * slots..group.first_row + rows,
+                group.first_row,
+            );
+        }
+        if let Some(total) = &mut self.total {
+            total.phi.copy_within(m.., 0);
+            let stride = total.stride();
+            let rows = stride * horizon;
+            self.s.copy_within(
+                total.first_row + stride..total.first_row + rows,
+                total.first_row,
+            );
+            self.lambda.copy_within(
+                total.first_row + stride..total.first_row + rows,
+                total.first_row,
+            );
+        }
+        for j in 0..self.s.len() {
+            if self.active[j] {
+                self.s[j] = self.s[j].max(threshold);
+                self.lambda[j] = self.lambda[j].max(threshold);
+            } else {
+                self.s[j] = 1.0;
+                self.lambda[j] = 0.0;
+            }
+        }
     }
 
     fn converged(&self, measures: Measures, factor: f64) -> bool {

@@ -8,6 +8,15 @@ mod hydraulic;
 use hydraulic::{CYLINDERS, INTERVAL, continuous_model, thesis_config};
 use mpc_core::{Mpc, SolverSettings, discretize_zoh};
 
+/// Cold starts, so that each plan is a deterministic function of the step's data and plans can be
+/// compared exactly.
+fn settings() -> SolverSettings {
+    SolverSettings {
+        warm_start: false,
+        ..SolverSettings::default()
+    }
+}
+
 fn solve(mpc: &mut Mpc) -> Vec<f64> {
     let mut x0 = hydraulic::initial_state();
     x0[CYLINDERS] = 1e-4;
@@ -26,10 +35,8 @@ fn continuous_and_discrete_models_give_the_same_plan() {
     let extend_discrete = discretize_zoh(&extend.0, &extend.1, INTERVAL).expect("valid model");
     let retract_discrete = discretize_zoh(&retract.0, &retract.1, INTERVAL).expect("valid model");
 
-    let mut continuous =
-        Mpc::new(thesis_config(), SolverSettings::default()).expect("valid configuration");
-    let mut discrete =
-        Mpc::new(thesis_config(), SolverSettings::default()).expect("valid configuration");
+    let mut continuous = Mpc::new(thesis_config(), settings()).expect("valid configuration");
+    let mut discrete = Mpc::new(thesis_config(), settings()).expect("valid configuration");
     continuous
         .set_continuous_model(&extend.0, &extend.1, INTERVAL)
         .expect("valid model");
@@ -83,4 +90,35 @@ fn continuous_and_discrete_models_give_the_same_plan() {
         .set_stage_continuous_model(3, &retract.0, &retract.1, INTERVAL)
         .expect("valid model");
     assert_eq!(rescheduled, solve(&mut continuous));
+}
+
+/// Warm starts (the default) give the cold start's inputs, in fewer iterations, over a closed
+/// loop that pushes every limit.
+#[test]
+fn warm_start_matches_cold_start_with_fewer_iterations() {
+    let mut warm =
+        Mpc::new(thesis_config(), SolverSettings::default()).expect("valid configuration");
+    let mut cold = Mpc::new(thesis_config(), settings()).expect("valid configuration");
+    let records = hydraulic::record_closed_loop(&mut warm, 150);
+    let (mut warm_iterations, mut cold_iterations, mut largest_difference) = (0, 0, 0.0f64);
+    for record in &records {
+        hydraulic::load(&mut warm, record);
+        hydraulic::load(&mut cold, record);
+        let warm_solution = warm.solve(&record.x0, &record.u_prev).expect("solvable");
+        warm_iterations += warm_solution.iterations();
+        let warm_input = warm_solution.first_input().to_vec();
+        let cold_solution = cold.solve(&record.x0, &record.u_prev).expect("solvable");
+        cold_iterations += cold_solution.iterations();
+        for (a, b) in warm_input.iter().zip(cold_solution.first_input()) {
+            largest_difference = largest_difference.max((a - b).abs());
+        }
+    }
+    assert!(
+        largest_difference < 1e-3 * hydraulic::VALVE_FLOW_MAX,
+        "warm and cold first inputs differ by {largest_difference} m^3/s"
+    );
+    assert!(
+        warm_iterations * 10 < cold_iterations * 9,
+        "warm {warm_iterations} vs cold {cold_iterations} iterations"
+    );
 }
