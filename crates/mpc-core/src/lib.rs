@@ -120,7 +120,9 @@
 //! [`Backend::Riccati`] (the default) is an interior-point method written for this structure:
 //! Mehrotra predictor-corrector steps whose Newton systems are solved by a Riccati recursion over
 //! the horizon, with the slacks, the total-limit auxiliaries and the move-suppression coupling
-//! eliminated stage by stage; it never forms the whole QP and allocates nothing per step.
+//! eliminated stage by stage; it never forms the whole QP and allocates nothing per step. In a
+//! receding-horizon loop it starts each solve from the previous solution shifted by one stage
+//! ([`SolverSettings::warm_start`]), which saves about a third of the iterations.
 //! [`Backend::Clarabel`] solves the sparse uncondensed QP with Clarabel, set up once (presolve
 //! off) and updated in place each step (`update_A` when the model changed, `update_q`,
 //! `update_b`). `Backend::Osqp` (feature `osqp`) gives the same sparse QP to OSQP. All three
