@@ -11,6 +11,7 @@ mod morris;
 mod oat;
 mod plot;
 mod progress;
+mod square;
 mod step;
 mod workspace;
 
@@ -40,6 +41,8 @@ enum Command {
     /// The thesis's open-loop step test (eqs 3.18-3.19): spool-controlled, flow-controlled and
     /// first-order models; CSV, PNG plots and summary.json.
     Step(step::Args),
+    /// The closed-loop square trajectory (thesis section 4.2): one scenario or all of them.
+    Square(square::Args),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -49,5 +52,6 @@ fn main() -> anyhow::Result<()> {
         Command::Oat(args) => oat::run(args),
         Command::Workspace(args) => workspace::run(args),
         Command::Step(args) => step::run(args),
+        Command::Square(args) => square::run(args),
     }
 }

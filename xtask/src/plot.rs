@@ -89,17 +89,6 @@ impl Series {
         self.color = Some(index);
         self
     }
-
-    /// A line from `xs` and `ys` (zipped; the shorter one decides the length).
-    pub fn from_xy(label: impl Into<String>, xs: &[f64], ys: &[f64], style: Style) -> Self {
-        let points = xs.iter().copied().zip(ys.iter().copied()).collect();
-        Self {
-            label: label.into(),
-            points,
-            style,
-            color: None,
-        }
-    }
 }
 
 /// One chart: axes, title and series.

@@ -42,6 +42,18 @@ pub enum Error {
         /// The operating system's message.
         message: String,
     },
+    /// The robot description or its kinematics failed.
+    #[error("kinematics: {0}")]
+    Kinematics(#[from] arm_kinematics::Error),
+    /// The arm's dynamics failed.
+    #[error("dynamics: {0}")]
+    Dynamics(#[from] arm_dynamics::Error),
+    /// The IK rejected its settings or input.
+    #[error("ik: {0}")]
+    Ik(#[from] ik_qp::Error),
+    /// The MPC rejected its settings or data.
+    #[error("mpc: {0}")]
+    Mpc(#[from] mpc_core::Error),
     /// A metric could not be computed from the given series.
     #[error("metric: {0}")]
     Metric(String),

@@ -21,9 +21,11 @@ pub use ik_qp;
 pub use mpc_core;
 pub use sensitivity;
 
+pub mod closed_loop;
 pub mod error;
 pub mod estimator;
 pub mod operator;
+pub mod scenario;
 pub mod sensors;
 pub mod step;
 pub mod study;

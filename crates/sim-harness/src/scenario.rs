@@ -1,0 +1,394 @@
+//! Scenarios: one RON file per simulated case of the closed loop (thesis section 4.2), holding
+//! every choice the thesis leaves open: the machine, the hydraulics, the control interval, the
+//! operator's script, the sensors, the estimator, the IK and MPC settings, and the plant's
+//! deviations from the controller's model.
+//!
+//! Paths inside a scenario are relative to the scenario file's folder. Unknown fields are
+//! rejected by the parser; every value is checked by [`Scenario::validate`] and by the
+//! constructors of the crates it configures, and the error names the file and the field.
+//!
+//! The controller always uses the nominal hydraulics of the `hydraulics` file; `plant_changes`
+//! alter the simulated plant only (the thesis's "large model error" case sets the Table 3.1
+//! maxima there while the controller keeps its model).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use arm_kinematics::Robot;
+use hydro_model::HydraulicParameters;
+use ik_qp::IkConfig;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::estimator::EstimatorKind;
+use crate::operator::OperatorScript;
+use crate::sensors::SensorNoise;
+
+/// The Table 3.1 parameters a scenario may change on the plant, with the thesis's names.
+/// `f_ext` is not among them: gravity on the arm sets the cylinder forces.
+pub const PLANT_PARAMETERS: [&str; 9] = [
+    "tau_v", "tau_ls", "c_v", "f_c", "c_s", "c_l", "dp_ls", "m_p", "beta",
+];
+
+/// How the external cylinder forces of the plant are computed each control interval.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum ExternalForceModel {
+    /// Gravity only, F_ext = xi^T g(q) at the true lengths (eq 3.51 with tau = g; the thesis).
+    #[default]
+    Gravity,
+    /// The full cylinder-space dynamics of eq 3.55, F_ext = D~ L'' + C~ L' + g~, with the true
+    /// lengths and velocities and the acceleration of the last interval. The arm's reflected
+    /// inertia is far larger than the piston mass, so the inertial term is held one interval
+    /// behind; see `docs/closed-loop.md` for what that means.
+    FullDynamics,
+}
+
+/// The MPC of section 3.4 in the thesis's terms; SI units, weights as in eq 4.1-4.2.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MpcScenario {
+    /// Horizon N [steps]. Thesis: 10.
+    pub horizon: usize,
+    /// Q on each cylinder length [1/m^2]. Thesis: 1000.
+    pub length_weight: f64,
+    /// Q on each valve flow [1/(m^3/s)^2]. Thesis: 1e6.
+    pub flow_weight: f64,
+    /// R on each flow reference. Thesis: 1.
+    pub input_weight: f64,
+    /// S, the move suppression on each flow reference change (eq 3.68). Thesis: 1e6.
+    pub rate_weight: f64,
+    /// Lambda, the quadratic penalty of the state-box slacks (eq 3.73). Thesis: 1e5.
+    pub slack_weight: f64,
+    /// Largest flow reference of each valve [m^3/s]. `None`: what the valve passes fully open at
+    /// the nominal margin, c_d w_a x_v,max sqrt(2 dP_LS / rho).
+    pub valve_flow_limit: Option<f64>,
+    /// Limit on the sum of |flow references| (eqs 3.63-3.66) [m^3/s]. Thesis: Q_p,max = 5e-4.
+    pub pump_flow_limit: f64,
+    /// The QP solver settings (mpc-core's defaults unless set).
+    pub solver: mpc_core::SolverSettings,
+}
+
+impl Default for MpcScenario {
+    /// The thesis's section 4.2 values.
+    fn default() -> Self {
+        Self {
+            horizon: 10,
+            length_weight: 1000.0,
+            flow_weight: 1.0e6,
+            input_weight: 1.0,
+            rate_weight: 1.0e6,
+            slack_weight: 1.0e5,
+            valve_flow_limit: None,
+            pump_flow_limit: 5.0e-4,
+            solver: mpc_core::SolverSettings::default(),
+        }
+    }
+}
+
+/// When a run stops early (it is then reported with `completed = false` and the reason).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StopCriteria {
+    /// Largest cartesian position error before the run is declared lost [m]. Default 0.25.
+    pub max_position_error_m: f64,
+    /// Consecutive failed MPC or IK steps before the run stops. Default 50 (0.5 s at 10 ms).
+    pub max_failure_streak: usize,
+}
+
+impl Default for StopCriteria {
+    fn default() -> Self {
+        Self {
+            max_position_error_m: 0.25,
+            max_failure_streak: 50,
+        }
+    }
+}
+
+/// One simulated case.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Short name of the case (the output folder's name), e.g. `nominal`.
+    pub name: String,
+    /// What the case shows.
+    #[serde(default)]
+    pub description: String,
+    /// The machine description (arm-kinematics RON), relative to the scenario file.
+    pub robot: PathBuf,
+    /// The hydraulic parameters of the four actuators (hydro-model RON), relative to the
+    /// scenario file. The controller's model uses them as they are.
+    pub hydraulics: PathBuf,
+    /// Table 3.1 parameters changed on the plant only (names as [`PLANT_PARAMETERS`], SI values,
+    /// applied to every actuator). Default: none.
+    #[serde(default)]
+    pub plant_changes: BTreeMap<String, f64>,
+    /// Control interval h [s].
+    pub control_interval_s: f64,
+    /// Cylinder lengths at the start [m]. Default: the machine's home configuration.
+    #[serde(default)]
+    pub initial_lengths_m: Option<[f64; 4]>,
+    /// The operator's task-velocity commands.
+    pub operator: OperatorScript,
+    /// Sensor noise. Default: none.
+    #[serde(default)]
+    pub sensors: SensorNoise,
+    /// Length and velocity estimation. Default: finite differences (the thesis).
+    #[serde(default)]
+    pub estimator: EstimatorKind,
+    /// The IK (ik-qp settings). Its `interval` and `horizon` must equal `control_interval_s` and
+    /// `mpc.horizon`.
+    #[serde(default)]
+    pub ik: IkConfig,
+    /// The MPC. Default: the thesis's section 4.2.
+    #[serde(default)]
+    pub mpc: MpcScenario,
+    /// External cylinder forces of the plant. Default: gravity (the thesis).
+    #[serde(default)]
+    pub external_force: ExternalForceModel,
+    /// Early stop. Default: [`StopCriteria::default`].
+    #[serde(default)]
+    pub stop: StopCriteria,
+    /// The plant's integrator settings. Default: hydro-model's defaults.
+    #[serde(default)]
+    pub plant_solver: hydro_model::SolverSettings,
+}
+
+fn check_positive(field: &str, value: f64) -> Result<()> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::invalid(field, value, "a finite positive number"))
+    }
+}
+
+impl Scenario {
+    /// Parses a scenario from RON text; `source_name` names it in errors. Validates it.
+    pub fn from_ron_str(text: &str, source_name: &str) -> Result<Self> {
+        let scenario: Self = ron::from_str(text).map_err(|e| Error::Parse {
+            source_name: source_name.to_owned(),
+            message: e.to_string(),
+        })?;
+        scenario.validate().map_err(|e| Error::Parse {
+            source_name: source_name.to_owned(),
+            message: e.to_string(),
+        })?;
+        Ok(scenario)
+    }
+
+    /// Reads and validates a scenario file.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::Io {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        Self::from_ron_str(&text, &path.display().to_string())
+    }
+
+    /// Checks every value this struct owns and the consistency between its parts. The robot and
+    /// hydraulics files are checked when they are loaded ([`Setup::load`]).
+    pub fn validate(&self) -> Result<()> {
+        if self.name.trim().is_empty() || self.name.contains(['/', '\\']) {
+            return Err(Error::Invalid {
+                field: "name".into(),
+                value: f64::NAN,
+                expected: format!(
+                    "a non-empty name without path separators, got {:?}",
+                    self.name
+                ),
+            });
+        }
+        check_positive("control_interval_s", self.control_interval_s)?;
+        if let Some(lengths) = self.initial_lengths_m {
+            for (i, l) in lengths.iter().enumerate() {
+                check_positive(&format!("initial_lengths_m[{i}]"), *l)?;
+            }
+        }
+        for (name, value) in &self.plant_changes {
+            if !PLANT_PARAMETERS.contains(&name.as_str()) {
+                return Err(Error::UnknownParameter {
+                    name: format!("plant_changes.{name}"),
+                    expected: PLANT_PARAMETERS.join(", "),
+                });
+            }
+            check_positive(&format!("plant_changes.{name}"), *value)?;
+        }
+        self.operator.validate()?;
+        self.sensors.validate()?;
+        self.estimator.validate()?;
+        self.ik.validate().map_err(|e| Error::Invalid {
+            field: "ik".into(),
+            value: f64::NAN,
+            expected: e.to_string(),
+        })?;
+        if (self.ik.interval - self.control_interval_s).abs() > 1e-12 * self.control_interval_s {
+            return Err(Error::invalid(
+                "ik.interval",
+                self.ik.interval,
+                format!(
+                    "the control interval control_interval_s = {}",
+                    self.control_interval_s
+                ),
+            ));
+        }
+        let m = &self.mpc;
+        if m.horizon == 0 {
+            return Err(Error::invalid("mpc.horizon", 0.0, "at least 1 step"));
+        }
+        if self.ik.horizon != m.horizon {
+            return Err(Error::invalid(
+                "ik.horizon",
+                self.ik.horizon as f64,
+                format!("the MPC horizon mpc.horizon = {}", m.horizon),
+            ));
+        }
+        for (field, v) in [
+            ("mpc.length_weight", m.length_weight),
+            ("mpc.flow_weight", m.flow_weight),
+            ("mpc.input_weight", m.input_weight),
+            ("mpc.rate_weight", m.rate_weight),
+            ("mpc.slack_weight", m.slack_weight),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(Error::invalid(field, v, "a finite weight >= 0"));
+            }
+        }
+        if let Some(limit) = m.valve_flow_limit {
+            check_positive("mpc.valve_flow_limit", limit)?;
+        }
+        check_positive("mpc.pump_flow_limit", m.pump_flow_limit)?;
+        check_positive("stop.max_position_error_m", self.stop.max_position_error_m)?;
+        if self.stop.max_failure_streak == 0 {
+            return Err(Error::invalid("stop.max_failure_streak", 0.0, "at least 1"));
+        }
+        self.plant_solver.validate().map_err(|e| Error::Invalid {
+            field: "plant_solver".into(),
+            value: f64::NAN,
+            expected: e.to_string(),
+        })?;
+        Ok(())
+    }
+}
+
+/// Sets one of the [`PLANT_PARAMETERS`] on every actuator of `params` (SI units).
+pub fn set_plant_parameter(params: &mut HydraulicParameters, name: &str, value: f64) -> Result<()> {
+    match name {
+        "tau_ls" => params.pump.swash_time_constant = value,
+        "c_s" => params.pump.leakage = value,
+        "dp_ls" => params.pump.margin_pressure = value,
+        "beta" => params.fluid.bulk_modulus = value,
+        "tau_v" | "c_v" | "f_c" | "c_l" | "m_p" => {
+            for a in &mut params.actuators {
+                match name {
+                    "tau_v" => a.valve.time_constant = value,
+                    "c_v" => a.cylinder.viscous_damping = value,
+                    "f_c" => a.cylinder.coulomb_friction = value,
+                    "c_l" => a.cylinder.leakage = value,
+                    _ => a.cylinder.piston_mass = value,
+                }
+            }
+        }
+        _ => {
+            return Err(Error::UnknownParameter {
+                name: name.to_owned(),
+                expected: PLANT_PARAMETERS.join(", "),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// A scenario with its files loaded and cross-checked: what a run needs.
+#[derive(Debug, Clone)]
+pub struct Setup {
+    /// The scenario.
+    pub scenario: Scenario,
+    /// The machine.
+    pub robot: Robot,
+    /// The hydraulics as the controller models them (the file as it is).
+    pub nominal_hydraulics: HydraulicParameters,
+    /// The hydraulics of the simulated plant (with `plant_changes`).
+    pub plant_hydraulics: HydraulicParameters,
+    /// Cylinder lengths at the start [m].
+    pub initial_lengths: nalgebra::Vector4<f64>,
+}
+
+impl Setup {
+    /// Loads the scenario at `path` and the files it names.
+    pub fn load(path: &Path) -> Result<Self> {
+        let scenario = Scenario::load(path)?;
+        let base = path.parent().unwrap_or_else(|| Path::new("."));
+        Self::from_scenario(scenario, base)
+    }
+
+    /// Loads the files named by `scenario`, relative to `base`, and checks that they fit
+    /// together: four actuators whose strokes equal the robot's L_max - L_min, and initial
+    /// lengths inside the strokes.
+    pub fn from_scenario(scenario: Scenario, base: &Path) -> Result<Self> {
+        scenario.validate()?;
+        let robot_path = base.join(&scenario.robot);
+        let robot = Robot::load(&robot_path).map_err(|e| Error::Parse {
+            source_name: robot_path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        let hydraulics_path = base.join(&scenario.hydraulics);
+        let nominal_hydraulics = HydraulicParameters::from_ron_file(&hydraulics_path)?;
+        let source = hydraulics_path.display().to_string();
+        if nominal_hydraulics.actuators.len() != 4 {
+            return Err(Error::Parse {
+                source_name: source,
+                message: format!(
+                    "actuators: the arm has 4 cylinders, the file describes {}",
+                    nominal_hydraulics.actuators.len()
+                ),
+            });
+        }
+        let (l_min, l_max) = (robot.cylinder_min(), robot.cylinder_max());
+        for (i, a) in nominal_hydraulics.actuators.iter().enumerate() {
+            let stroke = l_max[i] - l_min[i];
+            if (a.cylinder.stroke - stroke).abs() > 1e-9 {
+                return Err(Error::Parse {
+                    source_name: source,
+                    message: format!(
+                        "actuators[{i}].cylinder.stroke = {} m, but the robot's cylinder {} has L_max - L_min = {stroke} m",
+                        a.cylinder.stroke,
+                        i + 1
+                    ),
+                });
+            }
+        }
+        let mut plant_hydraulics = nominal_hydraulics.clone();
+        for (name, value) in &scenario.plant_changes {
+            set_plant_parameter(&mut plant_hydraulics, name, *value)?;
+        }
+        plant_hydraulics.validate().map_err(|e| Error::Invalid {
+            field: "plant_changes".into(),
+            value: f64::NAN,
+            expected: e.to_string(),
+        })?;
+        let initial_lengths = match scenario.initial_lengths_m {
+            Some(l) => nalgebra::Vector4::from(l),
+            None => robot.home_lengths(),
+        };
+        for i in 0..4 {
+            if !(initial_lengths[i] >= l_min[i] && initial_lengths[i] <= l_max[i]) {
+                return Err(Error::invalid(
+                    format!("initial_lengths_m[{i}]"),
+                    initial_lengths[i],
+                    format!(
+                        "a length inside cylinder {}'s stroke [{}, {}] m",
+                        i + 1,
+                        l_min[i],
+                        l_max[i]
+                    ),
+                ));
+            }
+        }
+        Ok(Self {
+            scenario,
+            robot,
+            nominal_hydraulics,
+            plant_hydraulics,
+            initial_lengths,
+        })
+    }
+}

@@ -1,0 +1,175 @@
+//! The closed loop on short scripts: it tracks, it keeps every limit, it never sends a NaN, it is
+//! reproducible, and the shipped scenario files load.
+
+use std::path::{Path, PathBuf};
+
+use sim_harness::closed_loop::{self, RunResult};
+use sim_harness::operator::{OperatorScript, Segment};
+use sim_harness::scenario::{Scenario, Setup};
+use sim_harness::sensors::SensorNoise;
+
+fn scenarios() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/square")
+}
+
+fn nominal() -> Scenario {
+    Scenario::load(&scenarios().join("nominal.ron")).expect("nominal scenario loads")
+}
+
+/// A short script: rest, 1 s forward and up at 0.1 m/s, 1 s back down, rest.
+fn short(mut scenario: Scenario) -> Scenario {
+    scenario.operator = OperatorScript::Segments(vec![
+        Segment {
+            duration_s: 0.2,
+            velocity: [0.0; 3],
+        },
+        Segment {
+            duration_s: 1.0,
+            velocity: [0.1, 0.05, 0.0],
+        },
+        Segment {
+            duration_s: 1.0,
+            velocity: [0.0, -0.1, 0.0],
+        },
+        Segment {
+            duration_s: 0.4,
+            velocity: [0.0; 3],
+        },
+    ]);
+    scenario
+}
+
+fn run(scenario: Scenario) -> RunResult {
+    let setup = Setup::from_scenario(scenario, &scenarios()).expect("setup");
+    closed_loop::run(&setup, &mut |_| {}).expect("run")
+}
+
+#[test]
+fn tracks_a_short_path_within_the_limits() {
+    let result = run(short(nominal()));
+    let s = &result.summary;
+    assert!(s.completed, "{:?}", s.stop_reason);
+    assert_eq!(s.steps, 130);
+    assert!(
+        s.max_abs_position_error_m.x < 0.01 && s.max_abs_position_error_m.z < 0.01,
+        "{:?}",
+        s.max_abs_position_error_m
+    );
+    assert!(s.max_sum_abs_flow_m3_s <= s.pump_flow_limit_m3_s * (1.0 + 1e-9));
+    assert_eq!(s.max_cylinder_limit_violation_m, 0.0);
+    assert_eq!(s.solver_failures, 0);
+    // At the end of the rest the tool is back on the reference to a millimetre.
+    let last = result.records.last().expect("records");
+    assert!(
+        (last.reference[0] - last.pose[0]).abs() < 1e-3
+            && (last.reference[1] - last.pose[1]).abs() < 1e-3
+    );
+    for r in &result.records {
+        assert!(r.flow_references.iter().all(|u| u.is_finite()));
+        assert!(r.pose.iter().chain(&r.lengths).all(|v| v.is_finite()));
+    }
+}
+
+#[test]
+fn noise_is_seeded_and_reproducible() {
+    let mut scenario = short(nominal());
+    scenario.sensors = SensorNoise::thesis(11);
+    let a = run(scenario.clone());
+    let b = run(scenario.clone());
+    assert_eq!(a.records.len(), b.records.len());
+    for (x, y) in a.records.iter().zip(&b.records) {
+        assert_eq!(x.measured_lengths, y.measured_lengths);
+        assert_eq!(x.flow_references, y.flow_references);
+    }
+    scenario.sensors.seed = 12;
+    let c = run(scenario);
+    assert_ne!(a.records[5].measured_lengths, c.records[5].measured_lengths);
+}
+
+#[test]
+fn every_shipped_scenario_loads_with_its_files() {
+    let mut names = Vec::new();
+    for entry in std::fs::read_dir(scenarios()).expect("scenario folder") {
+        let path = entry.expect("entry").path();
+        if path.extension().is_some_and(|e| e == "ron") {
+            let setup = Setup::load(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            assert_eq!(
+                path.file_stem().and_then(|s| s.to_str()),
+                Some(setup.scenario.name.as_str()),
+                "file name = case name"
+            );
+            names.push(setup.scenario.name);
+        }
+    }
+    names.sort();
+    for case in [
+        "large_model_error",
+        "no_null_space",
+        "no_rate_penalty",
+        "noise",
+        "nominal",
+        "open_loop_ik",
+    ] {
+        assert!(names.iter().any(|n| n == case), "missing scenario {case}");
+    }
+}
+
+fn load_error(text: &str) -> String {
+    match Scenario::from_ron_str(text, "test.ron") {
+        Ok(s) => match Setup::from_scenario(s, &scenarios()) {
+            Ok(_) => String::new(),
+            Err(e) => e.to_string(),
+        },
+        Err(e) => e.to_string(),
+    }
+}
+
+#[test]
+fn bad_scenarios_are_rejected_with_the_field_named() {
+    let good = std::fs::read_to_string(scenarios().join("nominal.ron")).expect("read");
+    assert_eq!(load_error(&good), "");
+    let typo = good.replacen("control_interval_s", "control_intervall_s", 1);
+    let msg = load_error(&typo);
+    assert!(
+        msg.contains("test.ron") && msg.contains("control_intervall_s"),
+        "{msg}"
+    );
+    let negative = good.replacen("control_interval_s: 0.02", "control_interval_s: -0.02", 1);
+    assert!(
+        load_error(&negative).contains("control_interval_s"),
+        "{}",
+        load_error(&negative)
+    );
+    let mismatch = good.replacen("        interval: 0.02,", "        interval: 0.01,", 1);
+    assert!(
+        load_error(&mismatch).contains("ik.interval"),
+        "{}",
+        load_error(&mismatch)
+    );
+    let unknown = good.replacen(
+        "    control_interval_s: 0.02,",
+        "    plant_changes: {\"tau_x\": 0.1},\n    control_interval_s: 0.02,",
+        1,
+    );
+    assert!(
+        load_error(&unknown).contains("plant_changes.tau_x"),
+        "{}",
+        load_error(&unknown)
+    );
+    let robot = good.replacen("../robot/dxr.ron", "../robot/missing.ron", 1);
+    assert!(
+        load_error(&robot).contains("missing.ron"),
+        "{}",
+        load_error(&robot)
+    );
+    let outside = good.replacen(
+        "    control_interval_s: 0.02,",
+        "    initial_lengths_m: Some((2.0, 1.5, 1.0, 0.7)),\n    control_interval_s: 0.02,",
+        1,
+    );
+    assert!(
+        load_error(&outside).contains("initial_lengths_m[0]"),
+        "{}",
+        load_error(&outside)
+    );
+}

@@ -1,0 +1,438 @@
+//! `cargo xtask square [--scenario FILE | --all] [--out DIR]`: the closed-loop square trajectory
+//! of thesis section 4.2. Each case writes `trajectory.csv`, `summary.json` and PNG plots matching
+//! the thesis's Figures 4.10-4.28 into `DIR/<case>/`; `--all` also writes `DIR/report.md`, one
+//! table of every case next to the thesis's numbers.
+//!
+//! Plots show mm, bar and L/min; the CSV and JSON stay in SI units.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use clap::Parser;
+use sim_harness::closed_loop::{self, Record, RunResult, Summary};
+use sim_harness::scenario::Setup;
+
+use crate::plot::{Panel, Series, save_png};
+use crate::progress;
+
+/// Arguments of `cargo xtask square`.
+#[derive(Debug, Parser)]
+pub struct Args {
+    /// Scenario file to run. Default: scenarios/square/nominal.ron.
+    #[arg(long, conflicts_with = "all")]
+    scenario: Option<PathBuf>,
+    /// Run every scenario in the scenario folder (scenarios/square/).
+    #[arg(long)]
+    all: bool,
+    /// Folder of the scenarios for `--all`.
+    #[arg(long, default_value = "scenarios/square")]
+    scenarios: PathBuf,
+    /// Output folder; each case writes into its own subfolder.
+    #[arg(long, default_value = "target/square")]
+    out: PathBuf,
+}
+
+/// The thesis's results (section 4.2) that a case is compared with: max |error| in x and z [m].
+fn thesis_numbers(case: &str) -> Option<(f64, f64, &'static str)> {
+    match case {
+        "nominal" => Some((0.0059, 0.0061, "Fig 4.11a")),
+        "noise" => Some((0.0067, 0.0070, "Fig 4.11b")),
+        "open_loop_ik" => Some((0.0089, 0.0263, "section 4.2.2")),
+        _ => None,
+    }
+}
+
+const MM: f64 = 1e3;
+const BAR: f64 = 1e-5;
+const L_MIN: f64 = 6e4; // m^3/s -> L/min
+
+fn series(records: &[Record], label: &str, f: impl Fn(&Record) -> f64) -> Series {
+    Series::line(label, records.iter().map(|r| (r.time, f(r))).collect())
+}
+
+fn dashed(records: &[Record], label: &str, f: impl Fn(&Record) -> f64) -> Series {
+    Series::dashed(label, records.iter().map(|r| (r.time, f(r))).collect())
+}
+
+fn per_cylinder(
+    records: &[Record],
+    title: &str,
+    y_label: &str,
+    actual: impl Fn(&Record, usize) -> f64,
+    reference: impl Fn(&Record, usize) -> f64,
+    reference_label: &str,
+) -> Vec<Panel> {
+    (0..4)
+        .map(|i| {
+            Panel::new(format!("{title}, cylinder {}", i + 1), "time [s]", y_label)
+                .with(series(records, "simulated", |r| actual(r, i)))
+                .with(dashed(records, reference_label, |r| reference(r, i)).with_color(1))
+        })
+        .collect()
+}
+
+/// Draws the figures of one case into `dir`.
+fn plots(result: &RunResult, dir: &Path) -> Result<Vec<String>> {
+    let r = &result.records;
+    let name = &result.summary.case;
+    let mut written = Vec::new();
+    let mut save = |file: &str, panels: &[Panel], columns: usize, size: (u32, u32)| -> Result<()> {
+        save_png(&dir.join(file), panels, columns, size)?;
+        written.push(file.to_owned());
+        Ok(())
+    };
+
+    // Fig 4.10: the path in XZ.
+    let xz = |p: &Record| (p.pose[0], p.pose[1]);
+    let xz_ref = |p: &Record| (p.reference[0], p.reference[1]);
+    let mut path = Panel::new(format!("{name}: tool path in XZ"), "x [m]", "z [m]")
+        .with(Series::line("simulated", r.iter().map(xz).collect()))
+        .with(Series::dashed("reference", r.iter().map(xz_ref).collect()).with_color(1));
+    path.equal_aspect = true;
+    save("xz_path.png", &[path], 1, (900, 800))?;
+
+    // The corners, where the error is made, magnified: +-20 mm around each point where the
+    // operator's command turns.
+    let turns: Vec<&Record> = r
+        .windows(2)
+        .filter(|w| w[0].command != w[1].command && w[1].command.iter().any(|c| *c != 0.0))
+        .map(|w| &w[1])
+        .take(4)
+        .collect();
+    let corners: Vec<Panel> = turns
+        .iter()
+        .map(|c| {
+            let (cx, cz) = xz_ref(c);
+            let mut panel = Panel::new(
+                format!("turn at t = {:.1} s", c.time),
+                "x [mm] from the corner",
+                "z [mm] from the corner",
+            )
+            .with(Series::line(
+                "simulated",
+                r.iter()
+                    .map(|p| ((p.pose[0] - cx) * MM, (p.pose[1] - cz) * MM))
+                    .collect(),
+            ))
+            .with(
+                Series::dashed(
+                    "reference",
+                    r.iter()
+                        .map(|p| ((p.reference[0] - cx) * MM, (p.reference[1] - cz) * MM))
+                        .collect(),
+                )
+                .with_color(1),
+            );
+            panel.x_range = Some((-20.0, 20.0));
+            panel.y_range = Some((-20.0, 20.0));
+            panel
+        })
+        .collect();
+    if !corners.is_empty() {
+        save("xz_corners.png", &corners, 2, (520, 500))?;
+    }
+
+    // Fig 4.11-4.12: position and velocity tracking errors.
+    let err = |j: usize| move |p: &Record| (p.reference[j] - p.pose[j]) * MM;
+    let verr = |j: usize| move |p: &Record| p.command[j] - p.task_velocity[j];
+    let s = &result.summary;
+    save(
+        "position_error.png",
+        &[
+            Panel::new(
+                format!(
+                    "position error, max |x| {:.2} mm, max |z| {:.2} mm",
+                    s.max_abs_position_error_m.x * MM,
+                    s.max_abs_position_error_m.z * MM
+                ),
+                "time [s]",
+                "reference - tool [mm]",
+            )
+            .with(series(r, "x", err(0)))
+            .with(series(r, "z", err(1))),
+            Panel::new("pitch error", "time [s]", "reference - tool [mrad]").with(series(
+                r,
+                "pitch",
+                |p| (p.reference[2] - p.pose[2]) * 1e3,
+            )),
+        ],
+        1,
+        (1100, 380),
+    )?;
+    save(
+        "velocity_error.png",
+        &[Panel::new(
+            format!(
+                "velocity error, max |x| {:.3} m/s, max |z| {:.3} m/s",
+                s.max_abs_velocity_error_m_s.x, s.max_abs_velocity_error_m_s.z
+            ),
+            "time [s]",
+            "command - tool [m/s]",
+        )
+        .with(series(r, "x", verr(0)))
+        .with(series(r, "z", verr(1)))],
+        1,
+        (1100, 420),
+    )?;
+
+    // Fig 4.13-4.14: cylinder positions and velocities.
+    save(
+        "cylinder_positions.png",
+        &per_cylinder(
+            r,
+            "length",
+            "L [mm]",
+            |p, i| p.lengths[i] * MM,
+            |p, i| p.length_reference[i] * MM,
+            "reference (integrated L_dot_ref)",
+        ),
+        2,
+        (700, 360),
+    )?;
+    save(
+        "cylinder_velocities.png",
+        &per_cylinder(
+            r,
+            "velocity",
+            "L_dot [mm/s]",
+            |p, i| p.velocities[i] * MM,
+            |p, i| p.velocity_reference[i] * MM,
+            "reference (IK)",
+        ),
+        2,
+        (700, 360),
+    )?;
+
+    // Fig 4.15-4.16: cartesian position and velocity.
+    let coord = |j: usize, title: &str, unit: &str, scale: f64| {
+        Panel::new(title.to_owned(), "time [s]", unit.to_owned())
+            .with(series(r, "tool", move |p| p.pose[j] * scale))
+            .with(dashed(r, "reference", move |p| p.reference[j] * scale).with_color(1))
+    };
+    save(
+        "cartesian_position.png",
+        &[
+            coord(0, "x", "x [m]", 1.0),
+            coord(1, "z", "z [m]", 1.0),
+            coord(2, "pitch", "pitch [deg]", 180.0 / std::f64::consts::PI),
+        ],
+        1,
+        (1100, 300),
+    )?;
+    let vel = |j: usize, title: &str| {
+        Panel::new(title.to_owned(), "time [s]", "velocity [m/s]")
+            .with(series(r, "tool", move |p| p.task_velocity[j]))
+            .with(dashed(r, "command", move |p| p.command[j]).with_color(1))
+    };
+    save(
+        "cartesian_velocity.png",
+        &[vel(0, "x velocity"), vel(1, "z velocity")],
+        1,
+        (1100, 340),
+    )?;
+
+    // Fig 4.17: valve flows against their references.
+    let flows: Vec<Panel> = (0..4)
+        .map(|i| {
+            Panel::new(
+                format!("valve flow, cylinder {}", i + 1),
+                "time [s]",
+                "flow [L/min]",
+            )
+            .with(series(r, "valve flow (plant)", move |p| {
+                p.valve_flows[i] * L_MIN
+            }))
+            .with(
+                series(r, "flow reference (MPC)", move |p| {
+                    p.flow_references[i] * L_MIN
+                })
+                .with_color(1),
+            )
+            .with(dashed(r, "flow target (IK)", move |p| p.flow_targets[i] * L_MIN).with_color(2))
+        })
+        .collect();
+    save("valve_flows.png", &flows, 2, (700, 360))?;
+
+    // Fig 4.18: the sum of flows against the pump limit.
+    let limit = s.pump_flow_limit_m3_s * L_MIN;
+    save(
+        "flow_sum.png",
+        &[Panel::new(
+            format!("sum of |valve flows|, pump limit {limit:.1} L/min"),
+            "time [s]",
+            "flow [L/min]",
+        )
+        .with(series(r, "sum |flow reference|", |p| {
+            p.flow_references.iter().map(|u| u.abs()).sum::<f64>() * L_MIN
+        }))
+        .with(series(r, "sum |valve flow|", |p| {
+            p.valve_flows.iter().map(|u| u.abs()).sum::<f64>() * L_MIN
+        }))
+        .with(series(r, "pump flow", |p| p.pump_flow * L_MIN))
+        .with(
+            Series::dashed("pump limit", vec![(0.0, limit), (s.sim_time_s, limit)]).with_color(1),
+        )],
+        1,
+        (1100, 420),
+    )?;
+
+    // Fig 4.19: chamber and supply pressures.
+    let pressures: Vec<Panel> = (0..4)
+        .map(|i| {
+            Panel::new(
+                format!("pressures, cylinder {}", i + 1),
+                "time [s]",
+                "pressure [bar]",
+            )
+            .with(series(r, "P_C1 (cap)", move |p| p.cap_pressures[i] * BAR))
+            .with(series(r, "P_C2 (rod)", move |p| p.rod_pressures[i] * BAR))
+            .with(dashed(r, "P_s (supply)", |p| p.supply_pressure * BAR).with_color(2))
+        })
+        .collect();
+    save("pressures.png", &pressures, 2, (700, 360))?;
+
+    // Fig 4.20-4.21: deviation from the desired lengths of the null-space objective.
+    let desired = result.desired_lengths;
+    let mut deviation = Panel::new(
+        "deviation from the desired lengths L_desired",
+        "time [s]",
+        "L - L_desired [mm]",
+    );
+    for i in 0..4 {
+        deviation = deviation.with(series(r, &format!("cylinder {}", i + 1), move |p| {
+            (p.lengths[i] - desired[i]) * MM
+        }));
+    }
+    save("length_deviation.png", &[deviation], 1, (1100, 420))?;
+    Ok(written)
+}
+
+/// Runs one scenario with a progress bar and writes its files into `out/<case>/`.
+fn run_case(path: &Path, out: &Path) -> Result<(RunResult, PathBuf, Vec<String>)> {
+    let setup =
+        Setup::load(path).with_context(|| format!("loading scenario {}", path.display()))?;
+    let dir = out.join(&setup.scenario.name);
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    // A summary from an earlier run must not look like this run's result if this one fails.
+    let summary_path = dir.join("summary.json");
+    if summary_path.exists() {
+        std::fs::remove_file(&summary_path)
+            .with_context(|| format!("removing stale {}", summary_path.display()))?;
+    }
+    let bar = progress::bar(1000, &setup.scenario.name);
+    let result = closed_loop::run(&setup, &mut |fraction| {
+        bar.set_position((fraction * 1000.0) as u64)
+    })
+    .with_context(|| format!("running scenario {}", path.display()))?;
+    bar.finish_and_clear();
+    closed_loop::write_csv(&result.records, &dir.join("trajectory.csv"))?;
+    let files = plots(&result, &dir)?;
+    std::fs::write(
+        &summary_path,
+        serde_json::to_string_pretty(&result.summary)?,
+    )
+    .with_context(|| format!("writing {}", summary_path.display()))?;
+    Ok((result, dir, files))
+}
+
+fn table_row(s: &Summary) -> String {
+    let thesis = thesis_numbers(&s.case).map_or_else(
+        || "-".to_owned(),
+        |(x, z, _)| format!("{:.1} / {:.1}", x * MM, z * MM),
+    );
+    format!(
+        "| {} | {} | {:.2} / {:.2} | {} | {:.2} / {:.2} | {:.3} / {:.3} | {:.0} / {:.0} / {:.0} / {:.0} | {:.2} | {:.2} | {} | {:.0} / {:.0} / {:.0} | {:.1} |",
+        s.case,
+        if s.completed {
+            "yes".to_owned()
+        } else {
+            format!("no: {}", s.stop_reason.clone().unwrap_or_default())
+        },
+        s.max_abs_position_error_m.x * MM,
+        s.max_abs_position_error_m.z * MM,
+        thesis,
+        s.rms_position_error_m.x * MM,
+        s.rms_position_error_m.z * MM,
+        s.max_abs_velocity_error_m_s.x,
+        s.max_abs_velocity_error_m_s.z,
+        s.max_length_deviation_m[0] * MM,
+        s.max_length_deviation_m[1] * MM,
+        s.max_length_deviation_m[2] * MM,
+        s.max_length_deviation_m[3] * MM,
+        s.max_sum_abs_flow_m3_s * L_MIN,
+        s.flow_reference_total_variation_m3_s * L_MIN,
+        s.solver_failures,
+        s.timing_us.ik.p50,
+        s.timing_us.mpc.p50,
+        s.timing_us.plant.p50,
+        s.real_time_factor,
+    )
+}
+
+const TABLE_HEAD: &str = "| case | completed | max error x / z [mm] | thesis x / z [mm] | RMS error x / z [mm] | max velocity error x / z [m/s] | max deviation from L_desired 1/2/3/4 [mm] | max sum of flows [L/min] | flow reference total variation [L/min] | MPC failures | median time IK / MPC / plant [us] | real-time factor |\n|---|---|---|---|---|---|---|---|---|---|---|---|";
+
+/// Entry point.
+pub fn run(args: Args) -> Result<()> {
+    let paths: Vec<PathBuf> = if args.all {
+        let mut p: Vec<PathBuf> = std::fs::read_dir(&args.scenarios)
+            .with_context(|| format!("reading {}", args.scenarios.display()))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|e| e == "ron"))
+            .collect();
+        p.sort();
+        if p.is_empty() {
+            bail!("no scenario files (*.ron) in {}", args.scenarios.display());
+        }
+        p
+    } else {
+        vec![
+            args.scenario
+                .unwrap_or_else(|| args.scenarios.join("nominal.ron")),
+        ]
+    };
+    let mut rows = Vec::new();
+    let mut report = String::new();
+    for path in &paths {
+        let (result, dir, files) = run_case(path, &args.out)?;
+        rows.push(table_row(&result.summary));
+        let _ = writeln!(
+            report,
+            "\n## {}\n\n{}\n",
+            result.summary.case,
+            result
+                .summary
+                .stop_reason
+                .as_deref()
+                .unwrap_or("Completed.")
+        );
+        for f in &files {
+            let _ = writeln!(report, "![{f}]({}/{f})", result.summary.case);
+        }
+        println!(
+            "{}: {} (plots, trajectory.csv, summary.json)",
+            result.summary.case,
+            dir.display()
+        );
+    }
+    println!("\n{TABLE_HEAD}");
+    for row in &rows {
+        println!("{row}");
+    }
+    if args.all {
+        let mut text = String::from(
+            "# Square trajectory: every case\n\nWritten by `cargo xtask square --all`. Errors are the largest |operator reference - tool| over the run; the thesis's numbers are from its section 4.2.\n\n",
+        );
+        text.push_str(TABLE_HEAD);
+        text.push('\n');
+        for row in &rows {
+            text.push_str(row);
+            text.push('\n');
+        }
+        text.push_str(&report);
+        let path = args.out.join("report.md");
+        std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))?;
+        println!("\nreport: {}", path.display());
+    }
+    Ok(())
+}
