@@ -59,7 +59,11 @@ proptest! {
         prop_assert!(!solution.report.any_active());
         prop_assert!((solution.cylinder_velocity - reference).norm() <= 1e-7 * (1.0 + reference.norm()),
             "qp {} vs pinv {}", solution.cylinder_velocity, reference);
-        prop_assert!((jacobian * solution.cylinder_velocity - task_velocity).norm() < 1e-8);
+        // The residual of a backward-stable solve scales with |J_bar| |L_dot|, which reaches 1e4
+        // in the near-singular class (sigma_min 1e-3): an absolute bound would test rounding.
+        let residual = (jacobian * solution.cylinder_velocity - task_velocity).norm();
+        let scale = 1.0 + jacobian.norm() * solution.cylinder_velocity.norm();
+        prop_assert!(residual <= 1e-11 * scale, "residual {} at scale {}", residual, scale);
     }
 
     /// With the null-space term the task velocity is unchanged and the W-weighted deviation from
@@ -87,7 +91,10 @@ proptest! {
         let e = Vector4::from(deviation);
         let rate_without = e.dot(&(weights * without.cylinder_velocity));
         let rate_with = e.dot(&(weights * with.cylinder_velocity));
-        prop_assert!(rate_with <= rate_without + 1e-9, "with {} without {}", rate_with, rate_without);
+        // Near-singular cases have |L_dot| ~ 1e3 and solve through J^T J (condition ~1e8):
+        // compare at the rounding level of the terms, not absolutely.
+        let rounding = 1e-9 * (1.0 + weights.norm() * e.norm() * without.cylinder_velocity.norm());
+        prop_assert!(rate_with <= rate_without + rounding, "with {} without {}", rate_with, rate_without);
         // The null-space component is the W-weighted least-squares pull of eq 3.31 (k = 1):
         // n = argmin_{n in N(J)} (n + e)^T W (n + e).
         let (projector, _, _) = null_space_projector(&jacobian);
