@@ -272,12 +272,12 @@ fn in_plot_units(analysis: &MorrisAnalysis) -> MorrisAnalysis {
 fn print_summary(result: &MorrisStudy, out: &Path, figures: &[PathBuf], total_s: f64) {
     let a = &result.analysis;
     println!(
-        "morris: {} runs (r = {}, k = {}), {} failed, {} implausible; {:.2} s evaluation on {} threads ({:.0} runs/s), {:.2} s in all",
+        "morris: {} runs (r = {}, k = {}), {} failed, {} implausible; {:.2} s evaluation, {} rayon threads ({:.0} runs/s), {:.2} s in all",
         a.runs,
         a.trajectories,
         a.parameters.len(),
         a.failed_runs,
-        result.implausible_runs,
+        result.implausible_runs.len(),
         result.evaluation_wall_time_s,
         result.threads,
         result.runs_per_second(),

@@ -333,11 +333,11 @@ impl HydraulicStudy {
         // The analysis sees the two metrics only; the plausibility flag is counted.
         let metrics = METRIC_NAMES.len();
         let mut data = Vec::with_capacity(extended.outputs.rows() * metrics);
-        let mut implausible_runs = 0;
-        for row in extended.outputs.iter_rows() {
+        let mut implausible_runs = Vec::new();
+        for (run, row) in extended.outputs.iter_rows().enumerate() {
             data.extend_from_slice(&row[..metrics]);
             if row[metrics] == 0.0 {
-                implausible_runs += 1;
+                implausible_runs.push(run);
             }
         }
         let evaluation = Evaluation {
@@ -503,8 +503,9 @@ pub struct MorrisStudy {
     pub evaluation: Evaluation,
     /// The indices, effects and convergence of both metrics.
     pub analysis: MorrisAnalysis,
-    /// Completed runs whose pressures left [0, P_s,max] (kept in the analysis).
-    pub implausible_runs: usize,
+    /// Completed runs whose pressures left [0, P_s,max] (kept in the analysis), by design row
+    /// (0-based).
+    pub implausible_runs: Vec<usize>,
     /// Wall time of the evaluation alone [s].
     pub evaluation_wall_time_s: f64,
     /// Wall time of design, evaluation and analysis [s].
@@ -526,10 +527,12 @@ pub struct MorrisStudyReport {
     pub evaluation_wall_time_s: f64,
     /// Worker threads that ran the simulations.
     pub threads: usize,
-    /// Completed runs in which a chamber or the supply pressure left [0, P_s,max] (within
-    /// [`crate::step::PLAUSIBILITY_TOLERANCE`]). They are kept in the analysis, as in the
-    /// thesis, which excluded only runs that failed to integrate.
+    /// The number of completed runs in which a chamber or the supply pressure left
+    /// [0, P_s,max] (within [`crate::step::PLAUSIBILITY_TOLERANCE`]). They are kept in the
+    /// analysis, as in the thesis, which excluded only runs that failed to integrate.
     pub implausible_runs: usize,
+    /// Their design rows (0-based).
+    pub implausible_rows: Vec<usize>,
     /// Runs whose integration failed, with their 0-based design row and reason.
     pub failures: Vec<FailureRecord>,
 }
@@ -567,7 +570,8 @@ impl MorrisStudy {
             runs_per_second: self.runs_per_second(),
             evaluation_wall_time_s: self.evaluation_wall_time_s,
             threads: self.threads,
-            implausible_runs: self.implausible_runs,
+            implausible_runs: self.implausible_runs.len(),
+            implausible_rows: self.implausible_runs.clone(),
             failures: self
                 .evaluation
                 .failures
@@ -703,6 +707,7 @@ mod tests {
             "metrics",
             "runs_per_second",
             "implausible_runs",
+            "implausible_rows",
             "failures",
         ] {
             assert!(json.get(key).is_some(), "{key} missing: {json}");
@@ -731,6 +736,56 @@ mod tests {
             direct[1].to_bits(),
             result.evaluation.outputs.value(row, 1).to_bits()
         );
+    }
+
+    #[test]
+    fn failed_runs_are_counted_with_their_reasons() {
+        // A piston-mass range that reaches below zero: every run at the lowest grid level
+        // (m_p = -5 kg) is rejected by the model, the others run.
+        let space = ParameterSpace::new(vec![
+            Parameter::new("tau_v", 0.05, 0.20, Scale::Linear),
+            Parameter::new("m_p", -5.0, 15.0, Scale::Linear),
+        ])
+        .expect("valid space");
+        let study = HydraulicStudy::new(coarse(), space).expect("nominal m_p = 5 kg runs");
+        let result = study
+            .run_morris(
+                MorrisSettings::thesis(6, 2),
+                &AnalysisSettings::default(),
+                |_, _| {},
+            )
+            .expect("the study runs");
+        let points = result.design.physical();
+        let expected: Vec<usize> = (0..points.rows())
+            .filter(|&row| points.row(row)[1] < 0.0)
+            .collect();
+        assert!(!expected.is_empty(), "the design should reach m_p = -5 kg");
+        let failed: Vec<usize> = result.evaluation.failures.iter().map(|f| f.run).collect();
+        assert_eq!(failed, expected);
+        for f in &result.evaluation.failures {
+            assert!(f.reason.contains("piston_mass"), "{}", f.reason);
+        }
+        assert_eq!(result.analysis.failed_runs, expected.len());
+        let report = result.report();
+        assert_eq!(report.morris.failed_runs, expected.len());
+        assert_eq!(report.failures.len(), expected.len());
+        // Each failed run removes at most the two effects it enters, and only those: the
+        // surviving counts equal the moves whose both ends ran.
+        let moves = result.design.trajectories().moves();
+        for (i, name) in ["tau_v", "m_p"].iter().enumerate() {
+            let surviving = (0..6)
+                .filter(|&t| {
+                    let s = (0..2)
+                        .find(|&s| moves[t * 2 + s].parameter == i)
+                        .expect("moved");
+                    let a = t * 3 + s;
+                    !expected.contains(&a) && !expected.contains(&(a + 1))
+                })
+                .count();
+            for metric in &result.analysis.metrics {
+                assert_eq!(metric.indices[i].n_effects, surviving, "{name}");
+            }
+        }
     }
 
     #[test]
