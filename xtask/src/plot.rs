@@ -253,10 +253,13 @@ where
             .copied()
             .filter(|p| p.0.is_finite() && p.1.is_finite())
             .collect();
+        // Thick polylines are drawn with mitred joins, which shoot far out of the chart where a
+        // dense, noisy series reverses sharply; long series are drawn one pixel wide.
+        let width = if pts.len() > 300 { 1 } else { 2 };
         let drawn = match s.style {
-            Style::Line => chart.draw_series(LineSeries::new(pts, color.stroke_width(2))),
+            Style::Line => chart.draw_series(LineSeries::new(pts, color.stroke_width(width))),
             Style::Dashed => {
-                chart.draw_series(DashedLineSeries::new(pts, 6, 4, color.stroke_width(2)))
+                chart.draw_series(DashedLineSeries::new(pts, 6, 4, color.stroke_width(width)))
             }
             Style::Points => {
                 chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 3, color.filled())))
