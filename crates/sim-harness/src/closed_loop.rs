@@ -44,45 +44,45 @@ const N: usize = 4;
 /// at the start of the interval; commands are those applied over it. SI units.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Record {
-    /// Time at the start of the interval [s].
+    /// Time at the start of the interval \[s\].
     pub time: f64,
-    /// The operator's path: the start pose plus the integral of the command [m, m, rad].
+    /// The operator's path: the start pose plus the integral of the command \[m, m, rad\].
     pub reference: [f64; 3],
-    /// The tool's true pose [m, m, rad].
+    /// The tool's true pose \[m, m, rad\].
     pub pose: [f64; 3],
-    /// The operator's task-velocity command over the interval [m/s, m/s, rad/s].
+    /// The operator's task-velocity command over the interval \[m/s, m/s, rad/s\].
     pub command: [f64; 3],
-    /// The tool's true task velocity, J_bar L_dot [m/s, m/s, rad/s].
+    /// The tool's true task velocity, J_bar L_dot \[m/s, m/s, rad/s\].
     pub task_velocity: [f64; 3],
-    /// True cylinder lengths [m].
+    /// True cylinder lengths \[m\].
     pub lengths: [f64; 4],
-    /// Measured cylinder lengths [m].
+    /// Measured cylinder lengths \[m\].
     pub measured_lengths: [f64; 4],
-    /// True cylinder velocities [m/s].
+    /// True cylinder velocities \[m/s\].
     pub velocities: [f64; 4],
-    /// The IK's cylinder-velocity reference L_dot_ref [m/s].
+    /// The IK's cylinder-velocity reference L_dot_ref \[m/s\].
     pub velocity_reference: [f64; 4],
-    /// Cylinder-length reference: the initial lengths plus the integral of L_dot_ref [m].
+    /// Cylinder-length reference: the initial lengths plus the integral of L_dot_ref \[m\].
     pub length_reference: [f64; 4],
-    /// True valve flows (positive into the cap side) [m^3/s].
+    /// True valve flows (positive into the cap side) \[m^3/s\].
     pub valve_flows: [f64; 4],
-    /// Estimated valve flows, the MPC's x_0 [m^3/s].
+    /// Estimated valve flows, the MPC's x_0 \[m^3/s\].
     pub estimated_flows: [f64; 4],
-    /// The IK's flow target for the first stage [m^3/s].
+    /// The IK's flow target for the first stage \[m^3/s\].
     pub flow_targets: [f64; 4],
-    /// Flow references sent to the valves [m^3/s].
+    /// Flow references sent to the valves \[m^3/s\].
     pub flow_references: [f64; 4],
-    /// Cap-side chamber pressures P_C1 [Pa].
+    /// Cap-side chamber pressures P_C1 \[Pa\].
     pub cap_pressures: [f64; 4],
-    /// Rod-side chamber pressures P_C2 [Pa].
+    /// Rod-side chamber pressures P_C2 \[Pa\].
     pub rod_pressures: [f64; 4],
-    /// Supply pressure P_s [Pa].
+    /// Supply pressure P_s \[Pa\].
     pub supply_pressure: f64,
-    /// Load-sense pressure P_LS [Pa].
+    /// Load-sense pressure P_LS \[Pa\].
     pub load_sense_pressure: f64,
-    /// Pump flow Q_p [m^3/s].
+    /// Pump flow Q_p \[m^3/s\].
     pub pump_flow: f64,
-    /// External cylinder forces applied over the interval [N].
+    /// External cylinder forces applied over the interval \[N\].
     pub external_forces: [f64; 4],
     /// Whether the MPC solved (false: its fallback went to the valves).
     pub mpc_solved: bool,
@@ -92,22 +92,22 @@ pub struct Record {
     pub ik_solved: bool,
     /// Whether a cartesian limit of the IK had to give.
     pub ik_relaxed: bool,
-    /// Wall time of the IK step [us].
+    /// Wall time of the IK step \[us\].
     pub ik_us: f64,
-    /// Wall time of the MPC step [us].
+    /// Wall time of the MPC step \[us\].
     pub mpc_us: f64,
-    /// Wall time of the plant integration [us].
+    /// Wall time of the plant integration \[us\].
     pub plant_us: f64,
 }
 
-/// Percentiles of a timing series [us].
+/// Percentiles of a timing series \[us\].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Timing {
-    /// Median [us].
+    /// Median \[us\].
     pub p50: f64,
-    /// 99th percentile [us].
+    /// 99th percentile \[us\].
     pub p99: f64,
-    /// Largest [us].
+    /// Largest \[us\].
     pub max: f64,
 }
 
@@ -159,27 +159,27 @@ pub struct Summary {
     pub completed: bool,
     /// Why it stopped early (`None` when completed).
     pub stop_reason: Option<String>,
-    /// Simulated time [s].
+    /// Simulated time \[s\].
     pub sim_time_s: f64,
-    /// Control interval h [s].
+    /// Control interval h \[s\].
     pub control_interval_s: f64,
-    /// Largest |reference - pose| over the run [m].
+    /// Largest |reference - pose| over the run \[m\].
     pub max_abs_position_error_m: Xz,
-    /// RMS of reference - pose [m].
+    /// RMS of reference - pose \[m\].
     pub rms_position_error_m: Xz,
-    /// Largest |pitch reference - pitch| [rad].
+    /// Largest |pitch reference - pitch| \[rad\].
     pub max_abs_pitch_error_rad: f64,
-    /// Largest |commanded - true task velocity| [m/s].
+    /// Largest |commanded - true task velocity| \[m/s\].
     pub max_abs_velocity_error_m_s: Xz,
-    /// Largest sum of |flow reference| sent to the valves [m^3/s].
+    /// Largest sum of |flow reference| sent to the valves \[m^3/s\].
     pub max_sum_abs_flow_m3_s: f64,
-    /// The pump limit the MPC enforces [m^3/s].
+    /// The pump limit the MPC enforces \[m^3/s\].
     pub pump_flow_limit_m3_s: f64,
-    /// Largest excursion of a true cylinder length beyond [L_min, L_max] [m].
+    /// Largest excursion of a true cylinder length beyond \[L_min, L_max\] \[m\].
     pub max_cylinder_limit_violation_m: f64,
-    /// Largest |L_i - L_desired,i| per cylinder [m].
+    /// Largest |L_i - L_desired,i| per cylinder \[m\].
     pub max_length_deviation_m: [f64; 4],
-    /// Sum over steps and valves of |u_k - u_(k-1)| [m^3/s].
+    /// Sum over steps and valves of |u_k - u_(k-1)| \[m^3/s\].
     pub flow_reference_total_variation_m3_s: f64,
     /// MPC steps that failed (their fallback went to the valves).
     pub solver_failures: usize,
@@ -202,7 +202,7 @@ pub struct RunResult {
     pub records: Vec<Record>,
     /// The figures of merit.
     pub summary: Summary,
-    /// L_desired of the null-space objective [m].
+    /// L_desired of the null-space objective \[m\].
     pub desired_lengths: [f64; 4],
 }
 
@@ -246,7 +246,7 @@ fn array4(v: &Vector4<f64>) -> [f64; 4] {
     [v[0], v[1], v[2], v[3]]
 }
 
-/// Largest flow reference of a valve fully open at the nominal margin [m^3/s]:
+/// Largest flow reference of a valve fully open at the nominal margin \[m^3/s\]:
 /// c_d w_a x_v,max sqrt(2 dP_LS / rho) (the orifice of eq 3.7 at the pump's design drop).
 pub fn valve_capacity(params: &HydraulicParameters, actuator: usize) -> f64 {
     let v = &params.actuators[actuator].valve;

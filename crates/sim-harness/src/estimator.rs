@@ -18,9 +18,9 @@ use crate::error::Error;
 /// Estimated cylinder state.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Estimate {
-    /// Cylinder lengths [m].
+    /// Cylinder lengths \[m\].
     pub lengths: Vector4<f64>,
-    /// Cylinder velocities [m/s].
+    /// Cylinder velocities \[m/s\].
     pub velocities: Vector4<f64>,
 }
 
@@ -28,7 +28,7 @@ pub struct Estimate {
 pub trait Estimator: Send {
     /// Starts from known lengths at rest.
     fn reset(&mut self, lengths: &Vector4<f64>);
-    /// Takes the lengths measured at the end of a control interval of length `h` [s] and returns
+    /// Takes the lengths measured at the end of a control interval of length `h` \[s\] and returns
     /// the estimate. A non-finite measurement of a cylinder is ignored (that cylinder's estimate is
     /// propagated), and reported through the `rejected` flags of the return value.
     fn update(&mut self, measured: &Vector4<f64>, h: f64) -> (Estimate, [bool; 4]);
@@ -42,9 +42,9 @@ pub enum EstimatorKind {
     FiniteDifference,
     /// A constant-velocity Kalman filter per cylinder.
     Kalman {
-        /// Standard deviation of the length measurement the filter assumes [m].
+        /// Standard deviation of the length measurement the filter assumes \[m\].
         measurement_std_m: f64,
-        /// Spectral density of the white acceleration that drives the model [m^2/s^3].
+        /// Spectral density of the white acceleration that drives the model \[m^2/s^3\].
         acceleration_psd: f64,
     },
 }
@@ -139,7 +139,7 @@ pub struct Kalman {
 }
 
 impl Kalman {
-    /// A filter with the given measurement standard deviation [m] and acceleration density.
+    /// A filter with the given measurement standard deviation \[m\] and acceleration density.
     pub fn new(measurement_std_m: f64, acceleration_psd: f64) -> Self {
         Self {
             measurement_var: measurement_std_m * measurement_std_m,

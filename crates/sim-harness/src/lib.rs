@@ -12,7 +12,21 @@
 //!   3.20-3.23): the step test as a model over the ten Table 3.1 parameters, OAT for both
 //!   valve variants and Morris screening, as used by `cargo xtask oat` and `cargo xtask morris`.
 //!
-//! The closed loop itself is being built (see the open issue "The closed loop").
+//! - [`scenario`]: one RON file per simulated case (`scenarios/square/`), loaded with its robot and
+//!   hydraulics files into a [`scenario::Setup`], every value validated with the field named.
+//! - [`closed_loop`]: the closed loop of section 3.5 (Figure 3.4): the four-cylinder plant under
+//!   gravity, [`sensors`], an [`estimator`], the CLIK-QP of `ik-qp` and the MPC of `mpc-core`,
+//!   driven by a scripted [`operator`]; its records, `summary.json` and CSV, as used by
+//!   `cargo xtask square`.
+//!
+//! Main types: [`scenario::Scenario`], [`scenario::Setup`], [`closed_loop::run`] ->
+//! [`closed_loop::RunResult`] ([`closed_loop::Record`] per step, [`closed_loop::Summary`]),
+//! [`step::StepTestParameters`], [`study::HydraulicStudy`], [`Error`].
+//!
+//! Thesis equations used here (implemented in the crates below): the flow estimate
+//! Q = A_c L_dot of eq 3.24, F_ext = xi^T g(q) of eq 3.51 (or eq 3.55 in full), the first-order
+//! model of eq 3.26 discretised by eq 2.65, the step test of eqs 3.18-3.19 and the metrics of
+//! section 3.1.3 and eq 3.23.
 
 pub use arm_dynamics;
 pub use arm_kinematics;

@@ -14,9 +14,9 @@ use crate::error::Error;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Segment {
-    /// How long the command is held [s]; positive.
+    /// How long the command is held \[s\]; positive.
     pub duration_s: f64,
-    /// The task-space velocity command (x_dot [m/s], z_dot [m/s], pitch_dot [rad/s]).
+    /// The task-space velocity command (x_dot \[m/s\], z_dot \[m/s\], pitch_dot \[rad/s\]).
     pub velocity: [f64; 3],
 }
 
@@ -28,13 +28,13 @@ pub enum OperatorScript {
     /// still for `hold_end_s`. The start is the lower left corner; `counter_clockwise = true` goes
     /// +x, +z, -x, -z (the thesis), `false` goes +z, +x, -z, -x. Pitch is held (zero pitch rate).
     Square {
-        /// Side length [m]; positive.
+        /// Side length \[m\]; positive.
         side_m: f64,
-        /// Tool speed along each side [m/s]; positive.
+        /// Tool speed along each side \[m/s\]; positive.
         speed_m_s: f64,
-        /// Time at rest before the first side [s]; non-negative.
+        /// Time at rest before the first side \[s\]; non-negative.
         hold_start_s: f64,
-        /// Time at rest after the last side [s]; non-negative.
+        /// Time at rest after the last side \[s\]; non-negative.
         hold_end_s: f64,
         /// Direction of travel (the thesis: counter-clockwise).
         counter_clockwise: bool,
@@ -146,7 +146,7 @@ impl OperatorScript {
         }
     }
 
-    /// Total duration of the script [s].
+    /// Total duration of the script \[s\].
     pub fn duration(&self) -> f64 {
         self.segments().iter().map(|s| s.duration_s).sum()
     }
@@ -155,7 +155,7 @@ impl OperatorScript {
 /// The script compiled for fast lookup during a run.
 #[derive(Debug, Clone)]
 pub struct Operator {
-    /// Segment end times [s], ascending.
+    /// Segment end times \[s\], ascending.
     ends: Vec<f64>,
     /// Segment commands.
     velocities: Vec<Vector3<f64>>,
@@ -176,12 +176,12 @@ impl Operator {
         Ok(Self { ends, velocities })
     }
 
-    /// Total duration [s].
+    /// Total duration \[s\].
     pub fn duration(&self) -> f64 {
         self.ends.last().copied().unwrap_or(0.0)
     }
 
-    /// The command held over the control interval that starts at `t` [s]: the segment containing
+    /// The command held over the control interval that starts at `t` \[s\]: the segment containing
     /// `t + h/2`, so that an interval straddling a segment boundary by rounding gets the segment that
     /// covers most of it. Zero after the end.
     pub fn command(&self, t: f64, h: f64) -> Vector3<f64> {

@@ -47,11 +47,11 @@ pub enum ExternalForceModel {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MpcScenario {
-    /// Horizon N [steps]. Thesis: 10.
+    /// Horizon N \[steps\]. Thesis: 10.
     pub horizon: usize,
-    /// Q on each cylinder length [1/m^2]. Thesis: 1000.
+    /// Q on each cylinder length \[1/m^2\]. Thesis: 1000.
     pub length_weight: f64,
-    /// Q on each valve flow [1/(m^3/s)^2]. Thesis: 1e6.
+    /// Q on each valve flow \[1/(m^3/s)^2\]. Thesis: 1e6.
     pub flow_weight: f64,
     /// R on each flow reference. Thesis: 1.
     pub input_weight: f64,
@@ -59,10 +59,10 @@ pub struct MpcScenario {
     pub rate_weight: f64,
     /// Lambda, the quadratic penalty of the state-box slacks (eq 3.73). Thesis: 1e5.
     pub slack_weight: f64,
-    /// Largest flow reference of each valve [m^3/s]. `None`: what the valve passes fully open at
+    /// Largest flow reference of each valve \[m^3/s\]. `None`: what the valve passes fully open at
     /// the nominal margin, c_d w_a x_v,max sqrt(2 dP_LS / rho).
     pub valve_flow_limit: Option<f64>,
-    /// Limit on the sum of |flow references| (eqs 3.63-3.66) [m^3/s]. Thesis: Q_p,max = 5e-4.
+    /// Limit on the sum of |flow references| (eqs 3.63-3.66) \[m^3/s\]. Thesis: Q_p,max = 5e-4.
     pub pump_flow_limit: f64,
     /// The QP solver settings (mpc-core's defaults unless set).
     pub solver: mpc_core::SolverSettings,
@@ -89,7 +89,7 @@ impl Default for MpcScenario {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct StopCriteria {
-    /// Largest cartesian position error before the run is declared lost [m]. Default 0.25.
+    /// Largest cartesian position error before the run is declared lost \[m\]. Default 0.25.
     pub max_position_error_m: f64,
     /// Consecutive failed MPC or IK steps before the run stops. Default 50 (0.5 s at 10 ms).
     pub max_failure_streak: usize,
@@ -122,9 +122,9 @@ pub struct Scenario {
     /// applied to every actuator). Default: none.
     #[serde(default)]
     pub plant_changes: BTreeMap<String, f64>,
-    /// Control interval h [s].
+    /// Control interval h \[s\].
     pub control_interval_s: f64,
-    /// Cylinder lengths at the start [m]. Default: the machine's home configuration.
+    /// Cylinder lengths at the start \[m\]. Default: the machine's home configuration.
     #[serde(default)]
     pub initial_lengths_m: Option<[f64; 4]>,
     /// The operator's task-velocity commands.
@@ -308,7 +308,7 @@ pub struct Setup {
     pub nominal_hydraulics: HydraulicParameters,
     /// The hydraulics of the simulated plant (with `plant_changes`).
     pub plant_hydraulics: HydraulicParameters,
-    /// Cylinder lengths at the start [m].
+    /// Cylinder lengths at the start \[m\].
     pub initial_lengths: nalgebra::Vector4<f64>,
 }
 

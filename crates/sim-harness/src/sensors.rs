@@ -14,9 +14,9 @@ use crate::error::Error;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SensorNoise {
-    /// Standard deviation of each cylinder length measurement [m]. Thesis: 0.0002.
+    /// Standard deviation of each cylinder length measurement \[m\]. Thesis: 0.0002.
     pub length_std_m: f64,
-    /// Standard deviation of each pressure measurement [Pa]. Thesis: 0.5 bar = 0.5e5 Pa.
+    /// Standard deviation of each pressure measurement \[Pa\]. Thesis: 0.5 bar = 0.5e5 Pa.
     pub pressure_std_pa: f64,
     /// Seed of the noise generator (ChaCha8).
     pub seed: u64,
@@ -83,7 +83,7 @@ impl Sensors {
         })
     }
 
-    /// Measured cylinder lengths [m]: the true lengths plus noise.
+    /// Measured cylinder lengths \[m\]: the true lengths plus noise.
     pub fn measure_lengths(&mut self, lengths: &Vector4<f64>) -> Vector4<f64> {
         match &self.length {
             Some(n) => lengths.map(|l| l + n.sample(&mut self.rng)),
@@ -91,7 +91,7 @@ impl Sensors {
         }
     }
 
-    /// A measured pressure [Pa]: the true pressure plus noise.
+    /// A measured pressure \[Pa\]: the true pressure plus noise.
     pub fn measure_pressure(&mut self, pressure: f64) -> f64 {
         match &self.pressure {
             Some(n) => pressure + n.sample(&mut self.rng),
