@@ -44,6 +44,31 @@ pub enum Error {
         /// What was expected.
         reason: &'static str,
     },
+    /// A Table 3.1 parameter name that [`crate::HydraulicParameters::set_table_3_1`] does not
+    /// know.
+    #[error("unknown Table 3.1 parameter `{name}`; expected one of: {expected}")]
+    UnknownParameter {
+        /// The name given.
+        name: String,
+        /// The accepted names, comma separated.
+        expected: String,
+    },
+    /// A per-actuator Table 3.1 parameter read from a system whose actuators disagree on it
+    /// ([`crate::HydraulicParameters::get_table_3_1`]).
+    #[error(
+        "Table 3.1 parameter `{name}` differs between actuators (actuators[0]: {first}, \
+         actuators[{index}]: {value}); read it per actuator"
+    )]
+    ParameterDiffers {
+        /// The study name, for example `m_p`.
+        name: String,
+        /// Actuator 0's value (SI).
+        first: f64,
+        /// The first actuator that differs.
+        index: usize,
+        /// Its value (SI).
+        value: f64,
+    },
     /// The stiff integrator failed (too many steps, Newton or error-test failures, a
     /// non-finite state). Callers can count these: nothing panics.
     #[error("integration failed at t = {time} s: {message}")]

@@ -8,7 +8,9 @@
 //! - [`HydraulicParameters`] (with [`FluidParameters`], [`PumpParameters`], and per actuator
 //!   [`CylinderParameters`] + [`ValveParameters`]): serde/RON, SI units, validated with errors
 //!   that name the field. `Default` is the thesis's single actuator (Table 3.2 constants, Table
-//!   3.1 nominal values).
+//!   3.1 nominal values). The nine Table 3.1 plant parameters by their study names
+//!   ([`TABLE_3_1_PARAMETERS`], [`HydraulicParameters::set_table_3_1`] /
+//!   [`HydraulicParameters::get_table_3_1`], on every actuator at once).
 //! - [`HydraulicModel`]: right-hand side [`HydraulicModel::rhs`], analytic Jacobian
 //!   [`HydraulicModel::jacobian`], outputs (flows, sensed pressure, end-stop forces), rest
 //!   states. N cylinders on one pump; state layout in [`model`].
@@ -50,7 +52,8 @@ pub use first_order::{FirstOrderModel, FirstOrderState, write_block_diagonal};
 pub use model::{CylinderOutputs, HydraulicModel, Inputs, PumpOutputs, Scratch, pump_rest};
 pub use params::{
     ActuatorParameters, CylinderParameters, EndStopParameters, FluidParameters,
-    HydraulicParameters, LoadSensing, PumpParameters, ValveControl, ValveParameters,
+    HydraulicParameters, LoadSensing, PumpParameters, TABLE_3_1_PARAMETERS, ValveControl,
+    ValveParameters,
 };
 pub use simulator::{
     IntegrationMethod, Observation, ObservationKind, Simulator, SimulatorStatistics, SolverSettings,

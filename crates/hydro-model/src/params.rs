@@ -418,6 +418,184 @@ impl HydraulicParameters {
     }
 }
 
+/// The plant's Table 3.1 parameters by their study names, in the thesis's order, as
+/// [`HydraulicParameters::set_table_3_1`] and [`HydraulicParameters::get_table_3_1`] take them
+/// (SI units):
+///
+/// | name | field | unit |
+/// |---|---|---|
+/// | `tau_v` | every `actuators[i].valve.time_constant` (tau_v) | s |
+/// | `tau_ls` | `pump.swash_time_constant` (tau_LS) | s |
+/// | `c_v` | every `actuators[i].cylinder.viscous_damping` (c_v) | N s/m |
+/// | `f_c` | every `actuators[i].cylinder.coulomb_friction` (F_c) | N |
+/// | `c_s` | `pump.leakage` (c_s) | m^3/(Pa s) |
+/// | `c_l` | every `actuators[i].cylinder.leakage` (c_l) | m^3/(Pa s) |
+/// | `dp_ls` | `pump.margin_pressure` (Delta P_LS) | Pa |
+/// | `m_p` | every `actuators[i].cylinder.piston_mass` (m_p) | kg |
+/// | `beta` | `fluid.bulk_modulus` (beta) | Pa |
+///
+/// The table's tenth parameter, F_ext, is an input of the plant
+/// ([`crate::Inputs::external_forces`]), not a parameter.
+pub const TABLE_3_1_PARAMETERS: [&str; 9] = [
+    "tau_v", "tau_ls", "c_v", "f_c", "c_s", "c_l", "dp_ls", "m_p", "beta",
+];
+
+/// Where a Table 3.1 parameter lives and which values it accepts.
+struct Table31Entry {
+    /// The field path, for errors (`[*]`: every actuator).
+    field: &'static str,
+    /// The domain check of [`HydraulicParameters::validate`] for this field.
+    check: fn(&str, f64) -> Result<()>,
+    /// Where it is stored.
+    slot: Table31Slot,
+}
+
+/// A system-wide field, or one field of every actuator.
+enum Table31Slot {
+    System {
+        get: fn(&HydraulicParameters) -> f64,
+        set: fn(&mut HydraulicParameters, f64),
+    },
+    Actuator {
+        get: fn(&ActuatorParameters) -> f64,
+        set: fn(&mut ActuatorParameters, f64),
+    },
+}
+
+/// A [`Table31Slot`] reading and writing the field at `$path` of `$kind`.
+macro_rules! slot {
+    (System, $($path:ident).+) => {
+        Table31Slot::System {
+            get: |p| p.$($path).+,
+            set: |p, v| p.$($path).+ = v,
+        }
+    };
+    (Actuator, $($path:ident).+) => {
+        Table31Slot::Actuator {
+            get: |a| a.$($path).+,
+            set: |a, v| a.$($path).+ = v,
+        }
+    };
+}
+
+fn table_3_1_entry(name: &str) -> Option<Table31Entry> {
+    let (field, check, slot): (_, fn(&str, f64) -> Result<()>, _) = match name {
+        "tau_v" => (
+            "actuators[*].valve.time_constant",
+            positive,
+            slot!(Actuator, valve.time_constant),
+        ),
+        "tau_ls" => (
+            "pump.swash_time_constant",
+            positive,
+            slot!(System, pump.swash_time_constant),
+        ),
+        "c_v" => (
+            "actuators[*].cylinder.viscous_damping",
+            non_negative,
+            slot!(Actuator, cylinder.viscous_damping),
+        ),
+        "f_c" => (
+            "actuators[*].cylinder.coulomb_friction",
+            non_negative,
+            slot!(Actuator, cylinder.coulomb_friction),
+        ),
+        "c_s" => ("pump.leakage", non_negative, slot!(System, pump.leakage)),
+        "c_l" => (
+            "actuators[*].cylinder.leakage",
+            non_negative,
+            slot!(Actuator, cylinder.leakage),
+        ),
+        "dp_ls" => (
+            "pump.margin_pressure",
+            positive,
+            slot!(System, pump.margin_pressure),
+        ),
+        "m_p" => (
+            "actuators[*].cylinder.piston_mass",
+            positive,
+            slot!(Actuator, cylinder.piston_mass),
+        ),
+        "beta" => (
+            "fluid.bulk_modulus",
+            positive,
+            slot!(System, fluid.bulk_modulus),
+        ),
+        _ => return None,
+    };
+    Some(Table31Entry { field, check, slot })
+}
+
+impl HydraulicParameters {
+    /// Sets one of the nine Table 3.1 plant parameters by its study name
+    /// ([`TABLE_3_1_PARAMETERS`], SI units: `dp_ls` in Pa, `beta` in Pa, ...). A per-actuator
+    /// parameter (`tau_v`, `c_v`, `f_c`, `c_l`, `m_p`) is set on every actuator.
+    ///
+    /// The value is checked as [`Self::validate`] would check that field (and `dp_ls` against
+    /// `max_supply_pressure - tank_pressure`); a rejected value leaves the parameters
+    /// unchanged and the error names the study name, the field and the value. An unknown name
+    /// is [`Error::UnknownParameter`], listing the accepted ones.
+    pub fn set_table_3_1(&mut self, name: &str, value: f64) -> Result<()> {
+        let entry = table_3_1_entry(name).ok_or_else(|| unknown_table_3_1(name))?;
+        let field = || format!("{name} ({})", entry.field);
+        (entry.check)(&field(), value)?;
+        if name == "dp_ls" && self.pump.max_supply_pressure <= self.pump.tank_pressure + value {
+            return Err(Error::InvalidParameter {
+                field: field(),
+                value,
+                reason: "must be below pump.max_supply_pressure - pump.tank_pressure",
+            });
+        }
+        match entry.slot {
+            Table31Slot::System { set, .. } => set(self, value),
+            Table31Slot::Actuator { set, .. } => {
+                for actuator in &mut self.actuators {
+                    set(actuator, value);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Reads one of the nine Table 3.1 plant parameters by its study name
+    /// ([`TABLE_3_1_PARAMETERS`], SI units). A per-actuator parameter is returned if every
+    /// actuator has the same value; if they differ it is [`Error::ParameterDiffers`] (naming
+    /// the first actuator that differs), since no single number describes the system then.
+    /// An unknown name is [`Error::UnknownParameter`]; a per-actuator name on a system without
+    /// actuators is [`Error::InvalidStructure`].
+    pub fn get_table_3_1(&self, name: &str) -> Result<f64> {
+        let entry = table_3_1_entry(name).ok_or_else(|| unknown_table_3_1(name))?;
+        match entry.slot {
+            Table31Slot::System { get, .. } => Ok(get(self)),
+            Table31Slot::Actuator { get, .. } => {
+                let mut values = self.actuators.iter().map(get);
+                let first = values.next().ok_or_else(|| {
+                    Error::InvalidStructure(
+                        "`actuators` is empty: at least one actuator is needed".into(),
+                    )
+                })?;
+                let same = |v: f64| v == first || (v.is_nan() && first.is_nan());
+                match values.enumerate().find(|(_, v)| !same(*v)) {
+                    None => Ok(first),
+                    Some((k, value)) => Err(Error::ParameterDiffers {
+                        name: name.to_owned(),
+                        first,
+                        index: k + 1,
+                        value,
+                    }),
+                }
+            }
+        }
+    }
+}
+
+fn unknown_table_3_1(name: &str) -> Error {
+    Error::UnknownParameter {
+        name: name.to_owned(),
+        expected: TABLE_3_1_PARAMETERS.join(", "),
+    }
+}
+
 fn validate_cylinder(prefix: &str, c: &CylinderParameters) -> Result<()> {
     let f = |name: &str| format!("{prefix}.{name}");
     positive(&f("cap_area"), c.cap_area)?;
@@ -550,6 +728,137 @@ mod tests {
         let mut p = HydraulicParameters::default();
         p.actuators.clear();
         assert!(matches!(p.validate(), Err(Error::InvalidStructure(_))));
+    }
+
+    fn four_actuators() -> HydraulicParameters {
+        HydraulicParameters {
+            actuators: vec![ActuatorParameters::default(); 4],
+            ..HydraulicParameters::default()
+        }
+    }
+
+    #[test]
+    fn table_3_1_parameters_by_name_reach_every_actuator() {
+        let mut p = four_actuators();
+        for (k, name) in TABLE_3_1_PARAMETERS.iter().enumerate() {
+            let value = 0.5 + 0.25 * k as f64 + if *name == "dp_ls" { 20e5 } else { 0.0 };
+            p.set_table_3_1(name, value)
+                .expect("known name, valid value");
+            assert_eq!(p.get_table_3_1(name).expect("uniform"), value, "{name}");
+        }
+        // each name writes its own field (read back directly, not through the table)
+        let a = p.actuators[3];
+        assert_eq!(
+            [
+                a.valve.time_constant,
+                p.pump.swash_time_constant,
+                a.cylinder.viscous_damping,
+                a.cylinder.coulomb_friction,
+                p.pump.leakage,
+                a.cylinder.leakage,
+                p.pump.margin_pressure,
+                a.cylinder.piston_mass,
+                p.fluid.bulk_modulus,
+            ],
+            [0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 20e5 + 2.0, 2.25, 2.5]
+        );
+        assert!(p.actuators.iter().all(|x| *x == a), "every actuator set");
+        p.validate().expect("still valid");
+        // the defaults read back as the Table 3.1 nominal values
+        let d = HydraulicParameters::default();
+        assert_eq!(d.get_table_3_1("m_p").expect("m_p"), 10.0);
+        assert_eq!(d.get_table_3_1("dp_ls").expect("dp_ls"), 20e5);
+    }
+
+    #[test]
+    fn table_3_1_errors_name_the_parameter() {
+        let mut p = four_actuators();
+        let e = p
+            .set_table_3_1("f_ext", 100.0)
+            .expect_err("an input, not a parameter");
+        assert!(
+            matches!(&e, Error::UnknownParameter { name, expected } if name == "f_ext" && expected == "tau_v, tau_ls, c_v, f_c, c_s, c_l, dp_ls, m_p, beta"),
+            "{e}"
+        );
+        assert!(p.get_table_3_1("tau").is_err());
+        let e = p.set_table_3_1("m_p", -1.0).expect_err("negative mass");
+        assert!(
+            e.to_string()
+                .contains("m_p (actuators[*].cylinder.piston_mass)")
+                && e.to_string().contains("-1"),
+            "{e}"
+        );
+        let e = p.set_table_3_1("dp_ls", 300e5).expect_err("above P_s,max");
+        assert!(
+            e.to_string().contains("dp_ls (pump.margin_pressure)"),
+            "{e}"
+        );
+        assert_eq!(p, four_actuators(), "rejected values change nothing");
+        // actuators that disagree: no single value
+        p.actuators[2].cylinder.piston_mass = 20.0;
+        let e = p.get_table_3_1("m_p").expect_err("differs");
+        assert!(
+            matches!(
+                e,
+                Error::ParameterDiffers {
+                    index: 2,
+                    first: 10.0,
+                    value: 20.0,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        assert_eq!(p.get_table_3_1("c_v").expect("uniform"), 1000f64.sqrt());
+        p.actuators.clear();
+        assert!(matches!(
+            p.get_table_3_1("m_p"),
+            Err(Error::InvalidStructure(_))
+        ));
+        assert_eq!(p.get_table_3_1("beta").expect("system-wide"), 1.0e9);
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(300))]
+        /// The setter accepts exactly the values that [`HydraulicParameters::validate`] accepts
+        /// for that field, and a rejection changes nothing.
+        #[test]
+        fn the_setter_accepts_what_validation_accepts(
+            k in 0usize..9,
+            magnitude in -20.0f64..9.0,
+            sign in proptest::prelude::any::<bool>(),
+            special in 0usize..8,
+        ) {
+            let name = TABLE_3_1_PARAMETERS[k];
+            let value = match special {
+                0 => f64::NAN,
+                1 => f64::INFINITY,
+                2 => 0.0,
+                _ => if sign { 10f64.powf(magnitude) } else { -(10f64.powf(magnitude)) },
+            };
+            let mut p = four_actuators();
+            // the truth: write the field directly and validate the whole set
+            let mut direct = four_actuators();
+            match name {
+                "tau_v" => direct.actuators.iter_mut().for_each(|a| a.valve.time_constant = value),
+                "tau_ls" => direct.pump.swash_time_constant = value,
+                "c_v" => direct.actuators.iter_mut().for_each(|a| a.cylinder.viscous_damping = value),
+                "f_c" => direct.actuators.iter_mut().for_each(|a| a.cylinder.coulomb_friction = value),
+                "c_s" => direct.pump.leakage = value,
+                "c_l" => direct.actuators.iter_mut().for_each(|a| a.cylinder.leakage = value),
+                "dp_ls" => direct.pump.margin_pressure = value,
+                "m_p" => direct.actuators.iter_mut().for_each(|a| a.cylinder.piston_mass = value),
+                _ => direct.fluid.bulk_modulus = value,
+            }
+            let accepted = p.set_table_3_1(name, value).is_ok();
+            proptest::prop_assert_eq!(accepted, direct.validate().is_ok(), "{} = {}", name, value);
+            if accepted {
+                proptest::prop_assert_eq!(&p, &direct);
+                proptest::prop_assert_eq!(p.get_table_3_1(name).expect("uniform"), value);
+            } else {
+                proptest::prop_assert_eq!(&p, &four_actuators());
+            }
+        }
     }
 
     #[test]

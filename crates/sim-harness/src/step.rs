@@ -20,10 +20,19 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 
-/// The Table 3.1 parameter names, in the thesis's order, as the sensitivity study uses them.
-pub const TABLE_3_1_PARAMETERS: [&str; 10] = [
-    "tau_v", "tau_ls", "c_v", "f_c", "c_s", "c_l", "dp_ls", "m_p", "beta", "f_ext",
-];
+/// The Table 3.1 parameter names, in the thesis's order, as the sensitivity study uses them:
+/// the nine plant parameters of [`hydro_model::TABLE_3_1_PARAMETERS`], then `f_ext`, the
+/// external force of the step test.
+pub const TABLE_3_1_PARAMETERS: [&str; 10] = {
+    let plant = hydro_model::TABLE_3_1_PARAMETERS;
+    let mut names = ["f_ext"; 10];
+    let mut i = 0;
+    while i < plant.len() {
+        names[i] = plant[i];
+        i += 1;
+    }
+    names
+};
 
 /// Pressures may leave [0, P_s,max] by this much before a run counts as implausible [Pa]:
 /// 0.1 bar, the width of the supply pressure's smooth saturation band
@@ -200,51 +209,34 @@ impl StepTestParameters {
     }
 
     /// Sets one of the ten Table 3.1 parameters by its study name (SI units: `dp_ls` in Pa,
-    /// `f_ext` in N). The value is not validated here; [`run_nonlinear`] validates everything.
+    /// `f_ext` in N): `f_ext` here, the nine plant parameters through
+    /// [`HydraulicParameters::set_table_3_1`], which rejects a value outside the field's domain
+    /// (naming it) and leaves the parameters unchanged; `f_ext` must be finite.
     pub fn set(&mut self, name: &str, value: f64) -> Result<()> {
-        let actuator = &mut self.system.actuators[0];
-        match name {
-            "tau_v" => actuator.valve.time_constant = value,
-            "tau_ls" => self.system.pump.swash_time_constant = value,
-            "c_v" => actuator.cylinder.viscous_damping = value,
-            "f_c" => actuator.cylinder.coulomb_friction = value,
-            "c_s" => self.system.pump.leakage = value,
-            "c_l" => actuator.cylinder.leakage = value,
-            "dp_ls" => self.system.pump.margin_pressure = value,
-            "m_p" => actuator.cylinder.piston_mass = value,
-            "beta" => self.system.fluid.bulk_modulus = value,
-            "f_ext" => self.external_force = value,
-            _ => {
-                return Err(Error::UnknownParameter {
-                    name: name.to_owned(),
-                    expected: TABLE_3_1_PARAMETERS.join(", "),
-                });
+        if name == "f_ext" {
+            if !value.is_finite() {
+                return Err(Error::invalid(
+                    "f_ext (external_force)",
+                    value,
+                    "a finite force in N",
+                ));
             }
+            self.external_force = value;
+            return Ok(());
         }
-        Ok(())
+        self.system
+            .set_table_3_1(name, value)
+            .map_err(|e| table_3_1_error(name, e))
     }
 
     /// Reads one of the ten Table 3.1 parameters by name.
     pub fn get(&self, name: &str) -> Result<f64> {
-        let actuator = &self.system.actuators[0];
-        Ok(match name {
-            "tau_v" => actuator.valve.time_constant,
-            "tau_ls" => self.system.pump.swash_time_constant,
-            "c_v" => actuator.cylinder.viscous_damping,
-            "f_c" => actuator.cylinder.coulomb_friction,
-            "c_s" => self.system.pump.leakage,
-            "c_l" => actuator.cylinder.leakage,
-            "dp_ls" => self.system.pump.margin_pressure,
-            "m_p" => actuator.cylinder.piston_mass,
-            "beta" => self.system.fluid.bulk_modulus,
-            "f_ext" => self.external_force,
-            _ => {
-                return Err(Error::UnknownParameter {
-                    name: name.to_owned(),
-                    expected: TABLE_3_1_PARAMETERS.join(", "),
-                });
-            }
-        })
+        if name == "f_ext" {
+            return Ok(self.external_force);
+        }
+        self.system
+            .get_table_3_1(name)
+            .map_err(|e| table_3_1_error(name, e))
     }
 
     /// The spool reference during the step, x_v,ref = fraction * x_v,max [m] (eq 3.18).
@@ -421,6 +413,17 @@ impl StepTrajectory {
     }
 }
 
+/// An unknown name lists all ten names of the step test (not only the plant's nine).
+fn table_3_1_error(name: &str, error: hydro_model::Error) -> Error {
+    match error {
+        hydro_model::Error::UnknownParameter { .. } => Error::UnknownParameter {
+            name: name.to_owned(),
+            expected: TABLE_3_1_PARAMETERS.join(", "),
+        },
+        other => other.into(),
+    }
+}
+
 /// Runs the nonlinear model through the step test with the chosen valve: rest state with the
 /// chamber pressures in equilibrium with F_ext and the pump idle
 /// ([`HydraulicModel::rest_state`]), the command of eq 3.18 or 3.19 between `step_start` and
@@ -444,10 +447,8 @@ pub fn run_nonlinear(params: &StepTestParameters, variant: ValveVariant) -> Resu
     let mut scratch = Scratch::new(1);
     let mut cylinder = [CylinderOutputs::default()];
     let mut pump = PumpOutputs::default();
-    let mut inputs = Inputs {
-        valve_commands: vec![0.0],
-        external_forces: vec![params.external_force],
-    };
+    let mut inputs = Inputs::zeros(1);
+    inputs.external_forces[0] = params.external_force;
     model.outputs(sim.state(), &inputs, &mut cylinder, &mut pump, &mut scratch);
     trajectory.push(0.0, sim.state(), &cylinder[0], &pump);
 
@@ -657,12 +658,19 @@ mod tests {
             assert_eq!(p.get(name).expect("known name"), value);
         }
         let e = p.set("tau", 1.0).expect_err("unknown");
-        assert!(e.to_string().contains("tau_v, tau_ls"), "{e}");
-        // a set value is validated when the test runs
+        assert!(
+            e.to_string().contains("tau_v, tau_ls") && e.to_string().contains("beta, f_ext"),
+            "{e}"
+        );
+        assert_eq!(TABLE_3_1_PARAMETERS[9], "f_ext");
+        assert_eq!(TABLE_3_1_PARAMETERS[..9], hydro_model::TABLE_3_1_PARAMETERS);
+        // an impossible value is rejected when set, naming the field, and changes nothing
         let mut p = StepTestParameters::default();
-        p.set("m_p", -1.0).expect("set");
-        let e = run_nonlinear(&p, ValveVariant::FlowControlled).expect_err("invalid");
+        let e = p.set("m_p", -1.0).expect_err("negative mass");
         assert!(e.to_string().contains("piston_mass"), "{e}");
+        let e = p.set("f_ext", f64::NAN).expect_err("NaN force");
+        assert!(e.to_string().contains("f_ext"), "{e}");
+        assert_eq!(p, StepTestParameters::default());
     }
 
     #[test]
