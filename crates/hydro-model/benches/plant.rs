@@ -1,6 +1,9 @@
 //! Speed of the plant integration. Targets (issue 2, release build on the project machine):
 //! the single-actuator 3 s step test under 5 ms, and the four-cylinder system on one pump over
-//! 1 s in 20 ms control intervals (inputs changing every interval) under 20 ms.
+//! 1 s in 20 ms control intervals (inputs changing every interval) under 20 ms. The same
+//! four-cylinder second with a coupled rigid load on the rods (a reflected inertia of about
+//! 1e3 kg, set anew every interval, as the closed loop's full-dynamics option does) measures
+//! the load path; the first two are the no-load path, which the load must not slow down.
 
 use std::hint::black_box;
 
@@ -65,7 +68,7 @@ fn four_cylinders() -> HydraulicParameters {
 
 /// 1 s in 50 intervals of 20 ms; every interval sets new flow references and gravity-like
 /// forces (zero-order hold), so every interval restarts the solver.
-fn four_cylinder_second(params: &HydraulicParameters) -> f64 {
+fn four_cylinder_second(params: &HydraulicParameters, load: Option<&[f64; 16]>) -> f64 {
     let base_forces = [40e3, 15e3, -2e3, 3e3];
     let mut sim = Simulator::at_rest(
         params.clone(),
@@ -88,10 +91,35 @@ fn four_cylinder_second(params: &HydraulicParameters) -> f64 {
             *f = base * (1.0 + 0.02 * phase.sin());
         }
         sim.set_inputs(&flows, &forces).expect("finite");
+        if let Some(load) = load {
+            let mut varied = *load;
+            varied
+                .iter_mut()
+                .for_each(|m| *m *= 1.0 + 0.01 * phase.sin());
+            sim.set_load_mass(&varied).expect("valid load");
+        }
         sim.advance(0.02).expect("integrates");
     }
     black_box(flows);
     sim.state()[0]
+}
+
+/// A strongly coupled, symmetric positive definite load of about 1e3 kg per cylinder
+/// (column-major), like an arm's reflected inertia.
+fn arm_like_load() -> [f64; 16] {
+    let b = [
+        [30.0, 5.0, -3.0, 1.0],
+        [8.0, 20.0, 4.0, -2.0],
+        [-6.0, 7.0, 12.0, 3.0],
+        [2.0, -4.0, 6.0, 9.0],
+    ];
+    let mut m = [0.0; 16];
+    for i in 0..4 {
+        for j in 0..4 {
+            m[j * 4 + i] = (0..4).map(|k| b[i][k] * b[j][k]).sum::<f64>();
+        }
+    }
+    m
 }
 
 fn benches(c: &mut Criterion) {
@@ -103,7 +131,11 @@ fn benches(c: &mut Criterion) {
     });
     let params = four_cylinders();
     group.bench_function("four_cylinders_1s_in_20ms_intervals", |b| {
-        b.iter(|| black_box(four_cylinder_second(&params)))
+        b.iter(|| black_box(four_cylinder_second(&params, None)))
+    });
+    let load = arm_like_load();
+    group.bench_function("four_cylinders_1s_in_20ms_intervals_rigid_load", |b| {
+        b.iter(|| black_box(four_cylinder_second(&params, Some(&load))))
     });
     group.finish();
 }

@@ -14,8 +14,12 @@
 //! - [`HydraulicModel`]: right-hand side [`HydraulicModel::rhs`], analytic Jacobian
 //!   [`HydraulicModel::jacobian`], outputs (flows, sensed pressure, end-stop forces), rest
 //!   states. N cylinders on one pump; state layout in [`model`].
+//! - [`Inputs`], held over a control interval: valve commands, external forces, the offsets of
+//!   the pressure readings of the flow controller's feed-forward ([`PressureSensorOffsets`]),
+//!   and optionally the mass matrix of a rigid load on the rods ([`load`]).
 //! - [`Simulator`]: holds a running plant; set valve commands and external forces
-//!   ([`Simulator::set_inputs`]), integrate a control interval with them held
+//!   ([`Simulator::set_inputs`]), pressure-reading offsets ([`Simulator::set_pressure_offsets`])
+//!   and a rigid load ([`Simulator::set_load_mass`]); integrate a control interval with them held
 //!   ([`Simulator::advance`], [`Simulator::advance_observed`] for sampled trajectories), read
 //!   [`Simulator::state`] and [`Simulator::outputs`], change parameters between intervals
 //!   ([`Simulator::update_parameters`], revalidated). A failed integration is an
@@ -26,12 +30,17 @@
 //! # Thesis equations implemented
 //! - 3.1-3.4: piston motion with tanh Coulomb friction and viscous drag, chamber pressures with
 //!   dead volume V_0 and cross-piston leakage ([`HydraulicModel::rhs`]); plus mechanical end
-//!   stops at 0 and x_c,max (not in the thesis, see [`EndStopParameters`]).
+//!   stops at 0 and x_c,max (not in the thesis, see [`EndStopParameters`]). With a rigid load
+//!   on the rods, eq 3.2 of all cylinders becomes one coupled system
+//!   `(diag(m_p) + M_load) dv/dt = F` ([`load`]; the cylinder-space form of eq 3.55 with the
+//!   load's inertia D~ as M_load and its other terms in F_ext).
 //! - 3.5-3.8: first-order spool and the orifice flows of the critically centred valve, with the
 //!   sign outside the square root (SPEC-NOTES) and a C1 regularisation below a small transition
 //!   pressure ([`smooth::signed_root`]); the supply orifice has a load-holding check valve
 //!   ([`smooth::check_root`]), the chamber side of eq 3.15's `max(Q, 0)`.
-//! - 3.9-3.10: feed-forward flow control, branch selected by the sign of the flow reference.
+//! - 2.15, 3.9-3.10: feed-forward flow control, branch selected by the sign of the flow
+//!   reference, from the measured pressure drop (true pressures plus [`PressureSensorOffsets`],
+//!   the sensor noise of section 3.5).
 //! - 3.11-3.17: swash-plate dynamics, pump flow with V_d per revolution
 //!   (Q_p = V_d omega_s / (2 pi) alpha_SP), load sensing ([`LoadSensing`]), Q_sys, and the
 //!   saturations of 3.16-3.17 as smooth gates ([`smooth::gate`]) instead of events.
@@ -42,6 +51,7 @@
 
 pub mod error;
 pub mod first_order;
+pub mod load;
 pub mod model;
 pub mod params;
 pub mod simulator;
@@ -49,7 +59,9 @@ pub mod smooth;
 
 pub use error::{Error, Result};
 pub use first_order::{FirstOrderModel, FirstOrderState, write_block_diagonal};
-pub use model::{CylinderOutputs, HydraulicModel, Inputs, PumpOutputs, Scratch, pump_rest};
+pub use model::{
+    CylinderOutputs, HydraulicModel, Inputs, PressureSensorOffsets, PumpOutputs, Scratch, pump_rest,
+};
 pub use params::{
     ActuatorParameters, CylinderParameters, EndStopParameters, FluidParameters,
     HydraulicParameters, LoadSensing, PumpParameters, TABLE_3_1_PARAMETERS, ValveControl,

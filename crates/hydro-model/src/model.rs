@@ -4,10 +4,14 @@
 //! State layout (SI): for cylinder `i`, five entries from `CYLINDER_STATES * i`:
 //! position x_c [m], velocity v_c [m/s], cap-side pressure P_C1 [Pa], rod-side pressure P_C2
 //! [Pa], spool position x_v [m]; then the pump: supply pressure P_s [Pa] and normalised swash
-//! angle alpha_SP [-]. Inputs per cylinder: one valve command (x_v,ref [m] or Q_v,ref [m^3/s],
-//! by [`ValveControl`]) and the external force F_ext [N] (positive opposes extension).
+//! angle alpha_SP [-]. Inputs ([`Inputs`]), all held over a control interval: per cylinder one
+//! valve command (x_v,ref [m] or Q_v,ref [m^3/s], by [`ValveControl`]), the external force
+//! F_ext [N] (positive opposes extension) and the offsets of the pressure readings that the
+//! flow controller's feed-forward uses [Pa]; and optionally the mass matrix of a rigid load on
+//! the rods [kg] ([`crate::load`]).
 
 use crate::error::{Error, Result};
+use crate::load::{check_load_mass, check_load_shape, cholesky, cholesky_solve, total_mass};
 use crate::params::{HydraulicParameters, LoadSensing, ValveControl};
 use crate::smooth::{check_root, gate, signed_root, smoothstep, soft_ramp};
 
@@ -35,6 +39,22 @@ const D_XV: usize = 2;
 /// d/dP_s.
 const D_PS: usize = 3;
 
+/// Offsets of the pressure readings that one flow-controlled valve's feed-forward uses
+/// (eqs 2.15, 3.9-3.10): the valve computes its spool reference from the *measured* drop
+/// `(P_s + supply_pressure) - (P_C1 + cap_pressure)` while extending and
+/// `(P_s + supply_pressure) - (P_C2 + rod_pressure)` while retracting. The offsets enter
+/// nothing else: the orifice flows, the load sensing and every output pressure are the true
+/// ones. Sensor noise drawn once per control interval is such an offset. Default zero.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PressureSensorOffsets {
+    /// Error of the supply pressure reading, measured minus true [Pa].
+    pub supply_pressure: f64,
+    /// Error of the cap-side (P_C1) reading, measured minus true [Pa].
+    pub cap_pressure: f64,
+    /// Error of the rod-side (P_C2) reading, measured minus true [Pa].
+    pub rod_pressure: f64,
+}
+
 /// The plant's inputs, held constant over a control interval (zero-order hold).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Inputs {
@@ -43,20 +63,45 @@ pub struct Inputs {
     pub valve_commands: Vec<f64>,
     /// External force F_ext on each piston rod [N]; positive opposes extension (eq 3.2).
     pub external_forces: Vec<f64>,
+    /// Offsets of the pressure readings of each valve's feed-forward [Pa] (flow-controlled
+    /// valves only; a spool-position-controlled valve measures nothing). Default zero.
+    pub pressure_offsets: Vec<PressureSensorOffsets>,
+    /// Mass matrix M_load of a rigid load on the rods [kg], column-major N x N, symmetric, with
+    /// `diag(m_p) + M_load` positive definite ([`crate::load`]). Empty (the default) means no
+    /// load: each piston obeys eq 3.2 alone.
+    pub load_mass: Vec<f64>,
 }
 
 impl Inputs {
-    /// All-zero inputs for `n` actuators.
+    /// All-zero inputs for `n` actuators, no load (with room for an `n x n` load matrix).
     pub fn zeros(n: usize) -> Self {
         Self {
             valve_commands: vec![0.0; n],
             external_forces: vec![0.0; n],
+            pressure_offsets: vec![PressureSensorOffsets::default(); n],
+            load_mass: Vec::with_capacity(n * n),
         }
     }
 
-    /// Checks lengths and finiteness; errors name the entry.
+    /// Whether a rigid load couples the pistons (a non-empty [`Self::load_mass`]).
+    pub fn has_load(&self) -> bool {
+        !self.load_mass.is_empty()
+    }
+
+    /// Checks lengths and finiteness of every input and the symmetry of the load matrix;
+    /// errors name the entry. Positive definiteness of `diag(m_p) + M_load` needs the piston
+    /// masses: [`HydraulicModel::validate_inputs`] checks everything.
     pub fn validate(&self, n: usize) -> Result<()> {
-        validate_inputs(&self.valve_commands, &self.external_forces, n)
+        validate_inputs(&self.valve_commands, &self.external_forces, n)?;
+        validate_pressure_offsets(&self.pressure_offsets, n)?;
+        let scale = if self.load_mass.len() == n * n {
+            (0..n)
+                .map(|i| self.load_mass[i * n + i].abs())
+                .fold(0.0f64, f64::max)
+        } else {
+            0.0
+        };
+        check_load_shape(&self.load_mass, n, scale)
     }
 }
 
@@ -80,6 +125,34 @@ pub fn validate_inputs(valve_commands: &[f64], external_forces: &[f64], n: usize
                 value: *v,
                 reason: "must be finite",
             });
+        }
+    }
+    Ok(())
+}
+
+/// Checks that `offsets` has `n` entries, all finite, without allocating; errors name the
+/// entry, for example `pressure_offsets[2].rod_pressure`.
+pub fn validate_pressure_offsets(offsets: &[PressureSensorOffsets], n: usize) -> Result<()> {
+    if offsets.len() != n {
+        return Err(Error::InvalidInput {
+            field: "pressure_offsets".into(),
+            value: offsets.len() as f64,
+            reason: "length must equal the number of actuators",
+        });
+    }
+    for (i, o) in offsets.iter().enumerate() {
+        for (name, value) in [
+            ("supply_pressure", o.supply_pressure),
+            ("cap_pressure", o.cap_pressure),
+            ("rod_pressure", o.rod_pressure),
+        ] {
+            if !value.is_finite() {
+                return Err(Error::InvalidInput {
+                    field: format!("pressure_offsets[{i}].{name}"),
+                    value,
+                    reason: "must be finite",
+                });
+            }
         }
     }
     Ok(())
@@ -266,8 +339,80 @@ impl HydraulicModel {
         scales[p + 1] = 1.0;
     }
 
-    /// Valve flows, load pressure and spool reference of cylinder `i` (eqs 3.6-3.10).
-    fn algebra(&self, i: usize, x: &[f64], command: f64) -> CylinderAlgebra {
+    /// Checks a rigid-load mass matrix against this model's piston masses: `N * N` finite
+    /// entries (or none: no load), column-major, symmetric within
+    /// [`crate::load::LOAD_MASS_SYMMETRY_TOLERANCE`], and `diag(m_p) + M_load` positive
+    /// definite. Errors name the entry and the value.
+    pub fn validate_load_mass(&self, load_mass: &[f64]) -> Result<()> {
+        let n = self.cylinders.len();
+        self.check_load_mass_in(load_mass, &mut vec![0.0; n * n])
+    }
+
+    /// [`Self::validate_load_mass`] in the caller's `work` buffer (`N * N` entries).
+    pub(crate) fn check_load_mass_in(&self, load_mass: &[f64], work: &mut [f64]) -> Result<()> {
+        let n = self.cylinders.len();
+        check_load_mass(load_mass, |i| self.cylinders[i].mass, n, work)
+    }
+
+    /// Checks every input against this model: lengths, finiteness, and the rigid load
+    /// ([`Self::validate_load_mass`]). The right-hand side and the Jacobian assume inputs that
+    /// pass; with a load whose total mass matrix is not positive definite they return NaN
+    /// accelerations (which the integrator reports as a failure).
+    pub fn validate_inputs(&self, inputs: &Inputs) -> Result<()> {
+        let n = self.cylinders.len();
+        validate_inputs(&inputs.valve_commands, &inputs.external_forces, n)?;
+        validate_pressure_offsets(&inputs.pressure_offsets, n)?;
+        self.validate_load_mass(&inputs.load_mass)
+    }
+
+    /// Factorises diag(m_p) + M_load into the scratch; false if it is not positive definite.
+    fn load_factor(&self, load_mass: &[f64], scratch: &mut Scratch) -> bool {
+        let n = self.cylinders.len();
+        total_mass(
+            load_mass,
+            |i| self.cylinders[i].mass,
+            n,
+            &mut scratch.mass_factor,
+        );
+        cholesky(&mut scratch.mass_factor, n).is_ok()
+    }
+
+    /// Solves (diag(m_p) + M_load) a = F for the net forces in `scratch.forces`, in place:
+    /// the accelerations (NaN if the matrix is not positive definite).
+    fn load_solve(&self, load_mass: &[f64], scratch: &mut Scratch) {
+        let n = self.cylinders.len();
+        if self.load_factor(load_mass, scratch) {
+            cholesky_solve(&scratch.mass_factor, n, &mut scratch.forces);
+        } else {
+            scratch.forces.iter_mut().for_each(|f| *f = f64::NAN);
+        }
+    }
+
+    /// The inverse of diag(m_p) + M_load into `scratch.mass_inverse`, column-major (NaN if it
+    /// is not positive definite).
+    fn load_inverse(&self, load_mass: &[f64], scratch: &mut Scratch) {
+        let n = self.cylinders.len();
+        if self.load_factor(load_mass, scratch) {
+            for j in 0..n {
+                let column = &mut scratch.mass_inverse[j * n..(j + 1) * n];
+                column.iter_mut().for_each(|v| *v = 0.0);
+                column[j] = 1.0;
+                cholesky_solve(&scratch.mass_factor, n, column);
+            }
+        } else {
+            scratch.mass_inverse.iter_mut().for_each(|v| *v = f64::NAN);
+        }
+    }
+
+    /// Valve flows, load pressure and spool reference of cylinder `i` (eqs 3.6-3.10); the
+    /// feed-forward sees the pressures with the reading errors `offsets`.
+    fn algebra(
+        &self,
+        i: usize,
+        x: &[f64],
+        command: f64,
+        offsets: &PressureSensorOffsets,
+    ) -> CylinderAlgebra {
         let c = &self.cylinders[i];
         let b = CYLINDER_STATES * i;
         let p1 = x[b + CAP_PRESSURE];
@@ -331,17 +476,27 @@ impl HydraulicModel {
             }
         }
 
-        // Spool reference: open loop (eq 3.5) or feed-forward flow control (eqs 3.9-3.10),
-        // branch chosen by the sign of the flow reference, which is constant over an interval.
+        // Spool reference: open loop (eq 3.5) or feed-forward flow control (eqs 2.15,
+        // 3.9-3.10), branch chosen by the sign of the flow reference, which is constant over an
+        // interval. The drop is the measured one: true pressures plus the reading offsets
+        // (zero offsets leave the true drop unchanged to the bit).
         match c.control {
             ValveControl::SpoolPosition => {
                 a.spool_reference = command.clamp(-c.max_opening, c.max_opening);
             }
             ValveControl::Flow => {
                 let (drop, chamber, gain) = if command >= 0.0 {
-                    (ps - p1, D_P1, c.feed_forward_gain)
+                    (
+                        (ps - p1) + (offsets.supply_pressure - offsets.cap_pressure),
+                        D_P1,
+                        c.feed_forward_gain,
+                    )
                 } else {
-                    (ps - p2, D_P2, ar * c.feed_forward_gain)
+                    (
+                        (ps - p2) + (offsets.supply_pressure - offsets.rod_pressure),
+                        D_P2,
+                        ar * c.feed_forward_gain,
+                    )
                 };
                 let effective = drop.max(c.feed_forward_epsilon);
                 let raw = command / (gain * effective.sqrt());
@@ -425,8 +580,10 @@ impl HydraulicModel {
     pub fn rhs(&self, x: &[f64], inputs: &Inputs, dx: &mut [f64], scratch: &mut Scratch) {
         let n = self.cylinders.len();
         for i in 0..n {
-            scratch.algebra[i] = self.algebra(i, x, inputs.valve_commands[i]);
+            scratch.algebra[i] =
+                self.algebra(i, x, inputs.valve_commands[i], &inputs.pressure_offsets[i]);
         }
+        let coupled = inputs.has_load();
         let beta = self.pump.bulk_modulus;
         let mut system_flow = 0.0;
         for (i, c) in self.cylinders.iter().enumerate() {
@@ -439,20 +596,31 @@ impl HydraulicModel {
             let leak = c.leakage * (p1 - p2);
             // eq 3.1
             dx[b + POSITION] = vel;
-            // eq 3.2 plus the end stop
-            dx[b + VELOCITY] = (p1 * c.cap_area
+            // eq 3.2 plus the end stop; with a rigid load the net forces are kept for the
+            // coupled solve below
+            let force = p1 * c.cap_area
                 - p2 * c.rod_area
                 - c.coulomb * (c.k_tanh * vel).tanh()
                 - c.viscous * vel
                 - inputs.external_forces[i]
-                + stop)
-                / c.mass;
+                + stop;
+            dx[b + VELOCITY] = force / c.mass;
+            if coupled {
+                scratch.forces[i] = force;
+            }
             // eqs 3.3-3.4
             dx[b + CAP_PRESSURE] = beta / v1 * (a.cap_flow - leak - c.cap_area * vel);
             dx[b + ROD_PRESSURE] = beta / v2 * (a.rod_flow + leak + c.rod_area * vel);
             // eq 3.5
             dx[b + SPOOL] = (a.spool_reference - xv) / c.time_constant;
             system_flow += a.supply_flow;
+        }
+        if coupled {
+            // (diag(m_p) + M_load) dv/dt = F, for all cylinders at once
+            self.load_solve(&inputs.load_mass, scratch);
+            for (i, acceleration) in scratch.forces.iter().enumerate() {
+                dx[CYLINDER_STATES * i + VELOCITY] = *acceleration;
+            }
         }
         let (ps_index, alpha_index) = (
             self.supply_pressure_index(),
@@ -487,8 +655,10 @@ impl HydraulicModel {
         let mut set = |row: usize, col: usize, value: f64| jac[col * n_states + row] += value;
         let n = self.cylinders.len();
         for i in 0..n {
-            scratch.algebra[i] = self.algebra(i, x, inputs.valve_commands[i]);
+            scratch.algebra[i] =
+                self.algebra(i, x, inputs.valve_commands[i], &inputs.pressure_offsets[i]);
         }
+        let coupled = inputs.has_load();
         let beta = self.pump.bulk_modulus;
         let ps_index = self.supply_pressure_index();
         let alpha_index = ps_index + 1;
@@ -506,14 +676,16 @@ impl HydraulicModel {
             // velocity row
             set(b, b + VELOCITY, 1.0);
             let sech2 = 1.0 - (c.k_tanh * vel).tanh().powi(2);
-            set(b + VELOCITY, b + POSITION, stop_dx / c.mass);
-            set(
-                b + VELOCITY,
-                b + VELOCITY,
-                (-c.coulomb * c.k_tanh * sech2 - c.viscous + stop_dv) / c.mass,
-            );
-            set(b + VELOCITY, b + CAP_PRESSURE, c.cap_area / c.mass);
-            set(b + VELOCITY, b + ROD_PRESSURE, -c.rod_area / c.mass);
+            let d_force_d_velocity = -c.coulomb * c.k_tanh * sech2 - c.viscous + stop_dv;
+            if coupled {
+                // dF_i / d(x_c, v_c, P_C1, P_C2); the rows follow from the mass matrix below
+                scratch.force_partials[i] = [stop_dx, d_force_d_velocity, c.cap_area, -c.rod_area];
+            } else {
+                set(b + VELOCITY, b + POSITION, stop_dx / c.mass);
+                set(b + VELOCITY, b + VELOCITY, d_force_d_velocity / c.mass);
+                set(b + VELOCITY, b + CAP_PRESSURE, c.cap_area / c.mass);
+                set(b + VELOCITY, b + ROD_PRESSURE, -c.rod_area / c.mass);
+            }
             // cap pressure row
             let net1 = a.cap_flow - leak - c.cap_area * vel;
             if !floored1 {
@@ -576,6 +748,22 @@ impl HydraulicModel {
             d_system_flow_d_ps += a.d_supply_flow[D_PS];
         }
 
+        if coupled {
+            // dv_i/dt = sum_j [(diag(m_p) + M_load)^-1]_ij F_j, and F_j depends on cylinder j's
+            // states only
+            self.load_inverse(&inputs.load_mass, scratch);
+            for i in 0..n {
+                for j in 0..n {
+                    let w = scratch.mass_inverse[j * n + i];
+                    let partials = scratch.force_partials[j];
+                    let (row, col) = (CYLINDER_STATES * i + VELOCITY, CYLINDER_STATES * j);
+                    set(row, col + POSITION, w * partials[0]);
+                    set(row, col + VELOCITY, w * partials[1]);
+                    set(row, col + CAP_PRESSURE, w * partials[2]);
+                    set(row, col + ROD_PRESSURE, w * partials[3]);
+                }
+            }
+        }
         let (ps, alpha) = (x[ps_index], x[alpha_index]);
         let (load, leader) = self.load_sense(&scratch.algebra[..n]);
         // swash row (eq 3.16)
@@ -633,7 +821,7 @@ impl HydraulicModel {
         let n = self.cylinders.len();
         let mut system_flow = 0.0;
         for (i, c) in self.cylinders.iter().enumerate() {
-            let a = self.algebra(i, x, inputs.valve_commands[i]);
+            let a = self.algebra(i, x, inputs.valve_commands[i], &inputs.pressure_offsets[i]);
             scratch.algebra[i] = a;
             let b = CYLINDER_STATES * i;
             let (stop, _, _) = Self::end_stop(c, x[b + POSITION], x[b + VELOCITY]);
@@ -762,6 +950,14 @@ pub fn pump_rest(pump: &crate::params::PumpParameters, load_pressure: f64) -> (f
 #[derive(Debug, Clone)]
 pub struct Scratch {
     algebra: Vec<CylinderAlgebra>,
+    /// Net piston forces, then the coupled accelerations (rigid load only).
+    forces: Vec<f64>,
+    /// Cholesky factor of diag(m_p) + M_load (rigid load only).
+    mass_factor: Vec<f64>,
+    /// Inverse of diag(m_p) + M_load (rigid load, Jacobian only).
+    mass_inverse: Vec<f64>,
+    /// dF_i / d(x_c, v_c, P_C1, P_C2) (rigid load, Jacobian only).
+    force_partials: Vec<[f64; 4]>,
 }
 
 impl Scratch {
@@ -769,6 +965,10 @@ impl Scratch {
     pub fn new(actuators: usize) -> Self {
         Self {
             algebra: vec![CylinderAlgebra::default(); actuators],
+            forces: vec![0.0; actuators],
+            mass_factor: vec![0.0; actuators * actuators],
+            mass_inverse: vec![0.0; actuators * actuators],
+            force_partials: vec![[0.0; 4]; actuators],
         }
     }
 }
@@ -904,6 +1104,19 @@ mod tests {
         HydraulicModel::new(params).expect("valid")
     }
 
+    /// A symmetric positive semidefinite `n x n` load `10^decades B B^T` [kg] from the entries
+    /// of a 3 x 3 `B` (its leading block), column-major.
+    fn random_load(n: usize, b: &[f64], decades: f64) -> Vec<f64> {
+        let scale = 10f64.powf(decades);
+        let mut m = vec![0.0; n * n];
+        for i in 0..n {
+            for j in 0..n {
+                m[j * n + i] = scale * (0..n).map(|k| b[i * 3 + k] * b[j * 3 + k]).sum::<f64>();
+            }
+        }
+        m
+    }
+
     /// Distance of `v` from the kinks of the piecewise definitions, relative to `width`.
     fn away(v: f64, kink: f64, width: f64) -> bool {
         (v - kink).abs() > 1e-4 * width
@@ -927,6 +1140,8 @@ mod tests {
             forces in prop::collection::vec(-2e4f64..2e4, 3),
             flow_control in any::<bool>(),
             working_port in any::<bool>(),
+            load in prop::option::of((prop::collection::vec(-1.0f64..1.0, 9), 0.0f64..3.5)),
+            offsets in prop::collection::vec((-5e5f64..5e5, -5e5f64..5e5, -5e5f64..5e5), 3),
         ) {
             let n = cylinders.len();
             let control = if flow_control { ValveControl::Flow } else { ValveControl::SpoolPosition };
@@ -936,10 +1151,17 @@ mod tests {
             x.push(ps);
             x.push(alpha);
             let scale = if flow_control { 1.0 } else { 4e-3 / 3e-4 };
+            let pressure_offsets: Vec<_> = offsets[..n]
+                .iter()
+                .map(|&(s, c, r)| PressureSensorOffsets { supply_pressure: s, cap_pressure: c, rod_pressure: r })
+                .collect();
             let u = Inputs {
                 valve_commands: commands[..n].iter().map(|c| c * scale).collect(),
                 external_forces: forces[..n].to_vec(),
+                load_mass: load.map(|(b, decades)| random_load(n, &b, decades)).unwrap_or_default(),
+                pressure_offsets,
             };
+            model.validate_inputs(&u).expect("valid inputs");
             // Stay off the kinks (the Jacobian is one-sided there): spool sign, orifice
             // transitions, end-stop edges, saturation bands, max() switches.
             let pt = 2e4;
@@ -948,6 +1170,11 @@ mod tests {
                 prop_assume!(away(c[4], 0.0, 4e-3) && away(c[4].abs(), 5e-5, 5e-5));
                 for dp in [ps - c[2], ps - c[3], c[2], c[3]] {
                     prop_assume!(away(dp.abs(), pt, pt) && away(dp, 0.0, pt));
+                }
+                // the feed-forward's measured drops (its epsilon clamp)
+                let o = u.pressure_offsets[i];
+                for dp in [ps - c[2] + o.supply_pressure - o.cap_pressure, ps - c[3] + o.supply_pressure - o.rod_pressure] {
+                    prop_assume!(away(dp, 0.0, pt));
                 }
                 prop_assume!(away(c[0], 0.0, 1e-5) && away(c[0], -1e-5, 1e-5));
                 prop_assume!(away(c[0], stroke, 1e-5) && away(c[0], stroke + 1e-5, 1e-5));
@@ -959,7 +1186,7 @@ mod tests {
             let mut scratch = Scratch::new(n);
             let mut loads = Vec::new();
             for i in 0..n {
-                let a = model.algebra(i, &x, u.valve_commands[i]);
+                let a = model.algebra(i, &x, u.valve_commands[i], &u.pressure_offsets[i]);
                 prop_assume!(away(a.spool_reference.abs(), 4e-3, 4e-3));
                 loads.push(a.load_pressure);
             }
@@ -985,11 +1212,134 @@ mod tests {
         let u = Inputs {
             valve_commands: vec![2.3e-4],
             external_forces: vec![100.0],
+            ..Inputs::zeros(1)
         };
         assert_jacobian_matches(&model, &x, &u).expect("matches");
         // the same against an end stop and with the pump saturated
         let x = [0.35 + 3e-5, -0.01, 2.7e7, 1.0e5, 3.9e-3, 2.8e7 - 3e3, 0.9];
         assert_jacobian_matches(&model, &x, &u).expect("matches");
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(100))]
+        /// With a rigid load the accelerations satisfy (diag(m_p) + M_load) a = F, with F the
+        /// net forces of the uncoupled model (m_p a_uncoupled), checked as a residual with
+        /// nalgebra; every other state derivative is the uncoupled one, to the bit.
+        #[test]
+        fn coupled_accelerations_solve_the_mass_matrix_equation(
+            cylinders in prop::collection::vec(cylinder_state(), 1..4),
+            ps in 1e5f64..2.79e7,
+            commands in prop::collection::vec(-3e-4f64..3e-4, 3),
+            forces in prop::collection::vec(-2e4f64..2e4, 3),
+            b in prop::collection::vec(-1.0f64..1.0, 9),
+            decades in 0.0f64..3.5,
+        ) {
+            let n = cylinders.len();
+            let model = system(n, ValveControl::Flow, LoadSensing::WorkingPort);
+            let mut x: Vec<f64> = cylinders.iter().flatten().copied().collect();
+            x.extend([ps, 0.4]);
+            let mut u = Inputs::zeros(n);
+            u.valve_commands.copy_from_slice(&commands[..n]);
+            u.external_forces.copy_from_slice(&forces[..n]);
+            let (mut free, mut coupled) = (vec![0.0; x.len()], vec![0.0; x.len()]);
+            model.rhs(&x, &u, &mut free, &mut Scratch::new(n));
+            u.load_mass = random_load(n, &b, decades);
+            model.rhs(&x, &u, &mut coupled, &mut Scratch::new(n));
+            let mass = |i: usize| model.parameters().actuators[i].cylinder.piston_mass;
+            let total = nalgebra::DMatrix::from_column_slice(n, n, &u.load_mass)
+                + nalgebra::DMatrix::from_fn(n, n, |i, j| if i == j { mass(i) } else { 0.0 });
+            let a = nalgebra::DVector::from_fn(n, |i, _| coupled[CYLINDER_STATES * i + VELOCITY]);
+            let f = nalgebra::DVector::from_fn(n, |i, _| mass(i) * free[CYLINDER_STATES * i + VELOCITY]);
+            let residual = (&total * &a - &f).amax();
+            let scale = f.amax() + (&total * &a).amax();
+            prop_assert!(residual <= 1e-11 * scale.max(1e-300), "residual {residual:e} of {scale:e}");
+            for k in 0..x.len() {
+                if k % CYLINDER_STATES != VELOCITY || k >= CYLINDER_STATES * n {
+                    prop_assert_eq!(free[k].to_bits(), coupled[k].to_bits(), "state {}", k);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn feed_forward_uses_the_measured_drop() {
+        // eq 3.10 with the measured drop: x_v,ref = Q / (c_d w_a sqrt(2 dP_meas / rho)) while
+        // extending (cap sensor), Q / (A_r c_d w_a sqrt(2 dP_meas / rho)) while retracting
+        // (rod sensor); the flows and every other derivative are unchanged
+        let model = system(1, ValveControl::Flow, LoadSensing::WorkingPort);
+        let x = [0.12, 0.05, 14.0e5, 18.0e5, 1.0e-3, 34.0e5, 0.42];
+        let v = model.parameters().actuators[0].valve;
+        let gain = v.discharge_coefficient * v.area_gradient * (2.0 / 850.0f64).sqrt();
+        let ratio = model.parameters().actuators[0].cylinder.area_ratio();
+        let offsets = PressureSensorOffsets {
+            supply_pressure: 1.5e5,
+            cap_pressure: -0.5e5,
+            rod_pressure: 3.0e5,
+        };
+        for (q, expected) in [
+            (
+                1.0e-4,
+                1.0e-4 / (gain * (34.0e5f64 - 14.0e5 + 1.5e5 + 0.5e5).sqrt()),
+            ),
+            (
+                -1.0e-4,
+                -1.0e-4 / (ratio * gain * (34.0e5f64 - 18.0e5 + 1.5e5 - 3.0e5).sqrt()),
+            ),
+        ] {
+            let mut u = Inputs::zeros(1);
+            u.valve_commands[0] = q;
+            let mut clean = vec![0.0; 7];
+            model.rhs(&x, &u, &mut clean, &mut Scratch::new(1));
+            u.pressure_offsets[0] = offsets;
+            let mut measured = vec![0.0; 7];
+            model.rhs(&x, &u, &mut measured, &mut Scratch::new(1));
+            let reference = measured[SPOOL] * v.time_constant + x[SPOOL];
+            assert!(
+                (reference - expected).abs() < 1e-12 * expected.abs(),
+                "Q = {q}: x_v,ref {reference} vs {expected}"
+            );
+            for k in (0..7).filter(|k| *k != SPOOL) {
+                assert_eq!(clean[k].to_bits(), measured[k].to_bits(), "state {k}");
+            }
+        }
+    }
+
+    #[test]
+    fn inputs_are_checked_against_the_model() {
+        let model = system(2, ValveControl::Flow, LoadSensing::WorkingPort);
+        let mut u = Inputs::zeros(2);
+        model.validate_inputs(&u).expect("zeros");
+        u.pressure_offsets[1].rod_pressure = f64::INFINITY;
+        let e = model.validate_inputs(&u).expect_err("infinite");
+        assert!(
+            e.to_string().contains("pressure_offsets[1].rod_pressure"),
+            "{e}"
+        );
+        let mut u = Inputs::zeros(2);
+        u.pressure_offsets.pop();
+        assert!(
+            u.validate(2)
+                .expect_err("short")
+                .to_string()
+                .contains("pressure_offsets")
+        );
+        let mut u = Inputs::zeros(2);
+        u.load_mass = vec![100.0, 30.0, 31.0, 100.0];
+        let e = u.validate(2).expect_err("asymmetric");
+        assert!(e.to_string().contains("load_mass[(0, 1)]"), "{e}");
+        u.load_mass = vec![100.0, 300.0, 300.0, 100.0];
+        u.validate(2)
+            .expect("symmetric: Inputs alone cannot see the piston masses");
+        let e = model.validate_inputs(&u).expect_err("indefinite");
+        assert!(e.to_string().contains("positive definite"), "{e}");
+        // an indefinite load makes the right-hand side NaN, which the integrator rejects
+        let mut x = vec![0.0; model.state_len()];
+        model
+            .rest_state(&[0.1, 0.1], &[100.0, 100.0], &mut x)
+            .expect("rest");
+        let mut dx = vec![0.0; model.state_len()];
+        model.rhs(&x, &u, &mut dx, &mut Scratch::new(2));
+        assert!(dx[VELOCITY].is_nan());
     }
 
     #[test]
@@ -1003,6 +1353,7 @@ mod tests {
                 let u = Inputs {
                     valve_commands: vec![0.0],
                     external_forces: vec![force],
+                    ..Inputs::zeros(1)
                 };
                 model.rhs(&x, &u, &mut dx, &mut Scratch::new(1));
                 assert!(dx[1].abs() < 1e-9, "acceleration {} for F = {force}", dx[1]);

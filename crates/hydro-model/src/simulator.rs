@@ -1,7 +1,8 @@
 //! The stiff integrator wrapper: diffsol's variable-order BDF with a dense nalgebra LU and the
 //! analytic Jacobian of [`HydraulicModel::jacobian`].
 //!
-//! Inputs are held over each call to [`Simulator::advance`] (zero-order hold). When an input or
+//! Inputs (valve commands, external forces, pressure-reading offsets, rigid-load mass matrix)
+//! are held over each call to [`Simulator::advance`] (zero-order hold). When an input or
 //! a parameter changed since the last interval, the solver restarts cleanly: the derivative is
 //! re-evaluated with the new inputs, the BDF history is dropped (first order) and the step size
 //! is reset to [`SolverSettings::restart_step`]. Without changes it continues its history.
@@ -23,7 +24,10 @@ use diffsol::{
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result, positive};
-use crate::model::{CylinderOutputs, HydraulicModel, Inputs, PumpOutputs, Scratch};
+use crate::model::{
+    CylinderOutputs, HydraulicModel, Inputs, PressureSensorOffsets, PumpOutputs, Scratch,
+    validate_pressure_offsets,
+};
 use crate::params::HydraulicParameters;
 
 type Mat = NalgebraMat<f64>;
@@ -324,6 +328,8 @@ pub struct Simulator {
     cylinder_outputs: Vec<CylinderOutputs>,
     pump_outputs: PumpOutputs,
     output_scratch: Scratch,
+    /// Work space of the load-matrix check (N * N).
+    load_work: Vec<f64>,
 }
 
 impl std::fmt::Debug for Simulator {
@@ -415,6 +421,7 @@ impl Simulator {
             cylinder_outputs: vec![CylinderOutputs::default(); actuators],
             pump_outputs: PumpOutputs::default(),
             output_scratch: Scratch::new(actuators),
+            load_work: vec![0.0; actuators * actuators],
         })
     }
 
@@ -516,14 +523,76 @@ impl Simulator {
         Ok(())
     }
 
+    /// Sets the offsets of the pressure readings that each flow-controlled valve's
+    /// feed-forward uses (one entry per valve, [Pa]; see [`PressureSensorOffsets`]), held from
+    /// now on. They change the spool references only, never the physics. Nothing is changed
+    /// if any value is rejected (wrong length, NaN or infinite, naming the entry). Allocates
+    /// nothing.
+    pub fn set_pressure_offsets(&mut self, offsets: &[PressureSensorOffsets]) -> Result<()> {
+        validate_pressure_offsets(offsets, self.actuator_count())?;
+        let held = &mut self.problem.eqn.inputs.pressure_offsets;
+        if held.as_slice() != offsets {
+            held.copy_from_slice(offsets);
+            self.restart = true;
+        }
+        Ok(())
+    }
+
+    /// Sets the mass matrix M_load of a rigid load carried by the rods [kg], held from now on:
+    /// column-major N x N (nalgebra's layout; the matrix is symmetric, so row-major is the
+    /// same), and the piston accelerations then solve
+    /// `(diag(m_p) + M_load) dv/dt = F_hyd - F_frict - F_drag - F_ext + F_stop` for all
+    /// cylinders at once ([`crate::load`]). An empty slice or an all-zero matrix removes the
+    /// load (each piston obeys eq 3.2 alone, exactly as without this input).
+    ///
+    /// Rejected, leaving the held load as it was, with an error naming the entry and the value:
+    /// a length other than 0 or N^2, a non-finite entry, an asymmetry beyond
+    /// [`crate::load::LOAD_MASS_SYMMETRY_TOLERANCE`], a `diag(m_p) + M_load` that is not
+    /// positive definite. Allocates nothing.
+    pub fn set_load_mass(&mut self, load_mass: &[f64]) -> Result<()> {
+        self.problem
+            .eqn
+            .model
+            .check_load_mass_in(load_mass, &mut self.load_work)?;
+        let load: &[f64] = if load_mass.iter().all(|m| *m == 0.0) {
+            &[]
+        } else {
+            load_mass
+        };
+        let held = &mut self.problem.eqn.inputs.load_mass;
+        if held.as_slice() != load {
+            held.clear();
+            held.extend_from_slice(load);
+            self.restart = true;
+        }
+        Ok(())
+    }
+
+    /// The held rigid-load mass matrix (empty: no load) [kg], column-major N x N.
+    pub fn load_mass(&self) -> &[f64] {
+        &self.problem.eqn.inputs.load_mass
+    }
+
     /// The parameters in use.
     pub fn parameters(&self) -> &HydraulicParameters {
         self.problem.eqn.model.parameters()
     }
 
     /// Replaces the parameters between two intervals (fault knobs, for example); validated
-    /// first, the number of actuators must stay. The next interval restarts the solver.
+    /// first, the number of actuators must stay, and a held rigid load must stay valid with
+    /// the new piston masses. The next interval restarts the solver.
     pub fn set_parameters(&mut self, params: HydraulicParameters) -> Result<()> {
+        params.validate()?;
+        let n = self.actuator_count();
+        let load = &self.problem.eqn.inputs.load_mass;
+        if params.actuators.len() == n && !load.is_empty() {
+            crate::load::check_load_mass(
+                load,
+                |i| params.actuators[i].cylinder.piston_mass,
+                n,
+                &mut self.load_work,
+            )?;
+        }
         self.problem.eqn.model.set_parameters(params)?;
         self.restart = true;
         Ok(())
