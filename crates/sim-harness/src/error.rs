@@ -54,6 +54,9 @@ pub enum Error {
     /// The MPC rejected its settings or data.
     #[error("mpc: {0}")]
     Mpc(#[from] mpc_core::Error),
+    /// The sensitivity method rejected its settings or sizes.
+    #[error("sensitivity: {0}")]
+    Sensitivity(#[from] sensitivity::Error),
     /// A metric could not be computed from the given series.
     #[error("metric: {0}")]
     Metric(String),

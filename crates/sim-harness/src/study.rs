@@ -140,10 +140,7 @@ impl HydraulicStudy {
     /// The thesis's study: the default step test ([`StepTestParameters::default`], the values
     /// of `scenarios/hydraulics/step_test.ron`) over [`table_3_1_space`].
     pub fn thesis() -> Result<Self> {
-        let space = table_3_1_space().map_err(|e| Error::Parse {
-            source_name: "Table 3.1".into(),
-            message: e.to_string(),
-        })?;
+        let space = table_3_1_space()?;
         Self::new(StepTestParameters::default(), space)
     }
 
@@ -234,10 +231,7 @@ impl HydraulicStudy {
     /// get the minimum, nominal and maximum), each with both valve variants. Runs in parallel
     /// on the current rayon pool; the result does not depend on the number of threads.
     pub fn run_oat(&self) -> Result<OatStudy> {
-        let design = OatDesign::from_listed_values(&self.space, 3).map_err(|e| Error::Parse {
-            source_name: "OAT design".into(),
-            message: e.to_string(),
-        })?;
+        let design = OatDesign::from_listed_values(&self.space, 3)?;
         let points = design.points();
         let variants = [
             ValveVariant::PositionControlled,
