@@ -24,7 +24,9 @@ use std::time::Instant;
 
 use arm_dynamics::Dynamics;
 use arm_kinematics::Robot;
-use hydro_model::{FirstOrderModel, HydraulicParameters, Simulator, ValveControl};
+use hydro_model::{
+    FirstOrderModel, HydraulicParameters, PressureSensorOffsets, Simulator, ValveControl,
+};
 use ik_qp::{CylinderAreas, IkController};
 use mpc_core::nalgebra::DMatrix;
 use mpc_core::{Limits, Mpc, MpcConfig, SlackPenalty, Weight};
@@ -352,8 +354,8 @@ pub fn run(setup: &Setup, progress: &mut dyn FnMut(f64)) -> Result<RunResult> {
     let mut targets = vec![0.0; 2 * N * horizon];
     let mut records = Vec::with_capacity(steps);
     let mut failure_streak = 0usize;
+    let mut pressure_offsets = [PressureSensorOffsets::default(); N];
     let mut stop_reason = None;
-    let mut previous_velocities = Vector4::zeros();
     let loop_start = Instant::now();
 
     for k in 0..steps {
@@ -431,15 +433,26 @@ pub fn run(setup: &Setup, progress: &mut dyn FnMut(f64)) -> Result<RunResult> {
         forces = match scenario.external_force {
             ExternalForceModel::Gravity => dynamics.gravity_cylinder_forces(&lengths)?,
             ExternalForceModel::FullDynamics => {
-                let acceleration = if k == 0 {
-                    Vector4::zeros()
-                } else {
-                    (velocities - previous_velocities) / h
-                };
-                dynamics.cylinder_forces_full(&lengths, &velocities, &acceleration)?
+                // The arm's reflected inertia rides on the rods as a rigid load inside the
+                // plant's ODE (held over the interval); only C~ L' + g~ is an external force.
+                let cylinder = dynamics.cylinder_space(&lengths, &velocities)?;
+                plant.set_load_mass(cylinder.mass.as_slice())?;
+                cylinder.coriolis * velocities + cylinder.gravity
             }
         };
-        previous_velocities = velocities;
+        // Pressure sensors: their noise enters the valves' feed-forward (thesis section 3.5);
+        // one supply-pressure sensor serves all four valves.
+        if sensors.measures_pressure() {
+            let supply = sensors.pressure_noise();
+            for offset in &mut pressure_offsets {
+                *offset = PressureSensorOffsets {
+                    supply_pressure: supply,
+                    cap_pressure: sensors.pressure_noise(),
+                    rod_pressure: sensors.pressure_noise(),
+                };
+            }
+            plant.set_pressure_offsets(&pressure_offsets)?;
+        }
         plant.set_inputs(&applied, forces.as_slice())?;
 
         let record = Record {

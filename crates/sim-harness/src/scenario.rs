@@ -24,11 +24,9 @@ use crate::estimator::EstimatorKind;
 use crate::operator::OperatorScript;
 use crate::sensors::SensorNoise;
 
-/// The Table 3.1 parameters a scenario may change on the plant, with the thesis's names.
-/// `f_ext` is not among them: gravity on the arm sets the cylinder forces.
-pub const PLANT_PARAMETERS: [&str; 9] = [
-    "tau_v", "tau_ls", "c_v", "f_c", "c_s", "c_l", "dp_ls", "m_p", "beta",
-];
+/// The Table 3.1 parameters a scenario may change on the plant, with the thesis's names
+/// (hydro-model's list). `f_ext` is not among them: gravity on the arm sets the cylinder forces.
+pub use hydro_model::TABLE_3_1_PARAMETERS as PLANT_PARAMETERS;
 
 /// How the external cylinder forces of the plant are computed each control interval.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -36,10 +34,10 @@ pub enum ExternalForceModel {
     /// Gravity only, F_ext = xi^T g(q) at the true lengths (eq 3.51 with tau = g; the thesis).
     #[default]
     Gravity,
-    /// The full cylinder-space dynamics of eq 3.55, F_ext = D~ L'' + C~ L' + g~, with the true
-    /// lengths and velocities and the acceleration of the last interval. The arm's reflected
-    /// inertia is far larger than the piston mass, so the inertial term is held one interval
-    /// behind; see `docs/closed-loop.md` for what that means.
+    /// The full cylinder-space dynamics of eq 3.55, D~ L'' + C~ L' + g~: the reflected inertia
+    /// D~(L) rides on the rods as a rigid load inside the plant's ODE (hydro-model's load mass,
+    /// coupled across the cylinders), and C~(L, L') L' + g~(L) is the external force, both taken
+    /// at the true state at the start of each interval and held over it.
     FullDynamics,
 }
 
@@ -269,34 +267,6 @@ impl Scenario {
     }
 }
 
-/// Sets one of the [`PLANT_PARAMETERS`] on every actuator of `params` (SI units).
-pub fn set_plant_parameter(params: &mut HydraulicParameters, name: &str, value: f64) -> Result<()> {
-    match name {
-        "tau_ls" => params.pump.swash_time_constant = value,
-        "c_s" => params.pump.leakage = value,
-        "dp_ls" => params.pump.margin_pressure = value,
-        "beta" => params.fluid.bulk_modulus = value,
-        "tau_v" | "c_v" | "f_c" | "c_l" | "m_p" => {
-            for a in &mut params.actuators {
-                match name {
-                    "tau_v" => a.valve.time_constant = value,
-                    "c_v" => a.cylinder.viscous_damping = value,
-                    "f_c" => a.cylinder.coulomb_friction = value,
-                    "c_l" => a.cylinder.leakage = value,
-                    _ => a.cylinder.piston_mass = value,
-                }
-            }
-        }
-        _ => {
-            return Err(Error::UnknownParameter {
-                name: name.to_owned(),
-                expected: PLANT_PARAMETERS.join(", "),
-            });
-        }
-    }
-    Ok(())
-}
-
 /// A scenario with its files loaded and cross-checked: what a run needs.
 #[derive(Debug, Clone)]
 pub struct Setup {
@@ -358,7 +328,7 @@ impl Setup {
         }
         let mut plant_hydraulics = nominal_hydraulics.clone();
         for (name, value) in &scenario.plant_changes {
-            set_plant_parameter(&mut plant_hydraulics, name, *value)?;
+            plant_hydraulics.set_table_3_1(name, *value)?;
         }
         plant_hydraulics.validate().map_err(|e| Error::Invalid {
             field: "plant_changes".into(),

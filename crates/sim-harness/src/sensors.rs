@@ -91,6 +91,19 @@ impl Sensors {
         }
     }
 
+    /// Whether the pressure sensors are noisy.
+    pub fn measures_pressure(&self) -> bool {
+        self.pressure.is_some()
+    }
+
+    /// One sample of pressure-sensor noise \[Pa\] (zero without noise).
+    pub fn pressure_noise(&mut self) -> f64 {
+        match &self.pressure {
+            Some(n) => n.sample(&mut self.rng),
+            None => 0.0,
+        }
+    }
+
     /// A measured pressure \[Pa\]: the true pressure plus noise.
     pub fn measure_pressure(&mut self, pressure: f64) -> f64 {
         match &self.pressure {

@@ -173,3 +173,51 @@ fn bad_scenarios_are_rejected_with_the_field_named() {
         load_error(&outside)
     );
 }
+
+#[test]
+fn the_full_dynamics_plant_is_tracked_with_the_stronger_move_suppression() {
+    let scenario = Scenario::load(&scenarios().join("full_dynamics.ron")).expect("loads");
+    let result = run(short(scenario));
+    let s = &result.summary;
+    assert!(s.completed, "{:?}", s.stop_reason);
+    assert!(
+        s.max_abs_position_error_m.x < 0.02 && s.max_abs_position_error_m.z < 0.02,
+        "{:?}",
+        s.max_abs_position_error_m
+    );
+    // The reflected inertia makes the forces differ from gravity alone while the arm accelerates.
+    let gravity = run(short(nominal()));
+    let differs = result
+        .records
+        .iter()
+        .zip(&gravity.records)
+        .any(|(a, b)| (a.external_forces[0] - b.external_forces[0]).abs() > 1.0);
+    assert!(differs);
+}
+
+#[test]
+fn pressure_sensor_noise_reaches_the_valves_only_through_the_feed_forward() {
+    let mut scenario = short(nominal());
+    let quiet = run(scenario.clone());
+    scenario.sensors = SensorNoise {
+        length_std_m: 0.0,
+        pressure_std_pa: 0.5e5,
+        seed: 3,
+    };
+    let noisy = run(scenario);
+    assert!(noisy.summary.completed);
+    // Lengths are measured exactly in both runs, so the MPC's first inputs agree...
+    assert_eq!(
+        quiet.records[0].flow_references,
+        noisy.records[0].flow_references
+    );
+    // ...but the valves meter with noisy pressure drops, so the plants part company, a little.
+    let last = (
+        quiet.records.last().expect("records"),
+        noisy.records.last().expect("records"),
+    );
+    let drift = (0..4)
+        .map(|i| (last.0.lengths[i] - last.1.lengths[i]).abs())
+        .fold(0.0, f64::max);
+    assert!(drift > 0.0 && drift < 1e-3, "drift {drift}");
+}
