@@ -253,11 +253,15 @@ where
             .copied()
             .filter(|p| p.0.is_finite() && p.1.is_finite())
             .collect();
-        // Thick polylines are drawn with mitred joins, which shoot far out of the chart where a
-        // dense, noisy series reverses sharply; long series are drawn one pixel wide.
+        // A thick polyline is drawn with mitred joins, which shoot far out of the chart where a
+        // dense, noisy series reverses sharply: solid lines are drawn as separate two-point
+        // segments (no joins), and long dashed lines one pixel wide.
         let width = if pts.len() > 300 { 1 } else { 2 };
         let drawn = match s.style {
-            Style::Line => chart.draw_series(LineSeries::new(pts, color.stroke_width(width))),
+            Style::Line => chart.draw_series(
+                pts.windows(2)
+                    .map(|w| PathElement::new(vec![w[0], w[1]], color.stroke_width(2))),
+            ),
             Style::Dashed => {
                 chart.draw_series(DashedLineSeries::new(pts, 6, 4, color.stroke_width(width)))
             }

@@ -240,9 +240,7 @@ fn plots(result: &RunResult, dir: &Path) -> Result<Vec<String>> {
                 "time [s]",
                 "flow [L/min]",
             )
-            .with(series(r, "valve flow (plant)", move |p| {
-                p.valve_flows[i] * L_MIN
-            }))
+            // The plant's flow last, so the noisy references do not hide it.
             .with(
                 series(r, "flow reference (MPC)", move |p| {
                     p.flow_references[i] * L_MIN
@@ -250,6 +248,7 @@ fn plots(result: &RunResult, dir: &Path) -> Result<Vec<String>> {
                 .with_color(1),
             )
             .with(dashed(r, "flow target (IK)", move |p| p.flow_targets[i] * L_MIN).with_color(2))
+            .with(series(r, "valve flow (plant)", move |p| p.valve_flows[i] * L_MIN).with_color(0))
         })
         .collect();
     save("valve_flows.png", &flows, 2, (700, 360))?;
