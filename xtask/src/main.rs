@@ -7,6 +7,7 @@
 //! The alias in `.cargo/config.toml` builds it in release mode: simulations in a debug build are many
 //! times slower.
 
+mod faults;
 mod morris;
 mod oat;
 mod plot;
@@ -43,15 +44,38 @@ enum Command {
     Step(step::Args),
     /// The closed-loop square trajectory (thesis section 4.2): one scenario or all of them.
     Square(square::Args),
+    /// Fault injection in the closed loop (scenarios/faults/): detection, safe stop and recovery
+    /// per fault, with and without the supervisor; markdown and JSON report, plots.
+    Faults(faults::Args),
 }
 
-fn main() -> anyhow::Result<()> {
+/// Runs the command; an error is printed on one line (the context chain joined by `: `) and the
+/// exit code is 1.
+fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
-    match cli.command {
+    let result = match cli.command {
         Command::Morris(args) => morris::run(args),
         Command::Oat(args) => oat::run(args),
         Command::Workspace(args) => workspace::run(args),
         Command::Step(args) => step::run(args),
         Command::Square(args) => square::run(args),
+        Command::Faults(args) => faults::run(args),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(error) => {
+            eprintln!("error: {}", one_line(&error));
+            std::process::ExitCode::FAILURE
+        }
     }
+}
+
+/// The error and its causes on one line, outermost first.
+fn one_line(error: &anyhow::Error) -> String {
+    format!("{error:#}")
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect::<Vec<_>>()
+        .join(" ")
 }

@@ -34,7 +34,8 @@ use nalgebra::{Vector3, Vector4};
 use serde::Serialize;
 
 use crate::error::{Error, Result};
-use crate::estimator::Estimator;
+use crate::estimator::{Estimate, Estimator};
+use crate::faults::{FaultInjector, MachineLimits, StepOutcome, SupervisionLog, Supervisor};
 use crate::operator::Operator;
 use crate::scenario::{ExternalForceModel, Setup};
 use crate::sensors::Sensors;
@@ -206,6 +207,8 @@ pub struct RunResult {
     pub summary: Summary,
     /// L_desired of the null-space objective \[m\].
     pub desired_lengths: [f64; 4],
+    /// What the controller's supervisor saw and did ([`crate::faults`]).
+    pub supervision: SupervisionLog,
 }
 
 /// The discrete first-order models of the four cylinders for every pattern of flow signs
@@ -258,8 +261,12 @@ pub fn valve_capacity(params: &HydraulicParameters, actuator: usize) -> f64 {
         * (2.0 * params.pump.margin_pressure / params.fluid.density).sqrt()
 }
 
-/// The MPC of the scenario, built for the nominal hydraulics.
-fn build_mpc(setup: &Setup, models: &[FirstOrderModel; N]) -> Result<(Mpc, Vec<f64>, Vec<f64>)> {
+/// The MPC of the scenario, built for the nominal hydraulics, with the solver settings `solver`.
+fn build_mpc(
+    setup: &Setup,
+    models: &[FirstOrderModel; N],
+    solver: &mpc_core::SolverSettings,
+) -> Result<(Mpc, Vec<f64>, Vec<f64>)> {
     let s = &setup.scenario.mpc;
     let (l_min, l_max) = (setup.robot.cylinder_min(), setup.robot.cylinder_max());
     let mut lower = vec![0.0; 2 * N];
@@ -297,7 +304,7 @@ fn build_mpc(setup: &Setup, models: &[FirstOrderModel; N]) -> Result<(Mpc, Vec<f
         },
         ..MpcConfig::new(2 * N, N)
     };
-    let mpc = Mpc::new(config, s.solver.clone())?;
+    let mpc = Mpc::new(config, solver.clone())?;
     Ok((mpc, u_lower, u_upper))
 }
 
@@ -338,13 +345,24 @@ pub fn run(setup: &Setup, progress: &mut dyn FnMut(f64)) -> Result<RunResult> {
     )?;
     let mut ik = IkController::new(scenario.ik.clone(), areas, robot, &lengths)?;
     let desired = *ik.desired_lengths();
-    let (mut mpc, u_lower, u_upper) = build_mpc(setup, &models)?;
+    let (mut mpc, u_lower, u_upper) = build_mpc(setup, &models, &scenario.mpc.solver)?;
     let scheduled = ScheduledModels::new(&models, h)?;
     let horizon = scenario.mpc.horizon;
 
     let mut sensors = Sensors::new(&scenario.sensors)?;
     let mut estimator: Box<dyn Estimator> = scenario.estimator.build()?;
-    estimator.reset(&sensors.measure_lengths(&lengths));
+    let first_measurement = sensors.measure_lengths(&lengths);
+    estimator.reset(&first_measurement);
+    let mut estimate = Estimate {
+        lengths: first_measurement,
+        velocities: Vector4::zeros(),
+    };
+    // Faults (machine side) and the controller's supervisor (see crate::faults).
+    let injector = FaultInjector::new(&scenario.faults, &scenario.sensors, h, plant.parameters());
+    let mut injector = injector?;
+    let limits = MachineLimits::from_setup(setup, &u_lower, &u_upper)?;
+    let mut supervisor = Supervisor::new(&scenario.supervisor, limits, h, steps)?;
+    let mut solver_limits = None;
 
     let start_pose = robot.evaluate(&lengths)?.pose;
     let mut reference = start_pose;
@@ -360,6 +378,16 @@ pub fn run(setup: &Setup, progress: &mut dyn FnMut(f64)) -> Result<RunResult> {
 
     for k in 0..steps {
         let t = k as f64 * h;
+        injector.apply_plant(k, &mut plant)?;
+        if injector.solver_limits(k) != solver_limits {
+            solver_limits = injector.solver_limits(k);
+            let mut solver = scenario.mpc.solver.clone();
+            if let Some((time_limit, iterations)) = solver_limits {
+                solver.time_limit = time_limit.or(solver.time_limit);
+                solver.max_iterations = iterations.unwrap_or(solver.max_iterations);
+            }
+            mpc = build_mpc(setup, &models, &solver)?.0;
+        }
         // True state of the plant at t.
         let (cylinders, pump) = plant.outputs();
         let velocities = Vector4::from_fn(|i, _| cylinders[i].velocity);
@@ -375,58 +403,73 @@ pub fn run(setup: &Setup, progress: &mut dyn FnMut(f64)) -> Result<RunResult> {
         let truth = robot.evaluate(&lengths)?;
         let task_velocity = truth.cylinder_jacobian * velocities;
 
-        // 1-2. Sensors and estimator.
-        let measured = sensors.measure_lengths(&lengths);
-        let (estimate, _rejected) = estimator.update(&measured, h);
+        // 1-2. Sensors, the supervisor's plausibility checks, and the estimator.
+        let mut measured = sensors.measure_lengths(&lengths);
+        injector.corrupt_lengths(k, &mut measured);
+        let raw_command = injector.operator_command(k, operator.command(t, h));
+        let screened = supervisor.screen(t, &measured, &estimate, &raw_command);
+        if screened.resumed {
+            // Restart after a safe stop: estimator, IK reference and CLIK at the measured state.
+            estimator.reset(&measured);
+            ik.reset(robot, &measured)?;
+            ik.set_desired_lengths(&desired)?;
+            reference = robot.evaluate(&measured)?.pose;
+        }
+        estimate = estimator.update(&screened.lengths, h).0;
         let estimated_flows = areas.flow(&estimate.velocities);
 
-        // 3. IK.
-        let command = operator.command(t, h);
+        // 3. IK (unless the supervisor holds the arm).
+        let command = supervisor.accept_command(t, &raw_command);
+        let stopped = supervisor.is_stopped();
         let ik_start = Instant::now();
-        let ik_result = ik.step(robot, &command, &estimate.lengths);
-        let ik_solved = ik_result.is_ok();
+        let ik_solved = stopped || ik.step(robot, &command, &estimate.lengths).is_ok();
         let ik_out = ik.output();
         let ik_us = ik_start.elapsed().as_secs_f64() * 1e6;
+        let (velocity_reference, flow_target) = if stopped {
+            (Vector4::zeros(), Vector4::zeros())
+        } else {
+            (ik_out.cylinder_velocity, ik_out.flow_targets[0])
+        };
 
         // 4. MPC.
         let mpc_start = Instant::now();
-        for stage in 0..horizon {
-            let flows = &ik_out.flow_targets[stage];
-            let lengths_k = &ik_out.length_targets[stage];
-            let pattern = ScheduledModels::pattern(flows);
-            mpc.set_stage_model(stage, &scheduled.a[pattern], &scheduled.b[pattern])?;
-            let row = &mut targets[stage * 2 * N..(stage + 1) * 2 * N];
-            row[..N].copy_from_slice(lengths_k.as_slice());
-            row[N..].copy_from_slice(flows.as_slice());
-        }
-        x0[..N].copy_from_slice(estimate.lengths.as_slice());
-        x0[N..].copy_from_slice(estimated_flows.as_slice());
         let mut mpc_slack = 0.0;
-        let mpc_solved = match mpc.set_reference_trajectory(&targets) {
-            Ok(()) => match mpc.solve(&x0, &applied) {
-                Ok(solution) => {
-                    mpc_slack = solution.max_slack();
-                    applied.copy_from_slice(solution.first_input());
-                    true
-                }
-                Err(failure) => {
-                    applied.copy_from_slice(failure.fallback_input);
+        let mpc_solved = if stopped {
+            true
+        } else {
+            for stage in 0..horizon {
+                let flows = &ik_out.flow_targets[stage];
+                let lengths_k = &ik_out.length_targets[stage];
+                let pattern = ScheduledModels::pattern(flows);
+                mpc.set_stage_model(stage, &scheduled.a[pattern], &scheduled.b[pattern])?;
+                let row = &mut targets[stage * 2 * N..(stage + 1) * 2 * N];
+                row[..N].copy_from_slice(lengths_k.as_slice());
+                row[N..].copy_from_slice(flows.as_slice());
+            }
+            x0[..N].copy_from_slice(estimate.lengths.as_slice());
+            x0[N..].copy_from_slice(estimated_flows.as_slice());
+            match mpc.set_reference_trajectory(&targets) {
+                Ok(()) => match mpc.solve(&x0, &applied) {
+                    Ok(solution) => {
+                        mpc_slack = solution.max_slack();
+                        applied.copy_from_slice(solution.first_input());
+                        true
+                    }
+                    Err(failure) => {
+                        applied.copy_from_slice(failure.fallback_input);
+                        false
+                    }
+                },
+                Err(_) => {
+                    let fallback = mpc.fallback_input(&applied).to_vec();
+                    applied.copy_from_slice(&fallback);
                     false
                 }
-            },
-            Err(_) => {
-                let fallback = mpc.fallback_input(&applied).to_vec();
-                applied.copy_from_slice(&fallback);
-                false
             }
         };
-        // Last line of defence: nothing non-finite or out of limits reaches a valve.
-        for i in 0..N {
-            if !applied[i].is_finite() {
-                applied[i] = 0.0;
-            }
-            applied[i] = applied[i].clamp(u_lower[i], u_upper[i]);
-        }
+        // Last line of defence: nothing non-finite or out of limits reaches a valve (zero flow
+        // during a safe stop).
+        supervisor.guard_flows(t, &mut applied);
         let mpc_us = mpc_start.elapsed().as_secs_f64() * 1e6;
 
         // 5. Plant over [t, t + h).
@@ -453,7 +496,24 @@ pub fn run(setup: &Setup, progress: &mut dyn FnMut(f64)) -> Result<RunResult> {
             }
             plant.set_pressure_offsets(&pressure_offsets)?;
         }
+        forces += injector.extra_forces(k, &truth.cylinder_jacobian, robot.gravity());
         plant.set_inputs(&applied, forces.as_slice())?;
+        supervisor.finish_step(
+            &StepOutcome {
+                time: t,
+                fault_active: injector.any_active(k),
+                operator_command: raw_command,
+                accepted_command: command,
+                ik_reference: ik_out.reference.position,
+                ik_solved,
+                mpc_solved,
+                report: (!stopped).then_some(&ik_out.report),
+                estimate: &estimate,
+                supply_pressure,
+                load_sense_pressure,
+            },
+            &applied,
+        );
 
         let record = Record {
             time: t,
@@ -464,11 +524,11 @@ pub fn run(setup: &Setup, progress: &mut dyn FnMut(f64)) -> Result<RunResult> {
             lengths: array4(&lengths),
             measured_lengths: array4(&measured),
             velocities: array4(&velocities),
-            velocity_reference: array4(&ik_out.cylinder_velocity),
+            velocity_reference: array4(&velocity_reference),
             length_reference: array4(&length_reference),
             valve_flows: array4(&valve_flows),
             estimated_flows: array4(&estimated_flows),
-            flow_targets: array4(&ik_out.flow_targets[0]),
+            flow_targets: array4(&flow_target),
             flow_references: [applied[0], applied[1], applied[2], applied[3]],
             cap_pressures: array4(&cap_pressures),
             rod_pressures: array4(&rod_pressures),
@@ -479,13 +539,20 @@ pub fn run(setup: &Setup, progress: &mut dyn FnMut(f64)) -> Result<RunResult> {
             mpc_solved,
             mpc_slack,
             ik_solved,
-            ik_relaxed: ik_out.report.any_relaxed(),
+            ik_relaxed: !stopped && ik_out.report.any_relaxed(),
             ik_us,
             mpc_us,
             plant_us: 0.0,
         };
-        length_reference += ik_out.cylinder_velocity * h;
+        length_reference += velocity_reference * h;
         reference += command * h;
+        if scenario.ik.reference.clamp_to_box {
+            // The operator's path as the controller accepts it: inside the IK's cartesian box.
+            let limits = &scenario.ik.limits;
+            for j in 0..3 {
+                reference[j] = reference[j].clamp(limits.cartesian_min[j], limits.cartesian_max[j]);
+            }
+        }
 
         let plant_start = Instant::now();
         let advanced = plant.advance(h);
@@ -536,6 +603,7 @@ pub fn run(setup: &Setup, progress: &mut dyn FnMut(f64)) -> Result<RunResult> {
         records,
         summary,
         desired_lengths: array4(&desired),
+        supervision: supervisor.into_log(),
     })
 }
 

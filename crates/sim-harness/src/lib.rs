@@ -18,10 +18,15 @@
 //!   gravity, [`sensors`], an [`estimator`], the CLIK-QP of `ik-qp` and the MPC of `mpc-core`,
 //!   driven by a scripted [`operator`]; its records, `summary.json` and CSV, as used by
 //!   `cargo xtask square`.
+//! - [`faults`]: fault injection in the closed loop (sensor, actuator, supply, operator and
+//!   solver faults as the scenario option `faults`), the controller's supervisor (plausibility
+//!   checks, safe stop, restart, command and flow guards; the option `supervisor`) and the
+//!   per-fault report, as used by `cargo xtask faults` (`scenarios/faults/`, `docs/faults.md`).
 //!
 //! Main types: [`scenario::Scenario`], [`scenario::Setup`], [`closed_loop::run`] ->
 //! [`closed_loop::RunResult`] ([`closed_loop::Record`] per step, [`closed_loop::Summary`]),
-//! [`step::StepTestParameters`], [`study::HydraulicStudy`], [`Error`].
+//! [`step::StepTestParameters`], [`study::HydraulicStudy`], [`faults::Fault`],
+//! [`faults::Supervisor`], [`faults::FaultReport`], [`Error`].
 //!
 //! Thesis equations used here (implemented in the crates below): the flow estimate
 //! Q = A_c L_dot of eq 3.24, F_ext = xi^T g(q) of eq 3.51 (or eq 3.55 in full), the first-order
@@ -38,6 +43,7 @@ pub use sensitivity;
 pub mod closed_loop;
 pub mod error;
 pub mod estimator;
+pub mod faults;
 pub mod operator;
 pub mod scenario;
 pub mod sensors;

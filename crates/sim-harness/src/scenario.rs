@@ -21,6 +21,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::estimator::EstimatorKind;
+use crate::faults::{Fault, SupervisorConfig};
 use crate::operator::OperatorScript;
 use crate::sensors::SensorNoise;
 
@@ -149,6 +150,12 @@ pub struct Scenario {
     /// The plant's integrator settings. Default: hydro-model's defaults.
     #[serde(default)]
     pub plant_solver: hydro_model::SolverSettings,
+    /// Faults injected into the run ([`crate::faults`]). Default: none.
+    #[serde(default)]
+    pub faults: Vec<Fault>,
+    /// The controller's fault detection and safe stop. Default: [`SupervisorConfig::default`].
+    #[serde(default)]
+    pub supervisor: SupervisorConfig,
 }
 
 fn check_positive(field: &str, value: f64) -> Result<()> {
@@ -263,6 +270,10 @@ impl Scenario {
             value: f64::NAN,
             expected: e.to_string(),
         })?;
+        for (i, fault) in self.faults.iter().enumerate() {
+            fault.validate(&format!("faults[{i}]"))?;
+        }
+        self.supervisor.validate()?;
         Ok(())
     }
 }

@@ -1,0 +1,558 @@
+//! `cargo xtask faults [--scenarios DIR] [--case NAME]... [--out DIR] [--no-comparison]`: every
+//! fault case of `scenarios/faults/` through the closed loop, with the controller's supervisor
+//! and (unless `--no-comparison`) once more without it, to show what the supervisor buys.
+//!
+//! Writes per case `DIR/<case>/`: `trajectory.csv` and `supervision.csv` (SI units),
+//! `report.json` (the figures of `sim_harness::faults::FaultReport`, and the unsupervised run's),
+//! `signals.png` (position error, the cylinder at fault, flow references, pump flow and margin,
+//! operator command) and `xz_path.png`; and `DIR/report.md` and `DIR/report.json` for all cases.
+//! The summaries are written under temporary names and renamed at the end, and stale ones are
+//! removed first, so a failed run never leaves a report that looks complete.
+//!
+//! Plots show mm, bar and L/min; CSV and JSON stay in SI units.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use clap::Parser;
+use serde::Serialize;
+use sim_harness::closed_loop::{self, Record, RunResult};
+use sim_harness::faults::{self, FaultReport, Mode, SupervisionRecord};
+use sim_harness::scenario::Setup;
+
+use crate::plot::{Panel, Series, save_png};
+use crate::progress;
+
+/// Arguments of `cargo xtask faults`.
+#[derive(Debug, Parser)]
+pub struct Args {
+    /// Folder of the fault cases (every `*.ron` in it).
+    #[arg(long, default_value = "scenarios/faults")]
+    scenarios: PathBuf,
+    /// Run only these cases (file stems, repeatable). Default: all.
+    #[arg(long = "case")]
+    cases: Vec<String>,
+    /// Output folder.
+    #[arg(long, default_value = "target/faults")]
+    out: PathBuf,
+    /// Skip the comparison run without the supervisor.
+    #[arg(long)]
+    no_comparison: bool,
+    /// Error below which the arm counts as tracking again, for the time to recover [mm].
+    #[arg(long, default_value_t = 10.0)]
+    recovered_error_mm: f64,
+}
+
+const MM: f64 = 1e3;
+const BAR: f64 = 1e-5;
+const L_MIN: f64 = 6e4; // m^3/s -> L/min
+
+/// The figures of the run without the supervisor (sensor checks and safe stop off; the
+/// command and flow-reference guards stay on).
+#[derive(Debug, Clone, Serialize)]
+struct Unsupervised {
+    completed: bool,
+    stop_reason: Option<String>,
+    max_position_error_m: [f64; 3],
+    worst_violation: faults::Violations,
+}
+
+/// One case of `report.json`.
+#[derive(Debug, Clone, Serialize)]
+struct CaseReport {
+    #[serde(flatten)]
+    supervised: FaultReport,
+    without_supervisor: Option<Unsupervised>,
+}
+
+fn run_setup(setup: &Setup, label: &str) -> Result<RunResult> {
+    let bar = progress::bar(1000, label);
+    let result = closed_loop::run(setup, &mut |fraction| {
+        bar.set_position((fraction * 1000.0) as u64);
+    })
+    .with_context(|| format!("running fault case {}", setup.scenario.name))?;
+    bar.finish_and_clear();
+    Ok(result)
+}
+
+fn time_series(
+    result: &RunResult,
+    label: &str,
+    f: impl Fn(&Record, &SupervisionRecord) -> f64,
+) -> Series {
+    Series::line(
+        label,
+        result
+            .records
+            .iter()
+            .zip(&result.supervision.records)
+            .map(|(r, s)| (r.time, f(r, s)))
+            .collect(),
+    )
+}
+
+/// A 0/1 indicator drawn at `height` (the fault window, the safe stop).
+fn indicator(
+    result: &RunResult,
+    label: &str,
+    height: f64,
+    on: impl Fn(&SupervisionRecord) -> bool,
+) -> Series {
+    Series::dashed(
+        label,
+        result
+            .supervision
+            .records
+            .iter()
+            .map(|s| (s.time, if on(s) { height } else { 0.0 }))
+            .collect(),
+    )
+}
+
+/// The cylinder a case is about: the faulted one, else the one with most rejected samples, else
+/// cylinder 3 (the base path's busiest).
+fn cylinder_of(setup: &Setup, result: &RunResult) -> usize {
+    if let Some(c) = setup.scenario.faults.iter().find_map(|f| f.kind.cylinder()) {
+        return c;
+    }
+    let mut counts = [0usize; 4];
+    for s in &result.supervision.records {
+        for (i, r) in s.rejected.iter().enumerate() {
+            counts[i] += usize::from(*r);
+        }
+    }
+    match (0..4).max_by_key(|&i| counts[i]) {
+        Some(i) if counts[i] > 0 => i,
+        _ => 2,
+    }
+}
+
+fn plots(
+    setup: &Setup,
+    result: &RunResult,
+    unsupervised: Option<&RunResult>,
+    dir: &Path,
+) -> Result<Vec<String>> {
+    let name = &setup.scenario.name;
+    let c = cylinder_of(setup, result);
+    let error =
+        |r: &Record, s: &SupervisionRecord, j: usize| (s.controller_reference[j] - r.pose[j]) * MM;
+    let max_error = result
+        .records
+        .iter()
+        .zip(&result.supervision.records)
+        .map(|(r, s)| error(r, s, 0).abs().max(error(r, s, 1).abs()))
+        .filter(|v| v.is_finite())
+        .fold(1.0, f64::max);
+    let error_panel = Panel::new(
+        format!("{name}: controller reference - tool"),
+        "time [s]",
+        "error [mm]",
+    )
+    .with(time_series(result, "x", |r, s| error(r, s, 0)))
+    .with(time_series(result, "z", |r, s| error(r, s, 1)))
+    .with(indicator(result, "fault active", max_error, |s| s.fault_active).with_color(4))
+    .with(
+        indicator(result, "safe stop", 0.8 * max_error, |s| {
+            s.mode == Mode::SafeStop
+        })
+        .with_color(3),
+    );
+    let xz_error = |r: &RunResult| {
+        r.records
+            .iter()
+            .zip(&r.supervision.records)
+            .map(|(p, s)| {
+                let e = (s.controller_reference[0] - p.pose[0])
+                    .hypot(s.controller_reference[1] - p.pose[1]);
+                (p.time, e * MM)
+            })
+            .collect::<Vec<_>>()
+    };
+    let mut comparison = Panel::new(
+        "|controller reference - tool| in XZ, with and without the supervisor",
+        "time [s]",
+        "error [mm]",
+    )
+    .with(Series::line("with supervisor", xz_error(result)));
+    if let Some(u) = unsupervised {
+        comparison =
+            comparison.with(Series::dashed("without supervisor", xz_error(u)).with_color(5));
+    }
+    let mut length_panel = Panel::new(format!("cylinder {} length", c + 1), "time [s]", "L [mm]")
+        .with(time_series(result, "true", |r, _| r.lengths[c] * MM))
+        .with(time_series(result, "used by the controller", |_, s| {
+            s.estimated_lengths[c] * MM
+        }))
+        .with(
+            Series::points(
+                "measured",
+                result
+                    .records
+                    .iter()
+                    .map(|r| (r.time, r.measured_lengths[c] * MM))
+                    .collect(),
+            )
+            .with_color(3),
+        );
+    // Keep the view on the cylinder's own range; a spike or a stuck value shows as points.
+    let (lo, hi) = result
+        .records
+        .iter()
+        .map(|r| r.lengths[c] * MM)
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            (a.min(v), b.max(v))
+        });
+    if lo.is_finite() && hi.is_finite() {
+        let pad = (0.3 * (hi - lo)).max(60.0);
+        length_panel.y_range = Some((lo - pad, hi + pad));
+    }
+    let mut flows = Panel::new("valve flow references (MPC)", "time [s]", "flow [L/min]");
+    for i in 0..4 {
+        flows = flows.with(time_series(
+            result,
+            &format!("valve {}", i + 1),
+            move |r, _| r.flow_references[i] * L_MIN,
+        ));
+    }
+    let limit = setup.scenario.mpc.pump_flow_limit * L_MIN;
+    let end = result.records.last().map_or(0.0, |r| r.time);
+    let pump = Panel::new(
+        format!("sum of |flow references| and pump flow, limit {limit:.0} L/min"),
+        "time [s]",
+        "flow [L/min]",
+    )
+    .with(time_series(result, "sum |flow reference|", |r, _| {
+        r.flow_references.iter().map(|u| u.abs()).sum::<f64>() * L_MIN
+    }))
+    .with(time_series(result, "pump flow", |r, _| r.pump_flow * L_MIN))
+    .with(Series::dashed("limit", vec![(0.0, limit), (end, limit)]).with_color(1));
+    let margin = Panel::new(
+        "load-sensing margin P_s - P_LS (measured)",
+        "time [s]",
+        "pressure [bar]",
+    )
+    .with(time_series(result, "P_s - P_LS", |_, s| {
+        s.supply_margin_pa * BAR
+    }))
+    .with(
+        Series::dashed(
+            "nominal dP_LS",
+            vec![
+                (0.0, setup.nominal_hydraulics.pump.margin_pressure * BAR),
+                (end, setup.nominal_hydraulics.pump.margin_pressure * BAR),
+            ],
+        )
+        .with_color(1),
+    );
+    // A rejected command (NaN, 1e9) would flatten the axis: clip the drawn values to +-1 m/s.
+    let clip = |v: f64| {
+        if v.is_finite() {
+            v.clamp(-1.0, 1.0)
+        } else {
+            f64::NAN
+        }
+    };
+    let command = Panel::new(
+        "operator command (clipped to +-1) and accepted command",
+        "time [s]",
+        "velocity [m/s]",
+    )
+    .with(
+        Series::points(
+            "received x",
+            result
+                .supervision
+                .records
+                .iter()
+                .map(|s| (s.time, clip(s.operator_command[0])))
+                .collect(),
+        )
+        .with_color(5),
+    )
+    .with(time_series(result, "accepted x", |_, s| {
+        s.accepted_command[0]
+    }))
+    .with(time_series(result, "accepted z", |_, s| {
+        s.accepted_command[1]
+    }));
+    save_png(
+        &dir.join("signals.png"),
+        &[
+            error_panel,
+            comparison,
+            length_panel,
+            flows,
+            pump,
+            margin,
+            command,
+        ],
+        2,
+        (760, 380),
+    )?;
+
+    let path_of = |r: &RunResult, label: &str| {
+        Series::line(
+            label,
+            r.records.iter().map(|p| (p.pose[0], p.pose[1])).collect(),
+        )
+    };
+    let mut xz = Panel::new(format!("{name}: tool path in XZ"), "x [m]", "z [m]")
+        .with(path_of(result, "tool"))
+        .with(
+            Series::dashed(
+                "controller reference",
+                result
+                    .supervision
+                    .records
+                    .iter()
+                    .map(|s| (s.controller_reference[0], s.controller_reference[1]))
+                    .collect(),
+            )
+            .with_color(1),
+        );
+    if let Some(u) = unsupervised {
+        xz = xz.with(path_of(u, "tool without supervisor").with_color(5));
+    }
+    xz.equal_aspect = true;
+    save_png(&dir.join("xz_path.png"), &[xz], 1, (800, 700))?;
+    Ok(vec!["signals.png".into(), "xz_path.png".into()])
+}
+
+fn unsupervised_figures(setup: &Setup, result: &RunResult, recovered: f64) -> Unsupervised {
+    let report = FaultReport::new(setup, result, recovered);
+    Unsupervised {
+        completed: report.completed,
+        stop_reason: report.stop_reason,
+        max_position_error_m: report.max_position_error_m,
+        worst_violation: report.worst_violation,
+    }
+}
+
+/// Writes `text` to `path` through a temporary file in the same folder and a rename, so that a
+/// reader never sees a half-written file.
+fn write_atomically(path: &Path, text: &str) -> Result<()> {
+    let tmp = path.with_extension("partial");
+    std::fs::write(&tmp, text).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+}
+
+fn run_case(path: &Path, args: &Args) -> Result<(CaseReport, Vec<String>)> {
+    let setup =
+        Setup::load(path).with_context(|| format!("loading fault case {}", path.display()))?;
+    let dir = args.out.join(&setup.scenario.name);
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let report_path = dir.join("report.json");
+    if report_path.exists() {
+        std::fs::remove_file(&report_path)
+            .with_context(|| format!("removing stale {}", report_path.display()))?;
+    }
+    let recovered = args.recovered_error_mm / MM;
+    let result = run_setup(&setup, &setup.scenario.name)?;
+    let unsupervised = if args.no_comparison {
+        None
+    } else {
+        let mut bare = setup.clone();
+        bare.scenario.supervisor.enabled = false;
+        Some(run_setup(&bare, "unsupervised")?)
+    };
+    closed_loop::write_csv(&result.records, &dir.join("trajectory.csv"))?;
+    faults::write_supervision_csv(&result.supervision, &dir.join("supervision.csv"))?;
+    let files = plots(&setup, &result, unsupervised.as_ref(), &dir)?;
+    let report = CaseReport {
+        supervised: FaultReport::new(&setup, &result, recovered),
+        without_supervisor: unsupervised
+            .as_ref()
+            .map(|u| unsupervised_figures(&setup, u, recovered)),
+    };
+    write_atomically(&report_path, &serde_json::to_string_pretty(&report)?)?;
+    Ok((report, files))
+}
+
+fn optional(v: Option<f64>, unit_scale: f64, digits: usize) -> String {
+    v.map_or_else(
+        || "-".to_owned(),
+        |x| format!("{:.digits$}", x * unit_scale),
+    )
+}
+
+fn table_row(r: &CaseReport) -> String {
+    let s = &r.supervised;
+    let v = &s.worst_violation;
+    let detected = if s.detected.is_empty() {
+        "-".to_owned()
+    } else {
+        format!(
+            "{}{}",
+            s.detected
+                .iter()
+                .map(|k| format!("{k:?}"))
+                .collect::<Vec<_>>()
+                .join(", "),
+            s.first_detection_s
+                .map(|t| format!(" (first at {t:.2} s)"))
+                .unwrap_or_default()
+        )
+    };
+    let without = r.without_supervisor.as_ref().map_or_else(
+        || "-".to_owned(),
+        |u| {
+            format!(
+                "{:.1} / {:.2} / {}",
+                u.max_position_error_m[2] * MM,
+                u.worst_violation.stroke_m * MM,
+                if u.completed { "completed" } else { "stopped" }
+            )
+        },
+    );
+    format!(
+        "| {} | {} | {} | {:.1} / {:.1} / {:.1} | {} | {:.3} / {:.1} / {:.2} / {:.2} / {} | {} ({} stop) | {} | {} |",
+        s.case,
+        if s.faults.is_empty() {
+            s.description.clone()
+        } else {
+            s.faults.join("; ")
+        },
+        detected,
+        s.max_position_error_m[0] * MM,
+        s.max_position_error_m[1] * MM,
+        s.max_position_error_m[2] * MM,
+        optional(s.time_to_recover_s, 1.0, 2),
+        v.stroke_m * MM,
+        v.cartesian_m * MM,
+        v.pump_flow_m3_s * L_MIN,
+        v.valve_flow_m3_s * L_MIN,
+        v.non_finite_flow_references,
+        s.fallback_commands,
+        s.safe_stop_intervals,
+        if s.completed {
+            "yes".to_owned()
+        } else {
+            format!("no: {}", s.stop_reason.clone().unwrap_or_default())
+        },
+        without,
+    )
+}
+
+const TABLE_HEAD: &str = "| case | fault | detected | max position error x / z / xz [mm] | time to recover [s] | worst violation: stroke [mm] / cartesian box [mm] / pump [L/min] / valve [L/min] / non-finite | fallback commands | completed | without supervisor: max error [mm] / stroke [mm] / run |\n|---|---|---|---|---|---|---|---|---|";
+
+/// Entry point.
+pub fn run(args: Args) -> Result<()> {
+    let mut paths: Vec<PathBuf> = std::fs::read_dir(&args.scenarios)
+        .with_context(|| format!("reading {}", args.scenarios.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "ron"))
+        .filter(|p| {
+            args.cases.is_empty()
+                || p.file_stem()
+                    .and_then(|s| s.to_str())
+                    .is_some_and(|s| args.cases.iter().any(|c| c == s))
+        })
+        .collect();
+    paths.sort();
+    if paths.is_empty() {
+        bail!(
+            "no fault cases (*.ron{}) in {}",
+            if args.cases.is_empty() {
+                String::new()
+            } else {
+                format!(" named {}", args.cases.join(", "))
+            },
+            args.scenarios.display()
+        );
+    }
+    if !(args.recovered_error_mm.is_finite() && args.recovered_error_mm > 0.0) {
+        bail!(
+            "--recovered-error-mm {}: expected a positive number of millimetres",
+            args.recovered_error_mm
+        );
+    }
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    // Stale summaries must not outlive a failed run.
+    for stale in ["report.md", "report.json"] {
+        let path = args.out.join(stale);
+        if path.exists() {
+            std::fs::remove_file(&path)
+                .with_context(|| format!("removing stale {}", path.display()))?;
+        }
+    }
+    let mut reports = Vec::new();
+    let mut sections = String::new();
+    for path in &paths {
+        let (report, files) = run_case(path, &args)?;
+        let s = &report.supervised;
+        println!(
+            "{}: max error {:.1} mm, recover {} s, {} fallback commands, detected: {}",
+            s.case,
+            s.max_position_error_m[2] * MM,
+            optional(s.time_to_recover_s, 1.0, 2),
+            s.fallback_commands,
+            if s.detected.is_empty() {
+                "-".to_owned()
+            } else {
+                format!("{:?}", s.detected)
+            }
+        );
+        let _ = writeln!(sections, "\n## {}\n\n{}\n", s.case, s.description);
+        for f in &s.faults {
+            let _ = writeln!(sections, "- fault: {f}");
+        }
+        let _ = writeln!(
+            sections,
+            "- run: {}",
+            if s.completed {
+                "completed".to_owned()
+            } else {
+                format!("stopped: {}", s.stop_reason.clone().unwrap_or_default())
+            }
+        );
+        if s.events.is_empty() {
+            let _ = writeln!(sections, "- events: none");
+        } else {
+            let _ = writeln!(sections, "- events:");
+            for e in &s.events {
+                let _ = writeln!(
+                    sections,
+                    "  - {:.2} s: {:?}{}: {}",
+                    e.time_s,
+                    e.kind,
+                    e.cylinder
+                        .map(|c| format!(" (cylinder {c})"))
+                        .unwrap_or_default(),
+                    e.detail
+                );
+            }
+            if s.events_left_out > 0 {
+                let _ = writeln!(sections, "  - ... and {} more", s.events_left_out);
+            }
+        }
+        let _ = writeln!(sections);
+        for f in &files {
+            let _ = writeln!(sections, "![{f}]({}/{f})", s.case);
+        }
+        reports.push(report);
+    }
+    println!("\n{TABLE_HEAD}");
+    let mut text = String::from(
+        "# Fault report\n\nWritten by `cargo xtask faults`; `docs/faults.md` explains what the controller does in each case. Errors are the largest |controller reference - tool| (the reference is held where the arm is to stand during a safe stop); the time to recover runs from the end of the last fault until the controller is back in normal operation with the error below the bound for the rest of the run. Fallback commands are control intervals in which the valves got a fallback (safe stop, failed MPC or IK) instead of a solved command. The last column is the same case without the supervisor (its sensor checks and safe stop off; the command and flow guards stay on).\n\n",
+    );
+    text.push_str(TABLE_HEAD);
+    text.push('\n');
+    for r in &reports {
+        let row = table_row(r);
+        println!("{row}");
+        text.push_str(&row);
+        text.push('\n');
+    }
+    text.push_str(&sections);
+    write_atomically(
+        &args.out.join("report.json"),
+        &serde_json::to_string_pretty(&reports)?,
+    )?;
+    write_atomically(&args.out.join("report.md"), &text)?;
+    println!("\nreport: {}", args.out.join("report.md").display());
+    Ok(())
+}
