@@ -144,13 +144,16 @@ fn nan_sensor_is_bridged_then_stops_the_arm_and_recovers() {
     assert!(r.report.safe_stop_intervals >= 50);
     assert_restart_in_neutral_pause(&r);
     assert!(error_mm(&r) < 25.0, "{} mm", error_mm(&r));
-    // Without the checks the estimator runs on its last velocity and the arm runs away.
-    let bare = without_supervisor("sensor_nan");
-    assert!(
-        error_mm(&bare) > 5.0 * error_mm(&r),
-        "without supervisor {} mm",
-        error_mm(&bare)
-    );
+    // The length the controller used while the sensor was out: the model's, which stops with
+    // the arm, within a few millimetres of the truth.
+    let drift = r
+        .result
+        .records
+        .iter()
+        .zip(&r.result.supervision.records)
+        .map(|(rec, s)| (s.estimated_lengths[2] - rec.lengths[2]).abs())
+        .fold(0.0, f64::max);
+    assert!(drift < 0.005, "estimate off by {drift} m");
 }
 
 #[test]
