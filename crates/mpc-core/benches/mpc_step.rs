@@ -45,6 +45,8 @@ fn reference_settings() -> SolverSettings {
 
 /// The solvers timed by criterion: (bench id, settings).
 fn solvers() -> Vec<(&'static str, SolverSettings)> {
+    // OSQP joins the list only with the `osqp` feature.
+    #[cfg_attr(not(feature = "osqp"), allow(unused_mut))]
     let mut list = vec![
         ("mpc-core", SolverSettings::default()),
         (
@@ -110,6 +112,7 @@ fn percentile(sorted: &[f64], fraction: f64) -> f64 {
 /// The solvers of the report: the criterion ones, plus OSQP at a tighter tolerance (to show
 /// what OSQP's accuracy costs; too slow to be worth a criterion run).
 fn report_solvers() -> Vec<(&'static str, SolverSettings, usize)> {
+    #[cfg_attr(not(feature = "osqp"), allow(unused_mut))]
     let mut list: Vec<_> = solvers()
         .into_iter()
         .map(|(name, settings)| (name, settings, REPEATS))
