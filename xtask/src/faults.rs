@@ -22,7 +22,7 @@ use sim_harness::faults::{self, FaultReport, Mode, SupervisionRecord};
 use sim_harness::scenario::Setup;
 
 use crate::plot::{Panel, Series, save_png};
-use crate::progress;
+use crate::{output, progress};
 
 /// Arguments of `cargo xtask faults`.
 #[derive(Debug, Parser)]
@@ -330,25 +330,13 @@ fn unsupervised_figures(setup: &Setup, result: &RunResult, recovered: f64) -> Un
     }
 }
 
-/// Writes `text` to `path` through a temporary file in the same folder and a rename, so that a
-/// reader never sees a half-written file.
-fn write_atomically(path: &Path, text: &str) -> Result<()> {
-    let tmp = path.with_extension("partial");
-    std::fs::write(&tmp, text).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
-}
-
 fn run_case(path: &Path, args: &Args) -> Result<(CaseReport, Vec<String>)> {
     let setup =
         Setup::load(path).with_context(|| format!("loading fault case {}", path.display()))?;
     let dir = args.out.join(&setup.scenario.name);
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let report_path = dir.join("report.json");
-    if report_path.exists() {
-        std::fs::remove_file(&report_path)
-            .with_context(|| format!("removing stale {}", report_path.display()))?;
-    }
+    output::remove_stale(&[&report_path])?;
     let recovered = args.recovered_error_mm / MM;
     let result = run_setup(&setup, &setup.scenario.name)?;
     let unsupervised = if args.no_comparison {
@@ -367,7 +355,7 @@ fn run_case(path: &Path, args: &Args) -> Result<(CaseReport, Vec<String>)> {
             .as_ref()
             .map(|u| unsupervised_figures(&setup, u, recovered)),
     };
-    write_atomically(&report_path, &serde_json::to_string_pretty(&report)?)?;
+    output::write_atomically(&report_path, &serde_json::to_string_pretty(&report)?)?;
     Ok((report, files))
 }
 
@@ -472,13 +460,7 @@ pub fn run(args: Args) -> Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     // Stale summaries must not outlive a failed run.
-    for stale in ["report.md", "report.json"] {
-        let path = args.out.join(stale);
-        if path.exists() {
-            std::fs::remove_file(&path)
-                .with_context(|| format!("removing stale {}", path.display()))?;
-        }
-    }
+    output::remove_stale(&[&args.out.join("report.md"), &args.out.join("report.json")])?;
     let mut reports = Vec::new();
     let mut sections = String::new();
     for path in &paths {
@@ -548,11 +530,11 @@ pub fn run(args: Args) -> Result<()> {
         text.push('\n');
     }
     text.push_str(&sections);
-    write_atomically(
+    output::write_atomically(
         &args.out.join("report.json"),
         &serde_json::to_string_pretty(&reports)?,
     )?;
-    write_atomically(&args.out.join("report.md"), &text)?;
+    output::write_atomically(&args.out.join("report.md"), &text)?;
     println!("\nreport: {}", args.out.join("report.md").display());
     Ok(())
 }

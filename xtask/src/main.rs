@@ -10,6 +10,7 @@
 mod faults;
 mod morris;
 mod oat;
+mod output;
 mod plot;
 mod progress;
 mod square;
@@ -52,7 +53,10 @@ enum Command {
 /// Runs the command; an error is printed on one line (the context chain joined by `: `) and the
 /// exit code is 1.
 fn main() -> std::process::ExitCode {
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(error) => return usage_error(&error),
+    };
     let result = match cli.command {
         Command::Morris(args) => morris::run(args),
         Command::Oat(args) => oat::run(args),
@@ -68,6 +72,38 @@ fn main() -> std::process::ExitCode {
             std::process::ExitCode::FAILURE
         }
     }
+}
+
+/// Help and version go to stdout as clap writes them; a usage error is printed on one line
+/// (clap's message and tip, without the usage block) with exit code 2.
+fn usage_error(error: &clap::Error) -> std::process::ExitCode {
+    use clap::error::ErrorKind;
+    if matches!(
+        error.kind(),
+        ErrorKind::DisplayHelp
+            | ErrorKind::DisplayVersion
+            | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand
+    ) {
+        let _ = error.print();
+        return if error.use_stderr() {
+            std::process::ExitCode::from(2)
+        } else {
+            std::process::ExitCode::SUCCESS
+        };
+    }
+    let text = error.to_string();
+    let message: Vec<&str> = text
+        .lines()
+        .take_while(|l| !l.starts_with("Usage:"))
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect();
+    let message = message.join("; ");
+    eprintln!(
+        "error: {}",
+        message.strip_prefix("error: ").unwrap_or(&message)
+    );
+    std::process::ExitCode::from(2)
 }
 
 /// The error and its causes on one line, outermost first.

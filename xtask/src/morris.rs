@@ -213,6 +213,7 @@ fn study(args: &StudyArgs) -> Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| workspace_root().join("target/morris"));
+    crate::output::remove_stale(&[&out.join("morris.json")])?;
     let study = args.model.study()?;
     let settings = MorrisSettings::new(args.r, args.levels, args.delta, args.seed);
     settings.validate()?;
@@ -229,8 +230,6 @@ fn study(args: &StudyArgs) -> Result<()> {
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let report = result.report();
     let json = serde_json::to_string_pretty(&report)?;
-    std::fs::write(out.join("morris.json"), format!("{json}\n"))
-        .with_context(|| format!("writing {}", out.join("morris.json").display()))?;
     write_table_file(&out.join("design.csv"), result.design.physical())?;
     write_table_file(&out.join("outputs.csv"), &result.evaluation.outputs)?;
     write_data(&out, &result.analysis)?;
@@ -238,6 +237,8 @@ fn study(args: &StudyArgs) -> Result<()> {
     let figures = write_figures(&out, &in_plot_units(&result.analysis), |m| {
         format!("{} per unit range", plot_unit(m))
     })?;
+    // The summary last: it is there only when the rest is.
+    crate::output::write_atomically(&out.join("morris.json"), format!("{json}\n"))?;
     print_summary(&result, &out, &figures, started.elapsed().as_secs_f64());
     Ok(())
 }
@@ -328,10 +329,12 @@ fn print_summary(result: &MorrisStudy, out: &Path, figures: &[PathBuf], total_s:
 }
 
 fn write_table_file(path: &Path, table: &sensitivity::Table) -> Result<()> {
-    let file = File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    let partial = crate::output::partial(path);
+    let file = File::create(&partial).with_context(|| format!("creating {}", partial.display()))?;
     files::write_table(BufWriter::new(file), table)
-        .with_context(|| format!("writing {}", path.display()))?;
-    Ok(())
+        .with_context(|| format!("writing {}", partial.display()))?;
+    std::fs::rename(&partial, path)
+        .with_context(|| format!("renaming {} to {}", partial.display(), path.display()))
 }
 
 /// `morris run`: one shard of a design through the hydraulic model.
@@ -425,13 +428,13 @@ fn analyze_files(args: &AnalyzeArgs) -> Result<()> {
     }
     if let Some(dir) = &args.plots {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        std::fs::write(dir.join("morris.json"), format!("{json}\n"))
-            .with_context(|| format!("writing {}", dir.join("morris.json").display()))?;
+        crate::output::remove_stale(&[&dir.join("morris.json")])?;
         write_data(dir, &analysis)?;
         let written = write_figures(dir, &analysis, |_| "output per unit range".to_owned())?;
         for path in written {
             eprintln!("wrote {}", path.display());
         }
+        crate::output::write_atomically(&dir.join("morris.json"), format!("{json}\n"))?;
     }
     Ok(())
 }

@@ -58,6 +58,7 @@ pub fn run(args: Args) -> Result<()> {
         .problem
         .unwrap_or_else(|| root.join("scenarios/morris/thesis_table_3_1.ron"));
     let out = args.out.unwrap_or_else(|| root.join("target/oat"));
+    crate::output::remove_stale(&[&out.join("plausibility.md"), &out.join("plausibility.csv")])?;
     let params = StepTestParameters::from_ron_file(&params_path)?;
     let space = ParameterSpace::load(&problem_path)?;
     let study = HydraulicStudy::new(params, space).context("setting up the OAT study")?;

@@ -42,6 +42,7 @@ pub fn run(args: Args) -> Result<()> {
     let out = args
         .out
         .unwrap_or_else(|| workspace_root().join("target/step"));
+    crate::output::remove_stale(&[&out.join("summary.json")])?;
     let mut params = StepTestParameters::from_ron_file(&params_path)?;
     for assignment in &args.overrides {
         let (name, value) = assignment
@@ -61,8 +62,7 @@ pub fn run(args: Args) -> Result<()> {
     plot_position(&out.join("step_position.png"), &comparison)?;
     plot_pressures(&out.join("step_pressures.png"), &comparison)?;
     let summary = serde_json::to_string_pretty(&comparison.summary)?;
-    std::fs::write(out.join("summary.json"), summary + "\n")
-        .with_context(|| format!("writing {}/summary.json", out.display()))?;
+    crate::output::write_atomically(&out.join("summary.json"), summary + "\n")?;
 
     let s = &comparison.summary;
     let mm = |m: f64| m * 1e3;

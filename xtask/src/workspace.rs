@@ -119,6 +119,7 @@ pub fn run(args: Args) -> Result<()> {
     };
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
+    crate::output::remove_stale(&[&args.out.join("workspace.json")])?;
     let samples = sample_box(&robot, args.per_axis)?;
     let margins = robot.linkage_margins()?;
     let home = robot.home_lengths();
@@ -340,8 +341,7 @@ pub fn run(args: Args) -> Result<()> {
         "poses_drawn": drawn,
     });
     let json_path = args.out.join("workspace.json");
-    std::fs::write(&json_path, serde_json::to_string_pretty(&summary)?)
-        .with_context(|| format!("writing {}", json_path.display()))?;
+    crate::output::write_atomically(&json_path, serde_json::to_string_pretty(&summary)?)?;
 
     println!(
         "{}: reach {:.2} m forward, tool height {:.2} .. {:.2} m",

@@ -13,9 +13,14 @@ pub enum Error {
         /// The operating-system error.
         source: std::io::Error,
     },
-    /// The text is not valid RON for a robot description (syntax, unknown or missing field).
-    #[error("cannot parse robot description: {0}")]
-    Parse(#[from] ron::error::SpannedError),
+    /// The text is not valid RON for a robot description (syntax, unknown or missing field,
+    /// wrong type).
+    #[error("cannot parse robot description: {message}")]
+    Parse {
+        /// The parser's message: line and column, what was expected, and the field (where the
+        /// parser does not name it, the field written before the position).
+        message: String,
+    },
     /// A field has a value the model cannot use.
     #[error("invalid robot description: field `{field}` = {value}: {reason}")]
     Invalid {

@@ -172,7 +172,9 @@ impl Robot {
     /// [`Error::Parse`] for syntax errors and unknown or missing fields, [`Error::Invalid`] (naming
     /// the field and value) for values the model cannot use.
     pub fn from_ron_str(text: &str) -> Result<Self, Error> {
-        let description: RobotDescription = ron::from_str(text)?;
+        let description: RobotDescription = ron::from_str(text).map_err(|e| Error::Parse {
+            message: crate::ron_context::describe(text, &e),
+        })?;
         Self::from_description(description)
     }
 

@@ -54,6 +54,7 @@ pub mod first_order;
 pub mod load;
 pub mod model;
 pub mod params;
+mod ron_context;
 pub mod simulator;
 pub mod smooth;
 

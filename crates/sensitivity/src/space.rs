@@ -199,7 +199,7 @@ impl ParameterSpace {
     pub fn from_ron_str(text: &str, source_name: &str) -> Result<Self> {
         let file: ProblemFile = ron::from_str(text).map_err(|e| Error::ProblemFile {
             source_name: source_name.to_owned(),
-            message: e.to_string(),
+            message: crate::ron_context::describe(text, &e),
         })?;
         Self::new(file.parameters).map_err(|e| Error::ProblemFile {
             source_name: source_name.to_owned(),

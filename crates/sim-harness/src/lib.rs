@@ -45,6 +45,7 @@ pub mod error;
 pub mod estimator;
 pub mod faults;
 pub mod operator;
+mod ron_context;
 pub mod scenario;
 pub mod sensors;
 pub mod step;

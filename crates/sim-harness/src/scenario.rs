@@ -171,7 +171,7 @@ impl Scenario {
     pub fn from_ron_str(text: &str, source_name: &str) -> Result<Self> {
         let scenario: Self = ron::from_str(text).map_err(|e| Error::Parse {
             source_name: source_name.to_owned(),
-            message: e.to_string(),
+            message: crate::ron_context::describe(text, &e),
         })?;
         scenario.validate().map_err(|e| Error::Parse {
             source_name: source_name.to_owned(),
@@ -295,10 +295,20 @@ pub struct Setup {
 
 impl Setup {
     /// Loads the scenario at `path` and the files it names.
+    /// An error about the scenario's own values (the initial lengths, the plant changes) names
+    /// the scenario file; errors in the robot or hydraulics file name that file.
     pub fn load(path: &Path) -> Result<Self> {
         let scenario = Scenario::load(path)?;
         let base = path.parent().unwrap_or_else(|| Path::new("."));
-        Self::from_scenario(scenario, base)
+        Self::from_scenario(scenario, base).map_err(|e| match e {
+            Error::Parse { .. }
+            | Error::Io { .. }
+            | Error::Hydraulics(hydro_model::Error::Parse { .. } | hydro_model::Error::Io { .. }) => e,
+            other => Error::Parse {
+                source_name: path.display().to_string(),
+                message: other.to_string(),
+            },
+        })
     }
 
     /// Loads the files named by `scenario`, relative to `base`, and checks that they fit
@@ -307,9 +317,20 @@ impl Setup {
     pub fn from_scenario(scenario: Scenario, base: &Path) -> Result<Self> {
         scenario.validate()?;
         let robot_path = base.join(&scenario.robot);
-        let robot = Robot::load(&robot_path).map_err(|e| Error::Parse {
-            source_name: robot_path.display().to_string(),
-            message: e.to_string(),
+        let robot = Robot::load(&robot_path).map_err(|e| match e {
+            arm_kinematics::Error::Io { path, source } => Error::Io {
+                path: path.display().to_string(),
+                message: source.to_string(),
+            },
+            // The file's name once: `InFile` carries it already.
+            arm_kinematics::Error::InFile { source, .. } => Error::Parse {
+                source_name: robot_path.display().to_string(),
+                message: source.to_string(),
+            },
+            other => Error::Parse {
+                source_name: robot_path.display().to_string(),
+                message: other.to_string(),
+            },
         })?;
         let hydraulics_path = base.join(&scenario.hydraulics);
         let nominal_hydraulics = HydraulicParameters::from_ron_file(&hydraulics_path)?;

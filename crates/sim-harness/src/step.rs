@@ -190,7 +190,7 @@ impl StepTestParameters {
     pub fn from_ron_str(text: &str, source_name: &str) -> Result<Self> {
         let params: Self = ron::from_str(text).map_err(|e| Error::Parse {
             source_name: source_name.to_owned(),
-            message: e.to_string(),
+            message: crate::ron_context::describe(text, &e),
         })?;
         params.validate().map_err(|e| Error::Parse {
             source_name: source_name.to_owned(),
