@@ -55,10 +55,10 @@ const N: usize = 4;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Fault {
-    /// Start [s], from the beginning of the run; the fault is active from the first control
+    /// Start \[s\], from the beginning of the run; the fault is active from the first control
     /// interval that starts at or after it.
     pub start_s: f64,
-    /// Duration [s]; `None` (the default): until the end of the run.
+    /// Duration \[s\]; `None` (the default): until the end of the run.
     #[serde(default)]
     pub duration_s: Option<f64>,
     /// What goes wrong.
@@ -87,20 +87,20 @@ pub enum FaultKind {
         /// Cylinder 1 to 4.
         cylinder: usize,
     },
-    /// The reading is offset by `offset_m` [m] (a spike while the fault lasts; the issue's
+    /// The reading is offset by `offset_m` \[m\] (a spike while the fault lasts; the issue's
     /// +-50 mm).
     SensorSpike {
         /// Cylinder 1 to 4.
         cylinder: usize,
-        /// Offset added to the reading [m]; finite.
+        /// Offset added to the reading \[m\]; finite.
         offset_m: f64,
     },
-    /// The sensor's noise has standard deviation `std_m` [m] in total (ten times the nominal
+    /// The sensor's noise has standard deviation `std_m` \[m\] in total (ten times the nominal
     /// 0.2 mm is 2 mm); the fault adds the independent part above the nominal noise.
     SensorNoise {
         /// Cylinder 1 to 4.
         cylinder: usize,
-        /// Total standard deviation [m]; finite, >= 0.
+        /// Total standard deviation \[m\]; finite, >= 0.
         std_m: f64,
     },
     /// The valve of `cylinder` opens only `fraction` of its metering area, so it delivers that
@@ -117,13 +117,13 @@ pub enum FaultKind {
         /// Reachable fraction of full displacement, in (0, 1].
         fraction: f64,
     },
-    /// A payload of `mass_kg` [kg] hangs on the tool point: its weight adds
+    /// A payload of `mass_kg` \[kg\] hangs on the tool point: its weight adds
     /// F = J_bar^T (0, m g, 0) to the cylinder forces (eq 3.51 with an external force).
     ToolLoad {
-        /// Payload mass [kg]; finite, >= 0. Twice the 100 kg tool is 200 kg.
+        /// Payload mass \[kg\]; finite, >= 0. Twice the 100 kg tool is 200 kg.
         mass_kg: f64,
     },
-    /// The operator's command is replaced by `velocity` [m/s, m/s, rad/s]: any number, NaN and
+    /// The operator's command is replaced by `velocity` \[m/s, m/s, rad/s\]: any number, NaN and
     /// infinities included (write `NaN` or `inf` in RON).
     OperatorCommand {
         /// The command that reaches the controller.
@@ -132,14 +132,14 @@ pub enum FaultKind {
     /// The operator's command is replaced by `velocity` in the fault's first interval, `-velocity`
     /// in the next, and so on: a command that reverses every control interval.
     OperatorReversal {
-        /// The command's amplitude [m/s, m/s, rad/s]; finite.
+        /// The command's amplitude \[m/s, m/s, rad/s\]; finite.
         velocity: [f64; 3],
     },
     /// The MPC's solver limits are forced (mpc-core's `SolverSettings::time_limit` and
     /// `max_iterations`) so that solves fail; the controller is rebuilt with them at the fault's
     /// start and with its own settings at its end.
     SolverLimits {
-        /// Wall-clock limit per solve [s]; `None`: the scenario's.
+        /// Wall-clock limit per solve \[s\]; `None`: the scenario's.
         #[serde(default)]
         time_limit_s: Option<f64>,
         /// Iteration limit per solve; `None`: the scenario's.
@@ -246,7 +246,7 @@ impl FaultKind {
 }
 
 impl Fault {
-    /// Checks the fault; `field` is its path in the scenario (e.g. `faults[2]`).
+    /// Checks the fault; `field` is its path in the scenario (e.g. `faults\[2\]`).
     pub fn validate(&self, field: &str) -> Result<()> {
         if !(self.start_s.is_finite() && self.start_s >= 0.0) {
             return Err(Error::invalid(
@@ -392,7 +392,7 @@ impl Fault {
         }
     }
 
-    /// The control steps `[first, end)` in which the fault is active at interval `h` [s].
+    /// The control steps `[first, end)` in which the fault is active at interval `h` \[s\].
     pub fn steps(&self, h: f64) -> (usize, usize) {
         let first = (self.start_s / h - 1e-9).ceil().max(0.0) as usize;
         let end = match self.duration_s {
@@ -418,7 +418,7 @@ pub struct FaultInjector {
 }
 
 impl FaultInjector {
-    /// An injector for `faults` at control interval `h` [s], with the scenario's sensor noise
+    /// An injector for `faults` at control interval `h` \[s\], with the scenario's sensor noise
     /// (the excess-noise fault adds to it, from its own seeded stream) and the plant's nominal
     /// parameters (restored when a plant fault ends).
     pub fn new(
@@ -516,7 +516,7 @@ impl FaultInjector {
             })
     }
 
-    /// Corrupts the lengths the sensors deliver at step `k` [m].
+    /// Corrupts the lengths the sensors deliver at step `k` \[m\].
     pub fn corrupt_lengths(&mut self, k: usize, measured: &mut Vector4<f64>) {
         for index in 0..self.faults.len() {
             let (first, end, kind) = &self.faults[index];
@@ -577,10 +577,10 @@ impl FaultInjector {
         out
     }
 
-    /// The cylinder forces of the active payloads at step `k` [N]: the potential energy of a
+    /// The cylinder forces of the active payloads at step `k` \[N\]: the potential energy of a
     /// mass m at the tool point is m g z(L), so the force on the cylinders is its gradient,
     /// m g dz/dL = J_bar^T (0, m g, 0) with `cylinder_jacobian` = J_bar = d(x, z, pitch)/dL
-    /// (eq 3.48) at the true lengths and `gravity` g [m/s^2]. The sign is that of
+    /// (eq 3.48) at the true lengths and `gravity` g \[m/s^2\]. The sign is that of
     /// F_ext = xi^T g(q) (eq 3.51): positive resists extension.
     pub fn extra_forces(
         &self,
@@ -599,8 +599,8 @@ impl FaultInjector {
     }
 }
 
-/// The cylinder forces [N] of a point mass `mass` [kg] on the tool point under `gravity`
-/// [m/s^2]: F = J_bar^T (0, m g, 0), the gradient of m g z(L) (see
+/// The cylinder forces \[N\] of a point mass `mass` \[kg\] on the tool point under `gravity`
+/// \[m/s^2\]: F = J_bar^T (0, m g, 0), the gradient of m g z(L) (see
 /// [`FaultInjector::extra_forces`]).
 pub fn payload_cylinder_forces(
     cylinder_jacobian: &Matrix3x4<f64>,
@@ -632,7 +632,7 @@ pub struct SupervisorConfig {
     /// Whether the sensor checks, the consistency checks and the safe stop are on. The command
     /// guard and the flow-reference guard are always on. Default true.
     pub enabled: bool,
-    /// Fastest a cylinder can move [m/s]. `None` (default): the largest flow reference of its
+    /// Fastest a cylinder can move \[m/s\]. `None` (default): the largest flow reference of its
     /// valve over its piston area (the MPC's input box over A_C1, about 0.23 m/s on the default
     /// machine).
     pub max_cylinder_speed_m_s: Option<[f64; 4]>,
@@ -642,23 +642,23 @@ pub struct SupervisorConfig {
     /// Width of the noise part of the jump gate, in standard deviations of the finite-difference
     /// innovation sqrt(6) sigma of the nominal length noise sigma. Default 6.
     pub noise_gate_sigmas: f64,
-    /// Smallest jump gate [m]. Default 0.0005.
+    /// Smallest jump gate \[m\]. Default 0.0005.
     pub min_gate_m: f64,
     /// A sample equal to the previous one is stale when the cylinder was expected to move more
-    /// than this in the interval [m]. Default 1e-5 (10 um).
+    /// than this in the interval \[m\]. Default 1e-5 (10 um).
     pub stale_min_motion_m: f64,
     /// Longest run of rejected samples of one cylinder bridged by the estimator's prediction
-    /// [s]; longer, and the arm stops. Default 0.1.
+    /// \[s\]; longer, and the arm stops. Default 0.1.
     pub max_prediction_s: f64,
     /// How long every sensor must be plausible before the arm restarts after a safe stop
-    /// [s]; also the shortest stop. Default 0.5.
+    /// \[s\]; also the shortest stop. Default 0.5.
     pub recovery_s: f64,
     /// When the arm restarts after a safe stop. Default [`Restart::AfterNeutralCommand`].
     pub restart: Restart,
-    /// Window of the valve-consistency check [s]. Default 0.5.
+    /// Window of the valve-consistency check \[s\]. Default 0.5.
     pub consistency_window_s: f64,
     /// The consistency check applies when the valve commands at least this displacement over
-    /// the window [m]. Default 0.01.
+    /// the window \[m\]. Default 0.01.
     pub consistency_min_motion_m: f64,
     /// Measured over commanded displacement below which a cylinder does not follow its valve
     /// (stuck sensor, jammed cylinder, dead valve): the arm stops. Default 0.2.
@@ -666,18 +666,18 @@ pub struct SupervisorConfig {
     /// Measured over commanded displacement below which an actuator under-delivers (reported,
     /// the loop carries on), and whose inverse it must not exceed. Default 0.7.
     pub weak_actuator_ratio: f64,
-    /// Time constant of the innovation level of each length sensor [s]. Default 0.25.
+    /// Time constant of the innovation level of each length sensor \[s\]. Default 0.25.
     pub noise_window_s: f64,
     /// Innovation RMS over its nominal value above which a sensor is reported noisy. Default 3.
     pub noise_alarm_factor: f64,
-    /// Floor of the nominal innovation RMS (the motion's own second difference) [m].
+    /// Floor of the nominal innovation RMS (the motion's own second difference) \[m\].
     /// Default 1e-4.
     pub noise_floor_m: f64,
     /// Fraction of the nominal load-sensing margin dP_LS below which the measured P_s - P_LS
     /// counts as lost. Default 0.5.
     pub pump_margin_fraction: f64,
     /// How long the margin must stay lost, with flow demanded, before the pump is reported
-    /// saturated [s]. Default 0.2.
+    /// saturated \[s\]. Default 0.2.
     pub pump_alarm_s: f64,
     /// A command component beyond this factor times the IK's cartesian velocity limit is
     /// implausible (a corrupted message): the command is replaced by zero. Between the limit
@@ -784,23 +784,23 @@ impl SupervisorConfig {
 /// What the controller knows about the machine, for the supervisor (SI units).
 #[derive(Debug, Clone, PartialEq)]
 pub struct MachineLimits {
-    /// L_min per cylinder [m].
+    /// L_min per cylinder \[m\].
     pub cylinder_min: Vector4<f64>,
-    /// L_max per cylinder [m].
+    /// L_max per cylinder \[m\].
     pub cylinder_max: Vector4<f64>,
-    /// How far outside the stroke a plausible measurement may lie [m] (the IK's tolerance).
+    /// How far outside the stroke a plausible measurement may lie \[m\] (the IK's tolerance).
     pub stroke_tolerance: f64,
     /// The nominal first-order model of each cylinder (areas, valve time constant; eq 3.26).
     pub models: [FirstOrderModel; N],
-    /// Lower and upper flow reference of each valve [m^3/s].
+    /// Lower and upper flow reference of each valve \[m^3/s\].
     pub flow_lower: [f64; N],
-    /// Upper flow reference of each valve [m^3/s].
+    /// Upper flow reference of each valve \[m^3/s\].
     pub flow_upper: [f64; N],
-    /// Limit on the sum of |flow references| [m^3/s].
+    /// Limit on the sum of |flow references| \[m^3/s\].
     pub pump_flow_limit: f64,
-    /// The IK's cartesian velocity limit [m/s, m/s, rad/s].
+    /// The IK's cartesian velocity limit \[m/s, m/s, rad/s\].
     pub cartesian_velocity_max: [f64; 3],
-    /// Nominal load-sensing margin dP_LS [Pa].
+    /// Nominal load-sensing margin dP_LS \[Pa\].
     pub margin_pressure: f64,
     /// The length and pressure sensors' nominal noise (their data sheet).
     pub sensors: SensorNoise,
@@ -913,7 +913,7 @@ impl EventKind {
 /// One event: its onset (a condition that was not there in the interval before).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Event {
-    /// Time of the control interval [s].
+    /// Time of the control interval \[s\].
     pub time_s: f64,
     /// What happened.
     pub kind: EventKind,
@@ -935,7 +935,7 @@ pub enum Mode {
 /// The supervisor's view of one control step.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct SupervisionRecord {
-    /// Time at the start of the interval [s].
+    /// Time at the start of the interval \[s\].
     pub time: f64,
     /// The controller's mode over the interval.
     pub mode: Mode,
@@ -943,13 +943,13 @@ pub struct SupervisionRecord {
     pub fault_active: bool,
     /// Length samples rejected (replaced by the estimator's prediction).
     pub rejected: [bool; 4],
-    /// The lengths the controller used [m].
+    /// The lengths the controller used \[m\].
     pub estimated_lengths: [f64; 4],
-    /// The command that reached the controller [m/s, m/s, rad/s] (may be NaN).
+    /// The command that reached the controller \[m/s, m/s, rad/s\] (may be NaN).
     pub operator_command: [f64; 3],
-    /// The command the controller accepted [m/s, m/s, rad/s].
+    /// The command the controller accepted \[m/s, m/s, rad/s\].
     pub accepted_command: [f64; 3],
-    /// The task reference the controller tracked [m, m, rad]: the IK's, or where the arm was to
+    /// The task reference the controller tracked \[m, m, rad\]: the IK's, or where the arm was to
     /// stand during a safe stop.
     pub controller_reference: [f64; 3],
     /// Whether the valves got a fallback (safe stop, failed IK or MPC) instead of a solved
@@ -958,9 +958,9 @@ pub struct SupervisionRecord {
     /// Measured over commanded displacement of each cylinder over the consistency window (NaN
     /// when not evaluated).
     pub flow_ratio: [f64; 4],
-    /// Innovation RMS of each length sensor [m].
+    /// Innovation RMS of each length sensor \[m\].
     pub innovation_rms: [f64; 4],
-    /// Measured supply pressure minus load-sense pressure [Pa].
+    /// Measured supply pressure minus load-sense pressure \[Pa\].
     pub supply_margin_pa: f64,
 }
 
@@ -1014,7 +1014,7 @@ impl Rejection {
 /// What [`Supervisor::screen`] returns.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Screened {
-    /// The lengths for the estimator [m]: the measurement, or NaN where it was rejected (the
+    /// The lengths for the estimator \[m\]: the measurement, or NaN where it was rejected (the
     /// estimator then predicts that cylinder).
     pub lengths: Vector4<f64>,
     /// True in the step in which the arm restarts after a safe stop: the caller restarts the
@@ -1026,7 +1026,7 @@ pub struct Screened {
 /// [`Supervisor::finish_step`]).
 #[derive(Debug, Clone, Copy)]
 pub struct StepOutcome<'a> {
-    /// Time of the interval [s].
+    /// Time of the interval \[s\].
     pub time: f64,
     /// Whether an injected fault was active (recorded only).
     pub fault_active: bool,
@@ -1034,7 +1034,7 @@ pub struct StepOutcome<'a> {
     pub operator_command: Vector3<f64>,
     /// The command accepted by the guard.
     pub accepted_command: Vector3<f64>,
-    /// The IK's reference this step [m, m, rad] (ignored during a safe stop).
+    /// The IK's reference this step \[m, m, rad\] (ignored during a safe stop).
     pub ik_reference: Vector3<f64>,
     /// Whether the IK solved (true during a safe stop: it did not run).
     pub ik_solved: bool,
@@ -1042,11 +1042,11 @@ pub struct StepOutcome<'a> {
     pub mpc_solved: bool,
     /// The IK's constraint report (None during a safe stop).
     pub report: Option<&'a ConstraintReport>,
-    /// The lengths the controller used [m].
+    /// The lengths the controller used \[m\].
     pub estimate: &'a Estimate,
-    /// True supply pressure P_s [Pa]; the supervisor measures it with its own sensor.
+    /// True supply pressure P_s \[Pa\]; the supervisor measures it with its own sensor.
     pub supply_pressure: f64,
-    /// True load-sense pressure P_LS [Pa]; measured likewise.
+    /// True load-sense pressure P_LS \[Pa\]; measured likewise.
     pub load_sense_pressure: f64,
 }
 
@@ -1096,7 +1096,7 @@ pub struct Supervisor {
 }
 
 impl Supervisor {
-    /// A supervisor with `config` for a machine with `limits`, control interval `h` [s],
+    /// A supervisor with `config` for a machine with `limits`, control interval `h` \[s\],
     /// reserving records for `steps` intervals.
     ///
     /// # Errors
@@ -1230,7 +1230,7 @@ impl Supervisor {
         self.limits.models[i].scheduled_area(flow)
     }
 
-    /// Checks the lengths delivered at time `t` [s] against the estimate of the previous
+    /// Checks the lengths delivered at time `t` \[s\] against the estimate of the previous
     /// interval `previous` (lengths and velocities at t - h), and returns what the estimator may
     /// use. A sample is rejected when it is not finite, lies outside the stroke by more than the
     /// tolerance, lies further from the prediction `L + h L_dot` than a cylinder can move
@@ -1493,7 +1493,7 @@ impl Supervisor {
         }
     }
 
-    /// The operator command the controller accepts at time `t` [s]: zero during a safe stop;
+    /// The operator command the controller accepts at time `t` \[s\]: zero during a safe stop;
     /// zero if a component is not finite or beyond `command_plausible_factor` times the
     /// cartesian velocity limit (a corrupted message must not move the arm); scaled down, keeping
     /// its direction, if it exceeds the limit.
@@ -1535,7 +1535,7 @@ impl Supervisor {
         *command
     }
 
-    /// The last line of defence before the valves, at time `t` [s]: a non-finite reference
+    /// The last line of defence before the valves, at time `t` \[s\]: a non-finite reference
     /// becomes zero, each reference is clamped to its valve's limits and the set is scaled down
     /// to the pump limit (by more than a relative 1e-9; the MPC's own projection leaves less).
     /// During a safe stop every reference is zero. Returns whether anything was changed.
@@ -1571,7 +1571,7 @@ impl Supervisor {
     }
 
     /// Closes the interval: records the controller's outcome, advances the valve model with
-    /// the applied flow references `applied` [m^3/s] (eq 3.26's first-order valve), checks the
+    /// the applied flow references `applied` \[m^3/s\] (eq 3.26's first-order valve), checks the
     /// pump's margin from the measured pressures, and writes the interval's record.
     pub fn finish_step(&mut self, outcome: &StepOutcome<'_>, applied: &[f64]) {
         let t = outcome.time;
@@ -1727,13 +1727,13 @@ impl Supervisor {
 /// Per-kind worst constraint violations of a run (0 when a constraint held).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
 pub struct Violations {
-    /// Largest excursion of a true cylinder length beyond [L_min, L_max] [m].
+    /// Largest excursion of a true cylinder length beyond \[L_min, L_max\] \[m\].
     pub stroke_m: f64,
-    /// Largest excursion of the true tool position beyond the IK's cartesian box (x, z) [m].
+    /// Largest excursion of the true tool position beyond the IK's cartesian box (x, z) \[m\].
     pub cartesian_m: f64,
-    /// Largest excess of the sum of |flow references| over the pump limit [m^3/s].
+    /// Largest excess of the sum of |flow references| over the pump limit \[m^3/s\].
     pub pump_flow_m3_s: f64,
-    /// Largest excess of a flow reference over its valve's limits [m^3/s].
+    /// Largest excess of a flow reference over its valve's limits \[m^3/s\].
     pub valve_flow_m3_s: f64,
     /// Flow references that were not finite (must be 0).
     pub non_finite_flow_references: usize,
@@ -1748,20 +1748,20 @@ pub struct FaultReport {
     pub description: String,
     /// The injected faults, described.
     pub faults: Vec<String>,
-    /// When the first fault starts and the last one ends [s] (`None`: no fault; end `None`:
+    /// When the first fault starts and the last one ends \[s\] (`None`: no fault; end `None`:
     /// lasts to the end of the run).
     pub fault_window_s: Option<(f64, Option<f64>)>,
     /// Whether the run reached the end of its script.
     pub completed: bool,
     /// Why it stopped early.
     pub stop_reason: Option<String>,
-    /// Largest |controller reference - tool| over the run, x and z and in the XZ plane [m].
+    /// Largest |controller reference - tool| over the run, x and z and in the XZ plane \[m\].
     pub max_position_error_m: [f64; 3],
     /// Time from the end of the last fault until the controller is back in normal operation
-    /// with |reference - tool| below `recovered_error_m` for the rest of the run [s]; `None`
+    /// with |reference - tool| below `recovered_error_m` for the rest of the run \[s\]; `None`
     /// if it never is (or the fault lasts to the end).
     pub time_to_recover_s: Option<f64>,
-    /// The error bound used for `time_to_recover_s` [m].
+    /// The error bound used for `time_to_recover_s` \[m\].
     pub recovered_error_m: f64,
     /// Worst constraint violations.
     pub worst_violation: Violations,
@@ -1775,7 +1775,7 @@ pub struct FaultReport {
     pub rejected_samples: usize,
     /// The detections (kinds that are detections of something wrong), in order of first onset.
     pub detected: Vec<EventKind>,
-    /// First detection at or after the fault's start [s].
+    /// First detection at or after the fault's start \[s\].
     pub first_detection_s: Option<f64>,
     /// Intervals in which each kind held (kinds that never held are left out).
     pub intervals: Vec<(EventKind, usize)>,
@@ -1786,7 +1786,7 @@ pub struct FaultReport {
 }
 
 impl FaultReport {
-    /// The figures of `result`, a run of `setup`; `recovered_error_m` [m] is the error below
+    /// The figures of `result`, a run of `setup`; `recovered_error_m` \[m\] is the error below
     /// which the arm counts as tracking again.
     pub fn new(setup: &Setup, result: &RunResult, recovered_error_m: f64) -> Self {
         let scenario = &setup.scenario;
