@@ -246,7 +246,7 @@ impl FaultKind {
 }
 
 impl Fault {
-    /// Checks the fault; `field` is its path in the scenario (e.g. `faults\[2\]`).
+    /// Checks the fault; `field` is its path in the scenario (e.g. `faults[2]`).
     pub fn validate(&self, field: &str) -> Result<()> {
         if !(self.start_s.is_finite() && self.start_s >= 0.0) {
             return Err(Error::invalid(
