@@ -87,11 +87,12 @@ pub struct Record {
     pub pump_flow: f64,
     /// External cylinder forces applied over the interval \[N\].
     pub external_forces: [f64; 4],
-    /// Whether the MPC solved (false: its fallback went to the valves).
+    /// Whether the MPC solved (false: its fallback went to the valves; true during a safe stop of
+    /// the supervisor, when it does not run and every valve gets zero flow).
     pub mpc_solved: bool,
     /// Largest slack the MPC plan used (state units).
     pub mpc_slack: f64,
-    /// Whether the IK solved (false: its safe reference was used).
+    /// Whether the IK solved (false: its safe reference was used; true during a safe stop).
     pub ik_solved: bool,
     /// Whether a cartesian limit of the IK had to give.
     pub ik_relaxed: bool,
