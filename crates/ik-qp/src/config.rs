@@ -72,6 +72,22 @@ pub struct Limits {
     /// at which one 50 mm-bore cylinder (A_C1 = 1.963e-3 m^2) alone takes the whole pump flow
     /// Qp_max = 5e-4 m^3/s.
     pub cylinder_velocity_max: [f64; 4],
+    /// Braking time T_b \[s\] over which a position limit becomes a velocity bound:
+    /// `(x_max - x) / max(h, T_b)` for the cartesian box and the strokes alike. Default 0, which
+    /// gives the thesis's one-interval bound of eq 3.27, `(x_max - x) / h`. That bound assumes the
+    /// commanded velocity is realised within one interval; the hydraulics follow their flow
+    /// reference with the valve lag tau_v (about 0.15 s in the default parameters) and the MPC
+    /// adds its own, so an arm driven at full speed into a wall overshoots it by roughly
+    /// `v tau_v`. A braking time of the order of that lag makes the bound a velocity damper (the
+    /// commanded speed decays as `exp(-t / T_b)` towards the limit), so the wall holds.
+    pub braking_time: f64,
+    /// Total-flow budget of the commanded cylinder velocities \[m^3/s\]:
+    /// `sum_i A_i(sign L_dot_i) |L_dot_i| <= Q_max`, the pump limit of eq 3.63 seen from the IK.
+    /// When the solution asks for more, it is scaled down as a whole (direction kept, so the tool
+    /// still moves along the commanded path, only slower) and the task coordinates it no longer
+    /// realises are reported saturated. `None` (default): no budget here; the closed-loop
+    /// harness fills it from the MPC's pump flow limit.
+    pub total_flow_max: Option<f64>,
 }
 
 impl Default for Limits {
@@ -81,6 +97,8 @@ impl Default for Limits {
             cartesian_max: [6.0, 5.5, 4.0],
             cartesian_velocity_max: [0.5, 0.5, 0.5],
             cylinder_velocity_max: [0.2; 4],
+            braking_time: 0.0,
+            total_flow_max: None,
         }
     }
 }
@@ -303,6 +321,22 @@ impl IkConfig {
             "limits.cylinder_velocity_max",
             &limits.cylinder_velocity_max,
         )?;
+        if !(limits.braking_time.is_finite() && (0.0..=10.0).contains(&limits.braking_time)) {
+            return Err(invalid(
+                "limits.braking_time".into(),
+                limits.braking_time,
+                "must be in [0, 10] s",
+            ));
+        }
+        if let Some(flow) = limits.total_flow_max
+            && !(flow.is_finite() && flow > 0.0)
+        {
+            return Err(invalid(
+                "limits.total_flow_max".into(),
+                flow,
+                "must be positive and finite",
+            ));
+        }
         check_non_negative("null_space.weights", &self.null_space.weights)?;
         if let Some(desired) = &self.null_space.desired_lengths {
             check_positive("null_space.desired_lengths", desired)?;
@@ -382,6 +416,17 @@ mod tests {
                 .to_string()
                 .contains("cartesian_max[1]")
         );
+        let mut config = IkConfig::default();
+        config.limits.braking_time = -0.1;
+        let message = config.validate().expect_err("negative").to_string();
+        assert!(
+            message.contains("limits.braking_time") && message.contains("-0.1"),
+            "{message}"
+        );
+        let mut config = IkConfig::default();
+        config.limits.total_flow_max = Some(0.0);
+        let message = config.validate().expect_err("zero budget").to_string();
+        assert!(message.contains("limits.total_flow_max"), "{message}");
         let config = IkConfig {
             interval: f64::NAN,
             ..IkConfig::default()

@@ -6,7 +6,7 @@ use nalgebra::{Matrix3x4, Vector3, Vector4};
 use crate::Error;
 use crate::clik::{Clik, task_error};
 use crate::config::IkConfig;
-use crate::formulation::{ConstraintReport, IkInput, IkQp, check_finite};
+use crate::formulation::{ConstraintReport, IkInput, IkQp, IkSolution, check_finite};
 use crate::mode::{ControlMode, HorizonMode};
 
 /// What the IK needs from the arm: the stroke box, and the pose and cylinder-task Jacobian
@@ -520,6 +520,37 @@ impl IkController {
         })
     }
 
+    /// Scale a solution into the total-flow budget (pump limit, eq 3.63 seen from the IK): if
+    /// `sum_i |Q_i(L_dot)|` exceeds [`crate::Limits::total_flow_max`], every cylinder velocity is
+    /// multiplied by the same factor, so the tool keeps its direction and only slows down; the
+    /// stroke and velocity bounds of the QP still hold (they contain zero, so a shorter step
+    /// stays inside them). The task coordinates no longer realised are marked saturated, which
+    /// stops the CLIK integral while the pump is the limit.
+    fn fit_flow_budget(&self, solution: &mut IkSolution, command: &Vector3<f64>) {
+        let Some(budget) = self.config.limits.total_flow_max else {
+            return;
+        };
+        let total: f64 = self
+            .areas
+            .flow(&solution.cylinder_velocity)
+            .iter()
+            .map(|q| q.abs())
+            .sum();
+        if total <= budget {
+            return;
+        }
+        let scale = budget / total;
+        solution.cylinder_velocity *= scale;
+        solution.task_velocity *= scale;
+        solution.report.flow_scaled = Some(scale);
+        let selection = self.qp.task_selection();
+        for j in 0..3 {
+            let residual = selection[j] * (solution.task_velocity[j] - command[j]);
+            let tolerance = 1e-6 + 1e-3 * command[j].abs();
+            solution.report.saturated[j] |= residual.abs() > tolerance;
+        }
+    }
+
     fn solve_step<K: CylinderKinematics>(
         &mut self,
         kinematics: &K,
@@ -540,7 +571,8 @@ impl IkController {
             task_velocity: command,
             desired_lengths: self.desired_lengths,
         };
-        let solution = *self.qp.solve(&input)?;
+        let mut solution = *self.qp.solve(&input)?;
+        self.fit_flow_budget(&mut solution, &command);
 
         // Anti-windup integration with this step's saturation.
         let unrealised = command - solution.task_velocity;
@@ -571,7 +603,8 @@ impl IkController {
                     task_velocity: predicted_command,
                     ..input
                 };
-                let predicted_solution = self.qp.solve(&predicted)?;
+                let mut predicted_solution = *self.qp.solve(&predicted)?;
+                self.fit_flow_budget(&mut predicted_solution, &predicted_command);
                 velocity = predicted_solution.cylinder_velocity;
                 horizon_relaxed |= predicted_solution.report.any_relaxed();
             }

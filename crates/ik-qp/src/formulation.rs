@@ -92,12 +92,17 @@ pub struct ConstraintReport {
     /// Task coordinates whose commanded velocity was not realised because a limit held the arm
     /// (this is what stops the CLIK integral, eq 3.32).
     pub saturated: [bool; 3],
+    /// `Some(s)` when the solution asked for more than the total-flow budget
+    /// ([`crate::Limits::total_flow_max`]) and was scaled by `s` in (0, 1) to fit it.
+    pub flow_scaled: Option<f64>,
 }
 
 impl ConstraintReport {
     /// Whether any bound is active.
     pub fn any_active(&self) -> bool {
-        self.cylinders.iter().any(|b| b.is_active()) || self.task.iter().any(|b| b.is_active())
+        self.cylinders.iter().any(|b| b.is_active())
+            || self.task.iter().any(|b| b.is_active())
+            || self.flow_scaled.is_some()
     }
     /// Whether any cartesian constraint had to give.
     pub fn any_relaxed(&self) -> bool {
@@ -242,6 +247,8 @@ fn merge_interval(
 pub struct IkQp {
     qp: DenseQp<VARIABLES, ROWS>,
     interval: f64,
+    /// max(h, braking time): the time over which a position limit becomes a velocity bound.
+    braking_time: f64,
     cartesian_min: Vector3<f64>,
     cartesian_max: Vector3<f64>,
     cartesian_velocity_max: Vector3<f64>,
@@ -290,6 +297,7 @@ impl IkQp {
         Ok(Self {
             qp,
             interval: config.interval,
+            braking_time: config.interval.max(config.limits.braking_time),
             cartesian_min: Vector3::from(config.limits.cartesian_min),
             cartesian_max: Vector3::from(config.limits.cartesian_max),
             cartesian_velocity_max: Vector3::from(config.limits.cartesian_velocity_max),
@@ -314,9 +322,14 @@ impl IkQp {
         })
     }
 
-    /// The control interval h \[s\] used to turn position limits into velocity bounds.
+    /// The control interval h \[s\].
     pub fn interval(&self) -> f64 {
         self.interval
+    }
+
+    /// The time max(h, T_b) \[s\] over which position limits become velocity bounds.
+    pub fn braking_time(&self) -> f64 {
+        self.braking_time
     }
 
     /// The task selection `S` (diagonal): 1 for a controlled task coordinate, 0 for a free one.
@@ -350,7 +363,8 @@ impl IkQp {
         check_finite("cylinder_min", input.cylinder_min.as_slice())?;
         check_finite("cylinder_max", input.cylinder_max.as_slice())?;
 
-        let h = self.interval;
+        // Position limits become velocity bounds over max(h, T_b) (eq 3.27 for T_b <= h).
+        let h = self.braking_time;
         let jacobian = &input.cylinder_jacobian;
         let selection = self.task_selection;
         let selected = Matrix3x4::from_fn(|r, c| selection[r] * jacobian[(r, c)]);

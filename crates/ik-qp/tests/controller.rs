@@ -202,6 +202,123 @@ fn pushing_against_a_cartesian_wall_at_full_speed_stops_at_the_wall() {
     assert!(before - after > 0.05, "moved back by {}", before - after);
 }
 
+/// Drive x at full speed into a wall through a plant that follows the cylinder-velocity
+/// references with a first-order lag `tau` (as the valves and the MPC do); return how far x got
+/// past the wall and the number of steps the limit was reported active.
+fn overshoot_through_a_lag(braking_time: f64, tau: f64) -> (f64, usize) {
+    let arm = PlanarArm::demo();
+    let start = arm.middle();
+    let mut config = config();
+    let wall = arm.pose(&start)[0] + 0.15;
+    config.limits.cartesian_max[0] = wall;
+    config.limits.braking_time = braking_time;
+    let speed = config.limits.cartesian_velocity_max[0];
+    let h = config.interval;
+    let mut controller = IkController::new(config, areas(), &arm, &start).expect("valid");
+    let mut lengths = start;
+    let mut actual = Vector4::zeros();
+    let mut max_x = f64::NEG_INFINITY;
+    let mut held = 0;
+    for _ in 0..400 {
+        let step = controller
+            .step(&arm, &Vector3::new(speed, 0.0, 0.0), &lengths)
+            .expect("valid step");
+        if step.report.task[0] == Binding::Upper(LimitKind::Position) {
+            held += 1;
+        }
+        actual += (step.cylinder_velocity - actual) * (h / tau);
+        lengths += actual * h;
+        max_x = max_x.max(arm.pose(&lengths)[0]);
+    }
+    (max_x - wall, held)
+}
+
+#[test]
+fn a_braking_time_of_the_plant_lag_keeps_a_lagging_arm_at_the_wall() {
+    let tau = 0.15;
+    // The one-interval bound of eq 3.27 assumes the velocity is realised at once: through the lag
+    // the arm runs well past the wall before the recovery pulls it back.
+    let (one_interval, _) = overshoot_through_a_lag(0.0, tau);
+    assert!(one_interval > 0.01, "overshoot {one_interval}");
+    // A braking time of four lags makes the approach critically damped (tau T s^2 + T s + 1).
+    let (braked, held) = overshoot_through_a_lag(4.0 * tau, tau);
+    assert!(braked < 1e-3, "overshoot {braked} with T_b = 4 tau");
+    assert!(held > 100, "the position limit was active for {held} steps");
+    // In between the overshoot falls as the damping ratio 0.5 sqrt(T_b / tau) grows.
+    let overshoots: Vec<f64> = [1.0, 2.0, 3.0]
+        .iter()
+        .map(|n| overshoot_through_a_lag(n * tau, tau).0)
+        .collect();
+    eprintln!("overshoot for T_b = 0, 1, 2, 3 tau: {one_interval} {overshoots:?}");
+    assert!(
+        overshoots.windows(2).all(|w| w[1] < w[0]) && overshoots[0] < one_interval,
+        "{one_interval} {overshoots:?}"
+    );
+}
+
+#[test]
+fn the_total_flow_budget_scales_the_solution_and_keeps_its_direction() {
+    let arm = PlanarArm::demo();
+    let start = arm.middle();
+    let command = Vector3::new(0.4, -0.3, 0.0);
+    let free = {
+        let mut controller = IkController::new(config(), areas(), &arm, &start).expect("valid");
+        controller
+            .step(&arm, &command, &start)
+            .expect("valid")
+            .clone()
+    };
+    assert_eq!(free.report.flow_scaled, None);
+    let flow =
+        |velocity: &Vector4<f64>| -> f64 { areas().flow(velocity).iter().map(|q| q.abs()).sum() };
+    let free_flow = flow(&free.cylinder_velocity);
+    assert!(free_flow > 1e-4, "free flow {free_flow}");
+
+    // A generous budget changes nothing.
+    let mut generous = config();
+    generous.limits.total_flow_max = Some(2.0 * free_flow);
+    let mut controller = IkController::new(generous, areas(), &arm, &start).expect("valid");
+    let step = controller.step(&arm, &command, &start).expect("valid");
+    assert_eq!(step.cylinder_velocity, free.cylinder_velocity);
+    assert_eq!(step.report.flow_scaled, None);
+
+    // A budget of half the demand: the flow fits, the task velocity is the free one halved.
+    let budget = 0.5 * free_flow;
+    let mut tight = config();
+    tight.limits.total_flow_max = Some(budget);
+    tight.horizon_mode = HorizonMode::Resolve;
+    let mut controller = IkController::new(tight, areas(), &arm, &start).expect("valid");
+    let mut lengths = start;
+    let h = controller.config().interval;
+    for index in 0..50 {
+        let step = controller.step(&arm, &command, &lengths).expect("valid");
+        assert!(flow(&step.cylinder_velocity) <= budget * (1.0 + 1e-12));
+        for target in &step.flow_targets {
+            let total: f64 = target.iter().map(|q| q.abs()).sum();
+            assert!(
+                total <= budget * (1.0 + 1e-9),
+                "horizon flow {total} > {budget}"
+            );
+        }
+        let scale = step.report.flow_scaled.expect("the budget binds");
+        assert!(scale > 0.0 && scale < 1.0);
+        assert_eq!(step.report.saturated[..2], [true, true]);
+        if index == 0 {
+            assert!((scale - 0.5).abs() < 1e-12, "scale {scale}");
+            let expected = free.task_velocity * 0.5;
+            assert!(
+                (step.task_velocity - expected).norm() < 1e-12,
+                "{} vs {expected}",
+                step.task_velocity
+            );
+        }
+        lengths += step.cylinder_velocity * h;
+    }
+    // The integral did not wind up while the pump was the limit (anti-windup).
+    let integral = controller.clik().integral();
+    assert!(integral.norm() < 1e-3, "integral {integral}");
+}
+
 #[test]
 fn clik_converges_under_a_velocity_bias_and_the_integral_removes_the_steady_error() {
     let arm = PlanarArm::demo();

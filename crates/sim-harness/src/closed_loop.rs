@@ -344,7 +344,14 @@ pub fn run(setup: &Setup, progress: &mut dyn FnMut(f64)) -> Result<RunResult> {
         Vector4::from_fn(|i, _| models[i].cap_area),
         Vector4::from_fn(|i, _| models[i].cap_area * models[i].area_ratio),
     )?;
-    let mut ik = IkController::new(scenario.ik.clone(), areas, robot, &lengths)?;
+    // The IK shares the MPC's pump budget unless the scenario gives its own: a command that asks
+    // for more total flow than the pump gives is slowed down along its direction by the IK,
+    // instead of being cut by the MPC's flow constraint in a way that bends the path.
+    let mut ik_config = scenario.ik.clone();
+    if ik_config.limits.total_flow_max.is_none() {
+        ik_config.limits.total_flow_max = Some(scenario.mpc.pump_flow_limit);
+    }
+    let mut ik = IkController::new(ik_config, areas, robot, &lengths)?;
     let desired = *ik.desired_lengths();
     let (mut mpc, u_lower, u_upper) = build_mpc(setup, &models, &scenario.mpc.solver)?;
     let scheduled = ScheduledModels::new(&models, h)?;

@@ -221,3 +221,59 @@ fn pressure_sensor_noise_reaches_the_valves_only_through_the_feed_forward() {
         .fold(0.0, f64::max);
     assert!(drift > 0.0 && drift < 1e-3, "drift {drift}");
 }
+
+/// Fast diagonal strokes that ask for more total flow than the pump gives (30 L/min).
+fn fast(mut scenario: Scenario) -> Scenario {
+    scenario.operator = OperatorScript::Segments(vec![
+        Segment {
+            duration_s: 0.2,
+            velocity: [0.0; 3],
+        },
+        Segment {
+            duration_s: 0.6,
+            velocity: [0.5, 0.5, 0.0],
+        },
+        Segment {
+            duration_s: 0.6,
+            velocity: [-0.5, -0.5, 0.0],
+        },
+        Segment {
+            duration_s: 0.6,
+            velocity: [0.0; 3],
+        },
+    ]);
+    scenario
+}
+
+#[test]
+fn the_ik_keeps_its_flow_targets_within_the_pump_budget() {
+    let limit = nominal().mpc.pump_flow_limit;
+    let total = |flows: &[f64; 4]| flows.iter().map(|q| q.abs()).sum::<f64>();
+
+    // By default the IK takes the MPC's pump limit as its flow budget.
+    let budgeted = run(fast(nominal()));
+    assert!(budgeted.summary.completed);
+    for r in &budgeted.records {
+        assert!(
+            total(&r.flow_targets) <= limit * (1.0 + 1e-9),
+            "{:?}",
+            r.flow_targets
+        );
+    }
+    // Without it the IK asks for more than the pump has, and only the MPC's limit cuts it.
+    let mut unbudgeted = fast(nominal());
+    unbudgeted.ik.limits.total_flow_max = Some(1.0);
+    let unbudgeted = run(unbudgeted);
+    let demand = unbudgeted
+        .records
+        .iter()
+        .map(|r| total(&r.flow_targets))
+        .fold(0.0, f64::max);
+    assert!(
+        demand > 1.05 * limit,
+        "demand {demand} m^3/s, limit {limit}"
+    );
+    for result in [&budgeted, &unbudgeted] {
+        assert!(result.summary.max_sum_abs_flow_m3_s <= limit * (1.0 + 1e-9));
+    }
+}

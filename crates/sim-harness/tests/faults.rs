@@ -309,10 +309,11 @@ fn full_speed_into_the_cartesian_limit_is_held_near_the_box() {
     let r = run("cartesian_limit");
     first(&r, EventKind::CartesianLimit);
     assert!(r.report.completed);
-    // The IK holds the box as a one-interval velocity bound; the valves' lag lets the tool
-    // overshoot at full speed (docs/faults.md). Bound it so that it cannot grow unnoticed.
+    // The IK turns the box into a velocity bound over the braking time (one valve time
+    // constant), so the lagging valves stop the tool at the box: 2.9 mm past it at 0.5 m/s,
+    // against 29.5 mm with the one-interval bound of eq 3.27 (docs/faults.md).
     assert!(
-        r.report.worst_violation.cartesian_m < 0.04,
+        r.report.worst_violation.cartesian_m < 0.006,
         "{} m past the box",
         r.report.worst_violation.cartesian_m
     );
