@@ -20,6 +20,13 @@ pub struct IkConfig {
     pub mode: ControlMode,
     /// How the horizon references are made. Default: integrate one solve.
     pub horizon_mode: HorizonMode,
+    /// Weights (x, z, pitch) of the task rows in the primary cost
+    /// `|W_t (J_bar L_dot - x_dot)|^2` \[1, 1, m/rad\]. Default (1, 1, 1): the thesis's unweighted
+    /// eq 3.30, where a pitch-rate error of 1 rad/s costs as much as a position-rate error of
+    /// 1 m/s. When the three rates cannot all be realised (a cylinder at its end stop, a
+    /// velocity limit), the least-squares compromise follows these weights: a small pitch
+    /// weight keeps the tool on its path and lets the pitch give.
+    pub task_weights: [f64; 3],
     /// Position and velocity limits (eqs 3.27-3.28).
     pub limits: Limits,
     /// The null-space objective (eq 3.31).
@@ -44,6 +51,7 @@ impl Default for IkConfig {
             horizon: 10,
             mode: ControlMode::default(),
             horizon_mode: HorizonMode::default(),
+            task_weights: [1.0; 3],
             limits: Limits::default(),
             null_space: NullSpaceConfig::default(),
             damping: Damping::default(),
@@ -295,6 +303,7 @@ impl IkConfig {
                 "must be in 1..=1000 steps",
             ));
         }
+        check_positive("task_weights", &self.task_weights)?;
         let limits = &self.limits;
         for j in 0..3 {
             let (low, high) = (limits.cartesian_min[j], limits.cartesian_max[j]);
@@ -416,6 +425,10 @@ mod tests {
                 .to_string()
                 .contains("cartesian_max[1]")
         );
+        let mut config = IkConfig::default();
+        config.task_weights[2] = 0.0;
+        let message = config.validate().expect_err("zero weight").to_string();
+        assert!(message.contains("task_weights[2]"), "{message}");
         let mut config = IkConfig::default();
         config.limits.braking_time = -0.1;
         let message = config.validate().expect_err("negative").to_string();

@@ -260,6 +260,7 @@ pub struct IkQp {
     slack_quadratic: f64,
     slack_linear: f64,
     task_selection: Vector3<f64>,
+    task_weights: Vector3<f64>,
     lower_kinds: ([LimitKind; 4], [LimitKind; 3]),
     upper_kinds: ([LimitKind; 4], [LimitKind; 3]),
     solution: IkSolution,
@@ -316,6 +317,7 @@ impl IkQp {
             slack_quadratic: config.slack.quadratic_weight,
             slack_linear: config.slack.linear_weight,
             task_selection: config.mode.task_selection(),
+            task_weights: Vector3::from(config.task_weights),
             lower_kinds: ([LimitKind::Velocity; 4], [LimitKind::Velocity; 3]),
             upper_kinds: ([LimitKind::Velocity; 4], [LimitKind::Velocity; 3]),
             solution: IkSolution::default(),
@@ -370,15 +372,20 @@ impl IkQp {
         let selected = Matrix3x4::from_fn(|r, c| selection[r] * jacobian[(r, c)]);
         let (projector, smallest, _rank) = null_space_projector(&selected);
         let damping = damping_factor(&self.damping, smallest);
+        // The primary cost |W_t S (J_bar L_dot - x_dot)|^2: the weights scale the selected rows
+        // (the null space and the singular values used for damping stay those of S J_bar).
+        let row_weights = selection.component_mul(&self.task_weights);
+        let weighted = Matrix3x4::from_fn(|r, c| row_weights[r] * jacobian[(r, c)]);
 
         // Hessian (solver form, eq 2.31 with the 1/2).
         let weights = Matrix4::from_diagonal(&self.null_space_weights);
         let regularised = weights + Matrix4::identity() * self.null_space_regularisation;
-        let cylinder_block = selected.transpose() * selected
+        let cylinder_block = weighted.transpose() * weighted
             + projector * regularised * projector
             + Matrix4::identity() * damping;
         let deviation = input.lengths - input.desired_lengths;
-        let cylinder_cost = -(selected.transpose() * selection.component_mul(&input.task_velocity))
+        let cylinder_cost = -(weighted.transpose()
+            * row_weights.component_mul(&input.task_velocity))
             + projector * weights * deviation * self.null_space_gain;
         {
             let hessian = self.qp.hessian_mut();

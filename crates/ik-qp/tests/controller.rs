@@ -320,6 +320,47 @@ fn the_total_flow_budget_scales_the_solution_and_keeps_its_direction() {
 }
 
 #[test]
+fn a_small_pitch_weight_keeps_the_path_when_the_pitch_cylinder_is_at_its_end_stop() {
+    let arm = PlanarArm::demo();
+    let mut start = arm.middle();
+    start[3] = arm.max[3];
+    // Pitch rate for which the pitch cylinder would have to extend past its stroke.
+    let (_, jacobian) = arm.pose_and_jacobian(&start).expect("defined");
+    let pitch_rate = 0.5 * jacobian[(2, 3)].signum();
+    let command = Vector3::new(0.0, 0.0, pitch_rate);
+    let position_rate = |pitch_weight: f64| {
+        let mut config = config();
+        config.task_weights = [1.0, 1.0, pitch_weight];
+        let mut controller = IkController::new(config, areas(), &arm, &start).expect("valid");
+        let step = controller.step(&arm, &command, &start).expect("valid");
+        assert_eq!(
+            step.report.cylinders[3],
+            Binding::Upper(LimitKind::Position)
+        );
+        assert!(step.report.saturated[2], "pitch not realised");
+        // The unrealised pitch comes from the other three cylinders as far as the weights let it.
+        assert!(step.task_velocity[2] * pitch_rate > 0.0);
+        (
+            step.task_velocity[0].hypot(step.task_velocity[1]),
+            step.task_velocity[2],
+        )
+    };
+    let (unweighted, unweighted_pitch) = position_rate(1.0);
+    let (weighted, weighted_pitch) = position_rate(0.1);
+    // Unweighted, the least-squares compromise moves the tool off its path at a good fraction
+    // of the pitch rate; with the pitch weighted 0.1 the path error rate drops by about w^2.
+    assert!(
+        unweighted > 0.05,
+        "{unweighted} m/s off the path unweighted"
+    );
+    assert!(
+        weighted < unweighted / 20.0,
+        "{weighted} vs {unweighted} m/s"
+    );
+    assert!(weighted_pitch.abs() < unweighted_pitch.abs());
+}
+
+#[test]
 fn clik_converges_under_a_velocity_bias_and_the_integral_removes_the_steady_error() {
     let arm = PlanarArm::demo();
     let start = arm.middle();

@@ -50,10 +50,15 @@ proptest! {
         sigma in singular_values(),
         seeds in proptest::collection::vec(-1.0f64..1.0, 25),
         velocity in proptest::array::uniform3(-0.5f64..0.5),
+        task_weights in prop_oneof![Just([1.0; 3]), proptest::array::uniform3(0.05f64..5.0)],
     ) {
         let jacobian = matrix_with_singular_values(sigma, &seeds);
         let task_velocity = Vector3::from(velocity);
-        let mut qp = IkQp::new(&unconstrained_config()).expect("valid config");
+        // Task weights only choose the compromise when the task cannot be met; a full-rank
+        // J_bar meets it exactly, so the solution is J_bar^+ x_dot for any weights.
+        let mut config = unconstrained_config();
+        config.task_weights = task_weights;
+        let mut qp = IkQp::new(&config).expect("valid config");
         let solution = *qp.solve(&input(jacobian, task_velocity)).expect("solves");
         let reference = jacobian.pseudo_inverse(1e-12).expect("pseudo-inverse") * task_velocity;
         prop_assert!(!solution.report.any_active());

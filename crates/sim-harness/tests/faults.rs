@@ -331,6 +331,9 @@ fn full_speed_into_an_end_stop_keeps_the_stroke() {
         .expect("a stroke limit");
     assert_eq!(stroke.cylinder, Some(4));
     assert!(r.report.completed);
+    // The pitch row's weight of 0.1 lets the pitch give instead of the path: 18.6 mm off the
+    // reference, against 105 mm with the unweighted cost of eq 3.30 (docs/faults.md).
+    assert!(error_mm(&r) < 30.0, "{} mm", error_mm(&r));
 }
 
 #[test]
