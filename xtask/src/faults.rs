@@ -39,7 +39,7 @@ pub struct Args {
     /// Skip the comparison run without the supervisor.
     #[arg(long)]
     no_comparison: bool,
-    /// Error below which the arm counts as tracking again, for the time to recover [mm].
+    /// Error below which the arm counts as tracking again, for the time to recover \[mm\].
     #[arg(long, default_value_t = 10.0)]
     recovered_error_mm: f64,
 }

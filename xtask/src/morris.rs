@@ -55,7 +55,7 @@ enum Action {
     /// rows, physical units) and write it as CSV.
     Sample(SampleArgs),
     /// Evaluate one contiguous shard of a design with the hydraulic step-test model and write
-    /// its outputs CSV (rise_time [s], rmse [m]; NaN for a failed run).
+    /// its outputs CSV (rise_time \[s\], rmse \[m\]; NaN for a failed run).
     Run(RunArgs),
     /// Analyse the outputs of a design: print mu, mu*, sigma, the mu* confidence and the number
     /// of elementary effects used, per metric and parameter, as JSON.

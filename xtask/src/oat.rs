@@ -5,7 +5,7 @@
 //! Writes into the output folder (default `target/oat`):
 //! - `oat_<parameter>.png`: the piston trajectories of every value, one panel per valve variant
 //!   (the thesis's Figures 4.1-4.4, for all ten parameters), with the nominal run dashed;
-//! - `oat_<parameter>.csv`: those trajectories (time [s], positions [m]);
+//! - `oat_<parameter>.csv`: those trajectories (time \[s\], positions \[m\]);
 //! - `plausibility.csv` and `plausibility.md`: per value and variant, whether every pressure
 //!   stayed in [0, P_s,max], the pressure extremes, the final position, the travel, the rise
 //!   time and the eq 3.23 RMSE against the nominal run.

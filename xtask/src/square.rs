@@ -33,7 +33,7 @@ pub struct Args {
     out: PathBuf,
 }
 
-/// The thesis's results (section 4.2) that a case is compared with: max |error| in x and z [m].
+/// The thesis's results (section 4.2) that a case is compared with: max |error| in x and z \[m\].
 fn thesis_numbers(case: &str) -> Option<(f64, f64, &'static str)> {
     match case {
         "nominal" => Some((0.0059, 0.0061, "Fig 4.11a")),

@@ -41,10 +41,10 @@ pub struct Args {
     /// Samples per cylinder stroke (the box has n^4 configurations).
     #[arg(long, default_value_t = 11)]
     per_axis: usize,
-    /// Side of the square traced from the home pose [m].
+    /// Side of the square traced from the home pose \[m\].
     #[arg(long, default_value_t = 0.8)]
     square_side: f64,
-    /// Half-width of the pitch band around the home pitch for the second panel [deg].
+    /// Half-width of the pitch band around the home pitch for the second panel \[deg\].
     #[arg(long, default_value_t = 5.0)]
     pitch_band: f64,
     /// Cap-side piston area for the pressure equivalents in the report [m^2] (thesis Table 3.2).

@@ -48,7 +48,7 @@ pub enum Error {
     /// The inertia matrix is not positive definite (only for degenerate, massless arms).
     #[error("the inertia matrix D(q) is singular at q = {joints:?} rad")]
     SingularInertia {
-        /// The joint angles [rad].
+        /// The joint angles \[rad\].
         joints: [f64; 4],
     },
     /// A parameter outside its range.
@@ -71,20 +71,20 @@ pub struct CylinderDynamics {
     pub state: ArmState,
     /// d(xi)/dt along the cylinder velocity [rad/(m s)].
     pub xi_rate: Matrix4<f64>,
-    /// D_tilde = xi^T D xi [kg].
+    /// D_tilde = xi^T D xi \[kg\].
     pub mass: Matrix4<f64>,
     /// C_tilde = xi^T (D d(xi)/dt + C(q, xi L') xi) [kg/s].
     pub coriolis: Matrix4<f64>,
-    /// g_tilde = xi^T g(q) [N].
+    /// g_tilde = xi^T g(q) \[N\].
     pub gravity: Vector4<f64>,
 }
 
 /// Extremes of the gravity-holding cylinder forces g_tilde = xi^T g(q) over the cylinder box.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GravityEnvelope {
-    /// Largest pushing force per cylinder [N] (0 if the cylinder never pushes), and where.
+    /// Largest pushing force per cylinder \[N\] (0 if the cylinder never pushes), and where.
     pub max_compression: [(f64, Vector4<f64>); 4],
-    /// Largest pulling force per cylinder [N] (as a positive number; 0 if it never pulls), and where.
+    /// Largest pulling force per cylinder \[N\] (as a positive number; 0 if it never pulls), and where.
     pub max_tension: [(f64, Vector4<f64>); 4],
     /// Number of configurations evaluated.
     pub samples: usize,
@@ -185,7 +185,7 @@ impl Dynamics {
         Points { origins, centers }
     }
 
-    /// World positions of the five bodies' centres of mass (links 1..4, tool) [m].
+    /// World positions of the five bodies' centres of mass (links 1..4, tool) \[m\].
     ///
     /// # Errors
     /// [`Error::NonFinite`].
@@ -194,7 +194,7 @@ impl Dynamics {
         Ok(self.points(joints).centers)
     }
 
-    /// Potential energy P = sum m_i g z_i (eqs 2.45-2.46) [J], zero at ground height.
+    /// Potential energy P = sum m_i g z_i (eqs 2.45-2.46) \[J\], zero at ground height.
     ///
     /// # Errors
     /// [`Error::NonFinite`].
@@ -209,7 +209,7 @@ impl Dynamics {
             .sum())
     }
 
-    /// Kinetic energy K = qdot^T D(q) qdot / 2 (eq 2.44) [J].
+    /// Kinetic energy K = qdot^T D(q) qdot / 2 (eq 2.44) \[J\].
     ///
     /// # Errors
     /// [`Error::NonFinite`].
@@ -352,14 +352,14 @@ impl Dynamics {
     }
 
     /// F_ext = xi^T tau (eq 3.51): the cylinder forces equivalent to joint torques, by the power
-    /// balance tau^T qdot = F^T Ldot (eqs 3.49-3.50) [N].
+    /// balance tau^T qdot = F^T Ldot (eqs 3.49-3.50) \[N\].
     #[must_use]
     pub fn cylinder_forces(xi: &Matrix4<f64>, torques: &Vector4<f64>) -> Vector4<f64> {
         xi.transpose() * torques
     }
 
     /// g_tilde(L) = xi^T g(f(L)) (eq 3.55's gravity term): the cylinder forces that hold the arm still
-    /// at cylinder lengths L [N]. This is the external force of the thesis's plant.
+    /// at cylinder lengths L \[N\]. This is the external force of the thesis's plant.
     ///
     /// # Errors
     /// As [`Robot::evaluate`].
@@ -394,7 +394,7 @@ impl Dynamics {
         })
     }
 
-    /// The cylinder forces of eq 3.55 for lengths L, velocities L' and accelerations L'' [N]:
+    /// The cylinder forces of eq 3.55 for lengths L, velocities L' and accelerations L'' \[N\]:
     /// D_tilde L'' + C_tilde L' + g_tilde.
     ///
     /// # Errors

@@ -39,7 +39,7 @@ pub struct RobotDescription {
     pub tool: Body,
     /// The cylinder linkages of joints 1 to 4.
     pub linkages: Linkages,
-    /// A comfortable configuration in front of the machine, cylinder lengths 1 to 4 [m]: the suggested
+    /// A comfortable configuration in front of the machine, cylinder lengths 1 to 4 \[m\]: the suggested
     /// start of a task (for example the lower-left corner of the square trajectory). Inside the box.
     pub home_lengths: Vec<f64>,
 }
@@ -48,9 +48,9 @@ pub struct RobotDescription {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Base {
-    /// Height of joint 1 above the ground point of the swing axis: DH `d` [m], >= 0.
+    /// Height of joint 1 above the ground point of the swing axis: DH `d` \[m\], >= 0.
     pub height: f64,
-    /// Forward offset of joint 1 from the swing axis: DH `a` [m], >= 0. Default 0 (as Table 2.1).
+    /// Forward offset of joint 1 from the swing axis: DH `a` \[m\], >= 0. Default 0 (as Table 2.1).
     #[serde(default)]
     pub forward: f64,
 }
@@ -59,11 +59,11 @@ pub struct Base {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Link {
-    /// Link length r_i from joint i to joint i+1 (for link 4: to the tool point) [m], > 0.
+    /// Link length r_i from joint i to joint i+1 (for link 4: to the tool point) \[m\], > 0.
     pub length: f64,
-    /// Mass [kg], >= 0.
+    /// Mass \[kg\], >= 0.
     pub mass: f64,
-    /// Centre of mass [m], measured from joint i.
+    /// Centre of mass \[m\], measured from joint i.
     pub center_of_mass: CenterOfMass,
     /// Moment of inertia about the centre of mass, axis parallel to the joint axes [kg m^2], >= 0.
     /// (For a planar arm with parallel joint axes this is the only entry of the 3 x 3 tensor of eq 2.43
@@ -75,9 +75,9 @@ pub struct Link {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Body {
-    /// Mass [kg], >= 0.
+    /// Mass \[kg\], >= 0.
     pub mass: f64,
-    /// Centre of mass [m], measured from joint 4 in the frame of link 4.
+    /// Centre of mass \[m\], measured from joint 4 in the frame of link 4.
     pub center_of_mass: CenterOfMass,
     /// Moment of inertia about the centre of mass, axis parallel to the joint axes [kg m^2], >= 0.
     pub inertia: f64,
@@ -87,9 +87,9 @@ pub struct Body {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CenterOfMass {
-    /// Distance along the link line, from joint i towards joint i+1 [m].
+    /// Distance along the link line, from joint i towards joint i+1 \[m\].
     pub along: f64,
-    /// Perpendicular offset in the arm plane along the link frame's y axis [m]; y points downward
+    /// Perpendicular offset in the arm plane along the link frame's y axis \[m\]; y points downward
     /// (-z) when the link points horizontally forward. Default 0.
     #[serde(default)]
     pub across: f64,
@@ -141,19 +141,19 @@ pub struct Linkages {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TriangleLinkage {
-    /// b_i: joint i to the cylinder mount on link i-1 [m], > 0.
+    /// b_i: joint i to the cylinder mount on link i-1 \[m\], > 0.
     pub b: f64,
-    /// c_i: joint i to the cylinder mount on link i [m], > 0.
+    /// c_i: joint i to the cylinder mount on link i \[m\], > 0.
     pub c: f64,
-    /// alpha_a,i: fixed angle from the backward direction of link i-1 to side b_i [rad].
+    /// alpha_a,i: fixed angle from the backward direction of link i-1 to side b_i \[rad\].
     pub alpha_a: f64,
-    /// alpha_c,i: fixed angle from side c_i to the forward direction of link i [rad].
+    /// alpha_c,i: fixed angle from side c_i to the forward direction of link i \[rad\].
     pub alpha_c: f64,
     /// The sense in which the three angles are measured.
     pub sense: RotationSense,
-    /// Shortest cylinder length (fully retracted, pin to pin) [m], > 0.
+    /// Shortest cylinder length (fully retracted, pin to pin) \[m\], > 0.
     pub length_min: f64,
-    /// Longest cylinder length (fully extended, pin to pin) [m], > `length_min`.
+    /// Longest cylinder length (fully extended, pin to pin) \[m\], > `length_min`.
     pub length_max: f64,
 }
 
@@ -175,21 +175,21 @@ pub enum Joint2Linkage {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CoupledLinkage {
-    /// a_2: joint 1 to the cylinder-2 mount on the base [m], > 0.
+    /// a_2: joint 1 to the cylinder-2 mount on the base \[m\], > 0.
     pub a: f64,
     /// Direction of side a_2 in the base frame, from the forward horizontal in the joint-angle sense
-    /// (positive: below the horizontal) [rad]. Default 0, the thesis's case (eq 3.38).
+    /// (positive: below the horizontal) \[rad\]. Default 0, the thesis's case (eq 3.38).
     #[serde(default)]
     pub a_angle: f64,
-    /// c_2: joint 2 to the cylinder mount on link 2 [m], > 0.
+    /// c_2: joint 2 to the cylinder mount on link 2 \[m\], > 0.
     pub c: f64,
-    /// alpha_c,2: fixed angle from side c_2 to the forward direction of link 2 [rad].
+    /// alpha_c,2: fixed angle from side c_2 to the forward direction of link 2 \[rad\].
     pub alpha_c: f64,
     /// The sense in which alpha_a,2, alpha_b,2 and alpha_c,2 are measured.
     pub sense: RotationSense,
-    /// Shortest cylinder length [m], > 0.
+    /// Shortest cylinder length \[m\], > 0.
     pub length_min: f64,
-    /// Longest cylinder length [m], > `length_min`.
+    /// Longest cylinder length \[m\], > `length_min`.
     pub length_max: f64,
 }
 
@@ -207,31 +207,31 @@ pub struct CoupledLinkage {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ToolLinkage {
-    /// b_4: rocker pivot P to the cylinder mount on arm 3 [m], > 0.
+    /// b_4: rocker pivot P to the cylinder mount on arm 3 \[m\], > 0.
     pub b: f64,
-    /// c_4: rocker pivot P to the cylinder mount on the rocker [m], > 0.
+    /// c_4: rocker pivot P to the cylinder mount on the rocker \[m\], > 0.
     pub c: f64,
-    /// alpha_a,4: fixed angle at P from the extension of J_4 -> P to side b [rad].
+    /// alpha_a,4: fixed angle at P from the extension of J_4 -> P to side b \[rad\].
     pub alpha_a: f64,
-    /// alpha_c,4: fixed angle at P from side c to the rocker P -> R [rad].
+    /// alpha_c,4: fixed angle at P from side c to the rocker P -> R \[rad\].
     pub alpha_c: f64,
-    /// f: tool joint J_4 to the rocker pivot P, fixed on arm 3 [m], > 0.
+    /// f: tool joint J_4 to the rocker pivot P, fixed on arm 3 \[m\], > 0.
     pub f: f64,
-    /// g: rocker length P -> R [m], > 0.
+    /// g: rocker length P -> R \[m\], > 0.
     pub g: f64,
-    /// j: tool joint J_4 to the tool pin T, fixed on the tool [m], > 0.
+    /// j: tool joint J_4 to the tool pin T, fixed on the tool \[m\], > 0.
     pub j: f64,
-    /// o: connecting link R -> T [m], > 0.
+    /// o: connecting link R -> T \[m\], > 0.
     pub o: f64,
-    /// alpha_f: fixed angle at J_4 from the backward direction of arm 3 to side f [rad].
+    /// alpha_f: fixed angle at J_4 from the backward direction of arm 3 to side f \[rad\].
     pub alpha_f: f64,
-    /// alpha_j: fixed angle at J_4 from side j to the tool's forward direction [rad].
+    /// alpha_j: fixed angle at J_4 from side j to the tool's forward direction \[rad\].
     pub alpha_j: f64,
     /// The sense in which all the angles above are measured.
     pub sense: RotationSense,
-    /// Shortest cylinder length [m], > 0.
+    /// Shortest cylinder length \[m\], > 0.
     pub length_min: f64,
-    /// Longest cylinder length [m], > `length_min`.
+    /// Longest cylinder length \[m\], > `length_min`.
     pub length_max: f64,
 }
 
@@ -430,7 +430,7 @@ impl RobotDescription {
         Ok(())
     }
 
-    /// `(length_min, length_max)` of cylinders 1 to 4 [m].
+    /// `(length_min, length_max)` of cylinders 1 to 4 \[m\].
     #[must_use]
     pub fn strokes(&self) -> [(f64, f64); 4] {
         let l = &self.linkages;

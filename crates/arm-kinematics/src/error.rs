@@ -44,7 +44,7 @@ pub enum Error {
     OutsideLinkage {
         /// Cylinder number, 1 to 4.
         cylinder: usize,
-        /// The length [m].
+        /// The length \[m\].
         length: f64,
         /// Which triangle fails.
         reason: &'static str,
@@ -54,7 +54,7 @@ pub enum Error {
     OutsideJointRange {
         /// Joint number, 1 to 4.
         joint: usize,
-        /// The angle [rad].
+        /// The angle \[rad\].
         angle: f64,
         /// Which triangle fails.
         reason: &'static str,
@@ -70,7 +70,7 @@ pub enum Error {
     /// The position-level inverse kinematics reached the target only outside the stroke box.
     #[error("the pose needs cylinder lengths {lengths:?} m, outside the stroke box")]
     OutsideStroke {
-        /// The solution found [m].
+        /// The solution found \[m\].
         lengths: [f64; 4],
     },
     /// The position-level inverse kinematics did not reach the target.

@@ -14,7 +14,7 @@ use crate::real::Dual;
 /// The default machine, `scenarios/robot/dxr.ron`, compiled into the crate.
 pub const DEFAULT_MACHINE_RON: &str = include_str!("../../../scenarios/robot/dxr.ron");
 
-/// Smallest interior angle any linkage triangle may reach anywhere in the cylinder box [rad] (2 degrees).
+/// Smallest interior angle any linkage triangle may reach anywhere in the cylinder box \[rad\] (2 degrees).
 /// Closer to 0 or pi a triangle is treated as degenerate and the description is rejected.
 pub const MIN_LINKAGE_ANGLE: f64 = 2.0 * PI / 180.0;
 
@@ -43,9 +43,9 @@ pub struct Robot {
 /// Everything the controller needs at one cylinder configuration (see [`Robot::evaluate`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ArmState {
-    /// Cylinder lengths L [m].
+    /// Cylinder lengths L \[m\].
     pub lengths: Vector4<f64>,
-    /// Joint angles q [rad].
+    /// Joint angles q \[rad\].
     pub joints: Vector4<f64>,
     /// Tool pose (x, z, pitch) [m, m, rad].
     pub pose: Vector3<f64>,
@@ -63,16 +63,16 @@ pub struct ArmState {
 pub struct RigidBody {
     /// The carrying link, 1 to 4.
     pub link: usize,
-    /// Mass [kg].
+    /// Mass \[kg\].
     pub mass: f64,
-    /// Centre of mass relative to the carrying link's joint [m].
+    /// Centre of mass relative to the carrying link's joint \[m\].
     pub center_of_mass: CenterOfMass,
     /// Moment of inertia about the centre of mass, axis parallel to the joint axes [kg m^2].
     pub inertia: f64,
 }
 
 /// Points of the arm in the XZ plane at one configuration, for drawing and for geometric checks.
-/// Every entry is (x, z) [m].
+/// Every entry is (x, z) \[m\].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Skeleton {
     /// The ground point of the swing axis (world origin).
@@ -90,17 +90,17 @@ pub struct Skeleton {
 /// Margins of the linkage geometry over the cylinder box (see [`Robot::linkage_margins`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LinkageMargins {
-    /// Smallest distance of a variable triangle angle from 0 or pi, per cylinder [rad]. For cylinder 2
+    /// Smallest distance of a variable triangle angle from 0 or pi, per cylinder \[rad\]. For cylinder 2
     /// on the base this includes the coupling triangle's angle at joint 1; for cylinder 4 every angle
     /// of [`ToolMargins`].
     pub min_angle: [f64; 4],
     /// The tool four-bar's angles separately.
     pub tool: ToolMargins,
-    /// Range of each joint angle over the box, (min, max) [rad].
+    /// Range of each joint angle over the box, (min, max) \[rad\].
     pub joint_range: [(f64, f64); 4],
 }
 
-/// Smallest distance from 0 or pi over the stroke of each angle of the tool linkage [rad].
+/// Smallest distance from 0 or pi over the stroke of each angle of the tool linkage \[rad\].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ToolMargins {
     /// The cylinder triangle's angle alpha_b,4 at the rocker pivot.
@@ -445,32 +445,32 @@ impl Robot {
         self.description.gravity
     }
 
-    /// Link lengths r_1..r_4 [m].
+    /// Link lengths r_1..r_4 \[m\].
     #[must_use]
     pub fn link_lengths(&self) -> Vector4<f64> {
         Vector4::from_column_slice(&self.link_lengths)
     }
 
-    /// L_min per cylinder [m].
+    /// L_min per cylinder \[m\].
     #[must_use]
     pub fn cylinder_min(&self) -> Vector4<f64> {
         self.length_min
     }
 
-    /// L_max per cylinder [m].
+    /// L_max per cylinder \[m\].
     #[must_use]
     pub fn cylinder_max(&self) -> Vector4<f64> {
         self.length_max
     }
 
-    /// The home configuration (cylinder lengths [m]) from the description: a comfortable pose in front
+    /// The home configuration (cylinder lengths \[m\]) from the description: a comfortable pose in front
     /// of the machine, inside the box.
     #[must_use]
     pub fn home_lengths(&self) -> Vector4<f64> {
         self.home
     }
 
-    /// True when every length lies within [L_min - tolerance, L_max + tolerance] (tolerance [m]).
+    /// True when every length lies within [L_min - tolerance, L_max + tolerance] (tolerance \[m\]).
     #[must_use]
     pub fn contains(&self, lengths: &Vector4<f64>, tolerance: f64) -> bool {
         (0..4).all(|i| {

@@ -13,9 +13,9 @@ use crate::{Error, Robot};
 /// One configuration of the sampled cylinder box.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct WorkspaceSample {
-    /// Cylinder lengths [m].
+    /// Cylinder lengths \[m\].
     pub lengths: Vector4<f64>,
-    /// Joint angles [rad].
+    /// Joint angles \[rad\].
     pub joints: Vector4<f64>,
     /// Tool pose (x, z, pitch) [m, m, rad].
     pub pose: Vector3<f64>,
@@ -188,13 +188,13 @@ pub struct SquareTrace {
     /// The tool poses visited: the corner, then `points_per_side` points per side (x, z, pitch)
     /// [m, m, rad]; the last equals the first.
     pub poses: Vec<Vector3<f64>>,
-    /// The cylinder lengths at each pose [m].
+    /// The cylinder lengths at each pose \[m\].
     pub lengths: Vec<Vector4<f64>>,
-    /// Per cylinder, the smallest distance to either stroke end along the square [m].
+    /// Per cylinder, the smallest distance to either stroke end along the square \[m\].
     pub min_margin: Vector4<f64>,
 }
 
-/// Traces a square of side `side` [m] in the XZ plane at constant pitch, starting at the tool pose of
+/// Traces a square of side `side` \[m\] in the XZ plane at constant pitch, starting at the tool pose of
 /// `start` as its lower-left corner and running counter-clockwise (+x, +z, -x, -z), as the thesis's
 /// square trajectory. Every point is solved by [`solve_pose`] from the previous one, drifting
 /// towards `start` in the null space with the weights of `options`.

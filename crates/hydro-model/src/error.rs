@@ -73,7 +73,7 @@ pub enum Error {
     /// non-finite state). Callers can count these: nothing panics.
     #[error("integration failed at t = {time} s: {message}")]
     Integration {
-        /// Simulated time at which the failure happened [s].
+        /// Simulated time at which the failure happened \[s\].
         time: f64,
         /// The solver's explanation.
         message: String,

@@ -11,10 +11,10 @@ use nalgebra::{DMatrix, Matrix2, Vector2};
 use crate::error::{Error, Result, positive};
 use crate::params::ActuatorParameters;
 
-/// State of the first-order model: piston position x_c [m] and valve flow Q_v [m^3/s].
+/// State of the first-order model: piston position x_c \[m\] and valve flow Q_v [m^3/s].
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct FirstOrderState {
-    /// Piston position x_c [m].
+    /// Piston position x_c \[m\].
     pub position: f64,
     /// Valve flow Q_v [m^3/s]; positive extends (into the cap side), negative retracts.
     pub valve_flow: f64,
@@ -27,7 +27,7 @@ pub struct FirstOrderModel {
     pub cap_area: f64,
     /// Area ratio A_r = A_C2 / A_C1 [-]; the retracting area is A_C1 A_r.
     pub area_ratio: f64,
-    /// Valve time constant tau_v [s].
+    /// Valve time constant tau_v \[s\].
     pub valve_time_constant: f64,
 }
 

@@ -2,13 +2,13 @@
 //! Jacobian, for N cylinders on one shared load-sensing pump.
 //!
 //! State layout (SI): for cylinder `i`, five entries from `CYLINDER_STATES * i`:
-//! position x_c [m], velocity v_c [m/s], cap-side pressure P_C1 [Pa], rod-side pressure P_C2
-//! [Pa], spool position x_v [m]; then the pump: supply pressure P_s [Pa] and normalised swash
+//! position x_c \[m\], velocity v_c [m/s], cap-side pressure P_C1 \[Pa\], rod-side pressure P_C2
+//! \[Pa\], spool position x_v \[m\]; then the pump: supply pressure P_s \[Pa\] and normalised swash
 //! angle alpha_SP [-]. Inputs ([`Inputs`]), all held over a control interval: per cylinder one
-//! valve command (x_v,ref [m] or Q_v,ref [m^3/s], by [`ValveControl`]), the external force
-//! F_ext [N] (positive opposes extension) and the offsets of the pressure readings that the
-//! flow controller's feed-forward uses [Pa]; and optionally the mass matrix of a rigid load on
-//! the rods [kg] ([`crate::load`]).
+//! valve command (x_v,ref \[m\] or Q_v,ref [m^3/s], by [`ValveControl`]), the external force
+//! F_ext \[N\] (positive opposes extension) and the offsets of the pressure readings that the
+//! flow controller's feed-forward uses \[Pa\]; and optionally the mass matrix of a rigid load on
+//! the rods \[kg\] ([`crate::load`]).
 
 use crate::error::{Error, Result};
 use crate::load::{check_load_mass, check_load_shape, cholesky, cholesky_solve, total_mass};
@@ -47,26 +47,26 @@ const D_PS: usize = 3;
 /// ones. Sensor noise drawn once per control interval is such an offset. Default zero.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct PressureSensorOffsets {
-    /// Error of the supply pressure reading, measured minus true [Pa].
+    /// Error of the supply pressure reading, measured minus true \[Pa\].
     pub supply_pressure: f64,
-    /// Error of the cap-side (P_C1) reading, measured minus true [Pa].
+    /// Error of the cap-side (P_C1) reading, measured minus true \[Pa\].
     pub cap_pressure: f64,
-    /// Error of the rod-side (P_C2) reading, measured minus true [Pa].
+    /// Error of the rod-side (P_C2) reading, measured minus true \[Pa\].
     pub rod_pressure: f64,
 }
 
 /// The plant's inputs, held constant over a control interval (zero-order hold).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Inputs {
-    /// One command per valve: spool reference x_v,ref [m] for
+    /// One command per valve: spool reference x_v,ref \[m\] for
     /// [`ValveControl::SpoolPosition`], flow reference Q_v,ref [m^3/s] for [`ValveControl::Flow`].
     pub valve_commands: Vec<f64>,
-    /// External force F_ext on each piston rod [N]; positive opposes extension (eq 3.2).
+    /// External force F_ext on each piston rod \[N\]; positive opposes extension (eq 3.2).
     pub external_forces: Vec<f64>,
-    /// Offsets of the pressure readings of each valve's feed-forward [Pa] (flow-controlled
+    /// Offsets of the pressure readings of each valve's feed-forward \[Pa\] (flow-controlled
     /// valves only; a spool-position-controlled valve measures nothing). Default zero.
     pub pressure_offsets: Vec<PressureSensorOffsets>,
-    /// Mass matrix M_load of a rigid load on the rods [kg], column-major N x N, symmetric, with
+    /// Mass matrix M_load of a rigid load on the rods \[kg\], column-major N x N, symmetric, with
     /// `diag(m_p) + M_load` positive definite ([`crate::load`]). Empty (the default) means no
     /// load: each piston obeys eq 3.2 alone.
     pub load_mass: Vec<f64>,
@@ -225,17 +225,17 @@ struct CylinderAlgebra {
 /// Everything a caller may want to read about one cylinder at an instant.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct CylinderOutputs {
-    /// Piston position x_c [m].
+    /// Piston position x_c \[m\].
     pub position: f64,
     /// Piston velocity v_c [m/s].
     pub velocity: f64,
-    /// Cap-side pressure P_C1 [Pa].
+    /// Cap-side pressure P_C1 \[Pa\].
     pub cap_pressure: f64,
-    /// Rod-side pressure P_C2 [Pa].
+    /// Rod-side pressure P_C2 \[Pa\].
     pub rod_pressure: f64,
-    /// Spool position x_v [m].
+    /// Spool position x_v \[m\].
     pub spool_position: f64,
-    /// Spool reference x_v,ref the valve is following [m] (eq 3.5 or 3.10).
+    /// Spool reference x_v,ref the valve is following \[m\] (eq 3.5 or 3.10).
     pub spool_reference: f64,
     /// Flow into the cap side Q_C1 [m^3/s] (eq 3.7).
     pub cap_flow: f64,
@@ -244,16 +244,16 @@ pub struct CylinderOutputs {
     /// Signed metered supply flow, the Q_v of the first-order model: +Q_C1 when the spool
     /// connects the cap side to the pump, -Q_C2 when it connects the rod side [m^3/s].
     pub valve_flow: f64,
-    /// Pressure this valve section reports to the load-sense line [Pa].
+    /// Pressure this valve section reports to the load-sense line \[Pa\].
     pub load_pressure: f64,
-    /// End-stop contact force on the piston (positive pushes towards extension) [N].
+    /// End-stop contact force on the piston (positive pushes towards extension) \[N\].
     pub end_stop_force: f64,
 }
 
 /// Pump quantities at an instant.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct PumpOutputs {
-    /// Supply pressure P_s [Pa].
+    /// Supply pressure P_s \[Pa\].
     pub supply_pressure: f64,
     /// Normalised swash angle alpha_SP [-].
     pub swash_angle: f64,
@@ -261,7 +261,7 @@ pub struct PumpOutputs {
     pub pump_flow: f64,
     /// Consumption Q_sys [m^3/s] (eq 3.15): flow from the pump into the valves.
     pub system_flow: f64,
-    /// Sensed load pressure P_LS [Pa] (eq 3.14 or the working-port rule).
+    /// Sensed load pressure P_LS \[Pa\] (eq 3.14 or the working-port rule).
     pub load_sense_pressure: f64,
 }
 

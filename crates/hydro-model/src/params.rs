@@ -22,7 +22,7 @@ use crate::error::{Error, Result, finite, non_negative, positive};
 pub struct FluidParameters {
     /// Density rho [kg/m^3]. Table 3.2: 850.
     pub density: f64,
-    /// Effective bulk modulus beta [Pa]. Table 3.1 nominal: 1.0e9 (range 0.5e9..1.5e9).
+    /// Effective bulk modulus beta \[Pa\]. Table 3.1 nominal: 1.0e9 (range 0.5e9..1.5e9).
     pub bulk_modulus: f64,
 }
 
@@ -50,7 +50,7 @@ pub struct EndStopParameters {
     pub stiffness: f64,
     /// Contact damping c [N s/m]. Default 5e5 (about critical for a 30 kg piston on 2e9 N/m).
     pub damping: f64,
-    /// Transition depth d over which stiffness and damping build up [m]. Default 1e-5.
+    /// Transition depth d over which stiffness and damping build up \[m\]. Default 1e-5.
     pub transition: f64,
 }
 
@@ -72,16 +72,16 @@ pub struct CylinderParameters {
     pub cap_area: f64,
     /// Annulus (rod-end) area A_C2 [m^2], smaller than `cap_area`. Table 3.2: 1.348e-3.
     pub rod_side_area: f64,
-    /// Maximum stroke x_c,max [m]. Table 3.2: 0.35.
+    /// Maximum stroke x_c,max \[m\]. Table 3.2: 0.35.
     pub stroke: f64,
     /// Dead volume V_0 of each chamber [m^3], including the hose to the valve
     /// (Table 3.2: 7.720e-5, which already contains the 5.463e-5 cylinder hose volume).
     pub dead_volume: f64,
-    /// Moving mass m_p [kg]. Table 3.1 nominal: 10 (range 1..100, log).
+    /// Moving mass m_p \[kg\]. Table 3.1 nominal: 10 (range 1..100, log).
     pub piston_mass: f64,
     /// Viscous drag coefficient c_v [N s/m]. Table 3.1 nominal: sqrt(1 * 1000) = 31.62.
     pub viscous_damping: f64,
-    /// Coulomb friction F_c [N]. Table 3.1 nominal: 31.62.
+    /// Coulomb friction F_c \[N\]. Table 3.1 nominal: 31.62.
     pub coulomb_friction: f64,
     /// Cross-piston leakage coefficient c_l [m^3/(Pa s)]. Table 3.1 nominal: 1e-13.
     pub leakage: f64,
@@ -125,7 +125,7 @@ impl CylinderParameters {
 /// How the valve's spool reference is produced.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum ValveControl {
-    /// The command is the spool position reference x_v,ref [m] (open loop, eq 3.5).
+    /// The command is the spool position reference x_v,ref \[m\] (open loop, eq 3.5).
     SpoolPosition,
     /// The command is a flow reference Q_v,ref [m^3/s], turned into a spool reference by the
     /// feed-forward inversion of the orifice equation (eqs 3.9-3.10). Positive = into the cap
@@ -139,23 +139,23 @@ pub enum ValveControl {
 pub struct ValveParameters {
     /// Spool reference mode.
     pub control: ValveControl,
-    /// Spool time constant tau_v [s]. Table 3.1 nominal: 0.125 (range 0.05..0.20).
+    /// Spool time constant tau_v \[s\]. Table 3.1 nominal: 0.125 (range 0.05..0.20).
     pub time_constant: f64,
     /// Discharge coefficient c_d [-]. Table 3.2: 0.67.
     pub discharge_coefficient: f64,
-    /// Area gradient w_a of the rectangular metering edge [m]. Table 3.2: 2.5e-3.
+    /// Area gradient w_a of the rectangular metering edge \[m\]. Table 3.2: 2.5e-3.
     pub area_gradient: f64,
-    /// Maximum spool opening x_v,max [m]. Table 3.2: 0.004.
+    /// Maximum spool opening x_v,max \[m\]. Table 3.2: 0.004.
     pub max_opening: f64,
-    /// Pressure drop below which the orifice flow is regularised (laminar-like, C1 join) [Pa].
+    /// Pressure drop below which the orifice flow is regularised (laminar-like, C1 join) \[Pa\].
     /// Default 2e4 (0.2 bar); above it the flow is exactly the turbulent orifice equation.
     #[serde(default = "default_transition_pressure")]
     pub laminar_transition_pressure: f64,
-    /// The epsilon of eq 3.9 that keeps the feed-forward's pressure drop positive [Pa].
+    /// The epsilon of eq 3.9 that keeps the feed-forward's pressure drop positive \[Pa\].
     /// Default 1e-6 (thesis).
     #[serde(default = "default_feed_forward_epsilon")]
     pub feed_forward_min_pressure_drop: f64,
-    /// Spool travel over which the valve's load-sense port opens [m] (working-port load
+    /// Spool travel over which the valve's load-sense port opens \[m\] (working-port load
     /// sensing only). Default 5e-5 (0.05 mm, 1.25 % of x_v,max).
     #[serde(default = "default_load_sense_opening")]
     pub load_sense_opening: f64,
@@ -221,17 +221,17 @@ pub struct PumpParameters {
     pub volume: f64,
     /// Internal leakage coefficient c_s [m^3/(Pa s)]. Table 3.1 nominal: 1e-13.
     pub leakage: f64,
-    /// Load-sense margin Delta P_LS [Pa]. Table 3.1 nominal: 20e5 (range 10..30 bar).
+    /// Load-sense margin Delta P_LS \[Pa\]. Table 3.1 nominal: 20e5 (range 10..30 bar).
     pub margin_pressure: f64,
-    /// Swash-plate time constant tau_LS [s]. Table 3.1 nominal: 0.325 (range 0.05..0.60).
+    /// Swash-plate time constant tau_LS \[s\]. Table 3.1 nominal: 0.325 (range 0.05..0.60).
     pub swash_time_constant: f64,
     /// Minimum normalised swash angle alpha_min [-] of eq 3.16. Default choice 0: with any
     /// alpha_min > 0 the tiny leakage cannot absorb the minimum flow and an idle pump climbs
     /// to P_s,max (see docs/hydraulics.md).
     pub min_swash_angle: f64,
-    /// Maximum pump pressure P_s,max [Pa]. Table 3.2: 280e5.
+    /// Maximum pump pressure P_s,max \[Pa\]. Table 3.2: 280e5.
     pub max_supply_pressure: f64,
-    /// Tank pressure P_t [Pa]. Table 3.2: 0.
+    /// Tank pressure P_t \[Pa\]. Table 3.2: 0.
     pub tank_pressure: f64,
     /// Load-sense rule (default choice [`LoadSensing::WorkingPort`]).
     pub load_sensing: LoadSensing,
@@ -242,7 +242,7 @@ pub struct PumpParameters {
     /// Width of the smooth saturation band of the swash angle at its limits [-]. Default 1e-4.
     #[serde(default = "default_swash_band")]
     pub swash_saturation_band: f64,
-    /// Width of the smooth saturation band of the supply pressure at P_t and P_s,max [Pa].
+    /// Width of the smooth saturation band of the supply pressure at P_t and P_s,max \[Pa\].
     /// Default 1e4 (0.1 bar).
     #[serde(default = "default_pressure_band")]
     pub pressure_saturation_band: f64,

@@ -57,17 +57,17 @@ pub struct SolverSettings {
     pub method: IntegrationMethod,
     /// Relative tolerance [-]. Default 1e-5.
     pub relative_tolerance: f64,
-    /// Absolute tolerance on piston positions [m]. Default 1e-7.
+    /// Absolute tolerance on piston positions \[m\]. Default 1e-7.
     pub position_tolerance: f64,
     /// Absolute tolerance on piston velocities [m/s]. Default 1e-5.
     pub velocity_tolerance: f64,
-    /// Absolute tolerance on pressures [Pa]. Default 100.
+    /// Absolute tolerance on pressures \[Pa\]. Default 100.
     pub pressure_tolerance: f64,
-    /// Absolute tolerance on spool positions [m]. Default 1e-9.
+    /// Absolute tolerance on spool positions \[m\]. Default 1e-9.
     pub spool_tolerance: f64,
     /// Absolute tolerance on the swash angle [-]. Default 1e-7.
     pub swash_tolerance: f64,
-    /// First step after a restart [s]. Default 1e-5.
+    /// First step after a restart \[s\]. Default 1e-5.
     pub restart_step: f64,
     /// Most internal steps allowed in one call to `advance` before it fails. Default 200000.
     pub max_steps_per_interval: usize,
@@ -141,7 +141,7 @@ pub enum ObservationKind {
 /// A state seen during integration.
 #[derive(Debug, Clone, Copy)]
 pub struct Observation<'a> {
-    /// Time [s].
+    /// Time \[s\].
     pub time: f64,
     /// The full state vector (SI, layout of [`crate::model`]).
     pub state: &'a [f64],
@@ -426,7 +426,7 @@ impl Simulator {
     }
 
     /// A simulator starting from [`HydraulicModel::rest_state`] with the given piston positions
-    /// [m] and external forces [N] (the forces are also set as the held inputs).
+    /// \[m\] and external forces \[N\] (the forces are also set as the held inputs).
     pub fn at_rest(
         params: HydraulicParameters,
         positions: &[f64],
@@ -441,7 +441,7 @@ impl Simulator {
         Ok(sim)
     }
 
-    /// Simulated time [s].
+    /// Simulated time \[s\].
     pub fn time(&self) -> f64 {
         self.time
     }
@@ -489,7 +489,7 @@ impl Simulator {
         Ok(())
     }
 
-    /// Sets the command of valve `i` (x_v,ref [m] or Q_v,ref [m^3/s] by its control mode),
+    /// Sets the command of valve `i` (x_v,ref \[m\] or Q_v,ref [m^3/s] by its control mode),
     /// held from now on. NaN or infinite values are rejected.
     pub fn set_valve_command(&mut self, i: usize, value: f64) -> Result<()> {
         self.check_index("valve_commands", i, value)?;
@@ -501,7 +501,7 @@ impl Simulator {
         Ok(())
     }
 
-    /// Sets the external force on cylinder `i` [N], held from now on.
+    /// Sets the external force on cylinder `i` \[N\], held from now on.
     pub fn set_external_force(&mut self, i: usize, value: f64) -> Result<()> {
         self.check_index("external_forces", i, value)?;
         let slot = &mut self.problem.eqn.inputs.external_forces[i];
@@ -524,7 +524,7 @@ impl Simulator {
     }
 
     /// Sets the offsets of the pressure readings that each flow-controlled valve's
-    /// feed-forward uses (one entry per valve, [Pa]; see [`PressureSensorOffsets`]), held from
+    /// feed-forward uses (one entry per valve, \[Pa\]; see [`PressureSensorOffsets`]), held from
     /// now on. They change the spool references only, never the physics. Nothing is changed
     /// if any value is rejected (wrong length, NaN or infinite, naming the entry). Allocates
     /// nothing.
@@ -538,7 +538,7 @@ impl Simulator {
         Ok(())
     }
 
-    /// Sets the mass matrix M_load of a rigid load carried by the rods [kg], held from now on:
+    /// Sets the mass matrix M_load of a rigid load carried by the rods \[kg\], held from now on:
     /// column-major N x N (nalgebra's layout; the matrix is symmetric, so row-major is the
     /// same), and the piston accelerations then solve
     /// `(diag(m_p) + M_load) dv/dt = F_hyd - F_frict - F_drag - F_ext + F_stop` for all
@@ -568,7 +568,7 @@ impl Simulator {
         Ok(())
     }
 
-    /// The held rigid-load mass matrix (empty: no load) [kg], column-major N x N.
+    /// The held rigid-load mass matrix (empty: no load) \[kg\], column-major N x N.
     pub fn load_mass(&self) -> &[f64] {
         &self.problem.eqn.inputs.load_mass
     }

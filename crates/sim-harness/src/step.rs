@@ -34,7 +34,7 @@ pub const TABLE_3_1_PARAMETERS: [&str; 10] = {
     names
 };
 
-/// Pressures may leave [0, P_s,max] by this much before a run counts as implausible [Pa]:
+/// Pressures may leave [0, P_s,max] by this much before a run counts as implausible \[Pa\]:
 /// 0.1 bar, the width of the supply pressure's smooth saturation band
 /// (`PumpParameters::pressure_saturation_band`), which the integrator can step into by its
 /// tolerance (about 0.01 bar at 280 bar) when the pump sits at P_s,max.
@@ -46,28 +46,28 @@ pub const PLAUSIBILITY_TOLERANCE: f64 = 1.0e4;
 pub struct StepTestParameters {
     /// The single-actuator system (its valve's `control` is set by the variant that runs).
     pub system: HydraulicParameters,
-    /// External force F_ext on the rod [N], positive opposing extension. Table 3.1 nominal:
+    /// External force F_ext on the rod \[N\], positive opposing extension. Table 3.1 nominal:
     /// sqrt(1 * 10000) = 100.
     pub external_force: f64,
-    /// Piston position at t = 0 [m] (the thesis does not give it). Default 0.1, so the
+    /// Piston position at t = 0 \[m\] (the thesis does not give it). Default 0.1, so the
     /// extension (about 60-75 mm) stays well inside the 0.35 m stroke for every Table 3.1 value.
     pub initial_position: f64,
     /// Spool reference during the step as a fraction of x_v,max (eq 3.18). Default 0.5.
     pub opening_fraction: f64,
-    /// Time the valve opens [s] (eq 3.18). Default 0.5.
+    /// Time the valve opens \[s\] (eq 3.18). Default 0.5.
     pub step_start: f64,
-    /// Time the valve closes [s] (eq 3.18). Default 1.0.
+    /// Time the valve closes \[s\] (eq 3.18). Default 1.0.
     pub step_end: f64,
-    /// Simulated time [s]. Default 3.0.
+    /// Simulated time \[s\]. Default 3.0.
     pub duration: f64,
-    /// Margin in the flow reference of eq 3.19 [Pa]. Default 20e5: the thesis uses the nominal
+    /// Margin in the flow reference of eq 3.19 \[Pa\]. Default 20e5: the thesis uses the nominal
     /// 20 bar even when Delta P_LS itself is swept.
     pub reference_margin: f64,
-    /// Start of the extension phase for the rise time [s]. Default 0.5.
+    /// Start of the extension phase for the rise time \[s\]. Default 0.5.
     pub rise_window_start: f64,
-    /// End of the extension phase for the rise time [s]. Default 2.0.
+    /// End of the extension phase for the rise time \[s\]. Default 2.0.
     pub rise_window_end: f64,
-    /// Interval of the recorded trajectory (and of the RMSE of eq 3.23) [s]. Default 1e-3.
+    /// Interval of the recorded trajectory (and of the RMSE of eq 3.23) \[s\]. Default 1e-3.
     pub sample_interval: f64,
     /// Integrator settings (default [`SolverSettings::default`]).
     #[serde(default)]
@@ -239,7 +239,7 @@ impl StepTestParameters {
             .map_err(|e| table_3_1_error(name, e))
     }
 
-    /// The spool reference during the step, x_v,ref = fraction * x_v,max [m] (eq 3.18).
+    /// The spool reference during the step, x_v,ref = fraction * x_v,max \[m\] (eq 3.18).
     pub fn spool_reference(&self) -> f64 {
         self.opening_fraction * self.system.actuators[0].valve.max_opening
     }
@@ -272,19 +272,19 @@ pub enum ValveVariant {
 /// A sampled nonlinear step response (SI units, one entry per sample time).
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct StepTrajectory {
-    /// Sample times [s], `k * sample_interval`.
+    /// Sample times \[s\], `k * sample_interval`.
     pub time: Vec<f64>,
-    /// Piston position x_c [m].
+    /// Piston position x_c \[m\].
     pub position: Vec<f64>,
     /// Piston velocity v_c [m/s].
     pub velocity: Vec<f64>,
-    /// Cap-side pressure P_C1 [Pa].
+    /// Cap-side pressure P_C1 \[Pa\].
     pub cap_pressure: Vec<f64>,
-    /// Rod-side pressure P_C2 [Pa].
+    /// Rod-side pressure P_C2 \[Pa\].
     pub rod_pressure: Vec<f64>,
-    /// Spool position x_v [m].
+    /// Spool position x_v \[m\].
     pub spool_position: Vec<f64>,
-    /// Supply pressure P_s [Pa].
+    /// Supply pressure P_s \[Pa\].
     pub supply_pressure: Vec<f64>,
     /// Swash angle alpha_SP [-].
     pub swash_angle: Vec<f64>,
@@ -294,9 +294,9 @@ pub struct StepTrajectory {
     pub cap_flow: Vec<f64>,
     /// Flow into the rod side Q_C2 [m^3/s].
     pub rod_flow: Vec<f64>,
-    /// Lowest chamber or supply pressure seen, samples and internal steps alike [Pa].
+    /// Lowest chamber or supply pressure seen, samples and internal steps alike \[Pa\].
     pub min_pressure: f64,
-    /// Highest chamber or supply pressure seen [Pa].
+    /// Highest chamber or supply pressure seen \[Pa\].
     pub max_pressure: f64,
     /// Accepted integrator steps.
     pub steps: usize,
@@ -305,9 +305,9 @@ pub struct StepTrajectory {
 /// A sampled first-order step response.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct FirstOrderTrajectory {
-    /// Sample times [s].
+    /// Sample times \[s\].
     pub time: Vec<f64>,
-    /// Piston position x_c [m].
+    /// Piston position x_c \[m\].
     pub position: Vec<f64>,
     /// Valve flow Q_v [m^3/s].
     pub valve_flow: Vec<f64>,
@@ -316,15 +316,15 @@ pub struct FirstOrderTrajectory {
 /// Metrics of a nonlinear run, with the field names of `summary.json`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct NonlinearMetrics {
-    /// 10-90 % rise time over the extension phase [s]; `None` if the piston did not move.
+    /// 10-90 % rise time over the extension phase \[s\]; `None` if the piston did not move.
     pub rise_time_s: Option<f64>,
-    /// Position at the end of the run [m].
+    /// Position at the end of the run \[m\].
     pub final_position_m: f64,
-    /// Final minus initial position [m].
+    /// Final minus initial position \[m\].
     pub travel_m: f64,
-    /// Lowest chamber or supply pressure [Pa].
+    /// Lowest chamber or supply pressure \[Pa\].
     pub min_pressure_pa: f64,
-    /// Highest chamber or supply pressure [Pa].
+    /// Highest chamber or supply pressure \[Pa\].
     pub max_pressure_pa: f64,
     /// Every pressure stayed in [0, P_s,max] (within [`PLAUSIBILITY_TOLERANCE`]).
     pub plausible: bool,
@@ -333,11 +333,11 @@ pub struct NonlinearMetrics {
 /// Metrics of the first-order run.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct FirstOrderMetrics {
-    /// 10-90 % rise time over the extension phase [s].
+    /// 10-90 % rise time over the extension phase \[s\].
     pub rise_time_s: Option<f64>,
-    /// Position at the end of the run [m].
+    /// Position at the end of the run \[m\].
     pub final_position_m: f64,
-    /// Final minus initial position [m].
+    /// Final minus initial position \[m\].
     pub travel_m: f64,
 }
 
@@ -350,9 +350,9 @@ pub struct StepSummary {
     pub flow_controlled: NonlinearMetrics,
     /// The first-order model.
     pub first_order: FirstOrderMetrics,
-    /// Eq 3.23 RMSE of the first-order position against the flow-controlled one [m].
+    /// Eq 3.23 RMSE of the first-order position against the flow-controlled one \[m\].
     pub rmse_first_order_vs_flow_controlled_m: f64,
-    /// Wall time of the three runs [s].
+    /// Wall time of the three runs \[s\].
     pub wall_time_s: f64,
 }
 
@@ -566,7 +566,7 @@ pub fn rise_time(time: &[f64], position: &[f64], start: f64, end: f64) -> Option
     Some(crossing(0.9)? - crossing(0.1)?)
 }
 
-/// Eq 3.23: root-mean-square difference of two trajectories on the same sample grid [m].
+/// Eq 3.23: root-mean-square difference of two trajectories on the same sample grid \[m\].
 pub fn rmse(a: &[f64], b: &[f64]) -> Result<f64> {
     if a.len() != b.len() || a.is_empty() {
         return Err(Error::Metric(format!(

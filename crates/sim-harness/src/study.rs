@@ -44,8 +44,8 @@ use crate::step::{
     run_nonlinear,
 };
 
-/// The study's two metrics, in the order of [`HydraulicStudy::metrics`]: the rise time [s] and
-/// the eq 3.23 RMSE against the nominal trajectory [m].
+/// The study's two metrics, in the order of [`HydraulicStudy::metrics`]: the rise time \[s\] and
+/// the eq 3.23 RMSE against the nominal trajectory \[m\].
 pub const METRIC_NAMES: [&str; 2] = ["rise_time", "rmse"];
 
 /// The valve variant of the Morris study: the flow-controlled valve, "the relevant control
@@ -109,7 +109,7 @@ pub struct StudyRun {
     /// Rise time, final position, pressure extremes and plausibility.
     pub metrics: NonlinearMetrics,
     /// Eq 3.23 RMSE of the piston position against the nominal trajectory of the same valve
-    /// variant [m].
+    /// variant \[m\].
     pub rmse_m: f64,
 }
 
@@ -407,17 +407,17 @@ pub struct PlausibilityRow {
     /// Every chamber and supply pressure stayed in [0, P_s,max] (within
     /// [`crate::step::PLAUSIBILITY_TOLERANCE`]); false for a failed run.
     pub plausible: bool,
-    /// Lowest pressure seen [Pa] (NaN for a failed run).
+    /// Lowest pressure seen \[Pa\] (NaN for a failed run).
     pub min_pressure_pa: f64,
-    /// Highest pressure seen [Pa].
+    /// Highest pressure seen \[Pa\].
     pub max_pressure_pa: f64,
-    /// Piston position at the end [m].
+    /// Piston position at the end \[m\].
     pub final_position_m: f64,
-    /// Final minus initial position [m].
+    /// Final minus initial position \[m\].
     pub travel_m: f64,
-    /// 10-90 % rise time over the extension phase [s] (NaN if the piston did not move).
+    /// 10-90 % rise time over the extension phase \[s\] (NaN if the piston did not move).
     pub rise_time_s: f64,
-    /// Eq 3.23 RMSE against the nominal run of the same variant [m].
+    /// Eq 3.23 RMSE against the nominal run of the same variant \[m\].
     pub rmse_m: f64,
     /// Why the run failed; empty if it completed.
     pub error: String,
@@ -500,9 +500,9 @@ pub struct MorrisStudy {
     /// Completed runs whose pressures left [0, P_s,max] (kept in the analysis), by design row
     /// (0-based).
     pub implausible_runs: Vec<usize>,
-    /// Wall time of the evaluation alone [s].
+    /// Wall time of the evaluation alone \[s\].
     pub evaluation_wall_time_s: f64,
-    /// Wall time of design, evaluation and analysis [s].
+    /// Wall time of design, evaluation and analysis \[s\].
     pub wall_time_s: f64,
     /// Worker threads of the rayon pool that ran it.
     pub threads: usize,
@@ -512,12 +512,12 @@ pub struct MorrisStudy {
 /// runs, failed_runs, wall_time_s, metrics`) followed by the study's speed and failures.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct MorrisStudyReport {
-    /// The indices and counts, with `wall_time_s` the wall time of the whole study [s].
+    /// The indices and counts, with `wall_time_s` the wall time of the whole study \[s\].
     #[serde(flatten)]
     pub morris: MorrisReport,
     /// Simulations per second of wall time over the evaluation [1/s].
     pub runs_per_second: f64,
-    /// Wall time of the evaluation alone [s].
+    /// Wall time of the evaluation alone \[s\].
     pub evaluation_wall_time_s: f64,
     /// Worker threads that ran the simulations.
     pub threads: usize,
