@@ -47,10 +47,17 @@ proptest! {
     /// independently by nalgebra's SVD pseudo-inverse.
     #[test]
     fn unconstrained_solution_is_the_pseudo_inverse(
-        sigma in singular_values(),
+        (sigma, task_weights) in prop_oneof![
+            (singular_values(), Just([1.0; 3])),
+            // Weights multiply the singular values of the weighted J_bar; keep its condition
+            // number where a relative 1e-7 comparison is meaningful.
+            (
+                (1.0f64..20.0, 1.0f64..20.0, 1.0f64..20.0).prop_map(|(a, b, c)| [a, b, c]),
+                proptest::array::uniform3(0.1f64..5.0),
+            ),
+        ],
         seeds in proptest::collection::vec(-1.0f64..1.0, 25),
         velocity in proptest::array::uniform3(-0.5f64..0.5),
-        task_weights in prop_oneof![Just([1.0; 3]), proptest::array::uniform3(0.05f64..5.0)],
     ) {
         let jacobian = matrix_with_singular_values(sigma, &seeds);
         let task_velocity = Vector3::from(velocity);
