@@ -127,19 +127,25 @@ pub fn clarabel_solve<const N: usize, const M: usize>(
     let q: Vec<f64> = linear.iter().copied().collect();
     let b: Vec<f64> = bound.iter().copied().collect();
     let cones = [NonnegativeConeT(M)];
-    let settings = DefaultSettingsBuilder::default()
-        .verbose(false)
-        .tol_gap_abs(1e-12)
-        .tol_gap_rel(1e-12)
-        .tol_feas(1e-12)
-        .build()
-        .ok()?;
-    let mut solver = DefaultSolver::new(&p, &q, &a, &b, &cones, settings).ok()?;
-    solver.solve();
-    match solver.solution.status {
-        SolverStatus::Solved | SolverStatus::AlmostSolved => {
-            Some(SVector::from_iterator(solver.solution.x.iter().copied()))
+    // Tight tolerances first; on a degenerate problem (many constraints active at once, the
+    // random point on several boundaries) Clarabel may stall there, and 1e-9 is still far
+    // tighter than the comparisons need.
+    for tolerance in [1e-12, 1e-9] {
+        let settings = DefaultSettingsBuilder::default()
+            .verbose(false)
+            .tol_gap_abs(tolerance)
+            .tol_gap_rel(tolerance)
+            .tol_feas(tolerance)
+            .build()
+            .ok()?;
+        let mut solver = DefaultSolver::new(&p, &q, &a, &b, &cones, settings).ok()?;
+        solver.solve();
+        if matches!(
+            solver.solution.status,
+            SolverStatus::Solved | SolverStatus::AlmostSolved
+        ) {
+            return Some(SVector::from_iterator(solver.solution.x.iter().copied()));
         }
-        _ => None,
     }
+    None
 }
