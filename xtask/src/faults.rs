@@ -257,7 +257,7 @@ fn plots(
     let command = Panel::new(
         "operator command (clipped to +-1) and accepted command",
         "time [s]",
-        "velocity [m/s]",
+        "velocity [m/s], pitch rate [rad/s]",
     )
     .with(
         Series::points(
@@ -276,6 +276,9 @@ fn plots(
     }))
     .with(time_series(result, "accepted z", |_, s| {
         s.accepted_command[1]
+    }))
+    .with(time_series(result, "accepted pitch", |_, s| {
+        s.accepted_command[2]
     }));
     save_png(
         &dir.join("signals.png"),

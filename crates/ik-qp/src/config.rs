@@ -89,6 +89,15 @@ pub struct Limits {
     /// `v tau_v`. A braking time of the order of that lag makes the bound a velocity damper (the
     /// commanded speed decays as `exp(-t / T_b)` towards the limit), so the wall holds.
     pub braking_time: f64,
+    /// Margin kept from each end stop by the commands \[m\]: the QP's stroke bounds and the
+    /// horizon's length targets use `[L_min + margin, L_max - margin]` (the measurement check
+    /// still uses the true stroke). Default 0 (eq 3.27: the stroke itself). With measurement
+    /// noise a command box that ends at the stop rectifies the noise: a sample just inside
+    /// allows a small velocity into the stop, one beyond it forbids motion out of it, and the
+    /// mean is a flow into the stop, which stalls the cylinder against it until its chamber
+    /// reaches the relief pressure (and the load-sensing pump its maximum). A margin of a few
+    /// noise standard deviations lets the cylinder rest just off the stop instead.
+    pub stroke_margin: f64,
     /// Total-flow budget of the commanded cylinder velocities \[m^3/s\]:
     /// `sum_i A_i(sign L_dot_i) |L_dot_i| <= Q_max`, the pump limit of eq 3.63 seen from the IK.
     /// When the solution asks for more, it is scaled down as a whole (direction kept, so the tool
@@ -106,6 +115,7 @@ impl Default for Limits {
             cartesian_velocity_max: [0.5, 0.5, 0.5],
             cylinder_velocity_max: [0.2; 4],
             braking_time: 0.0,
+            stroke_margin: 0.0,
             total_flow_max: None,
         }
     }
@@ -335,6 +345,13 @@ impl IkConfig {
                 "limits.braking_time".into(),
                 limits.braking_time,
                 "must be in [0, 10] s",
+            ));
+        }
+        if !(limits.stroke_margin.is_finite() && limits.stroke_margin >= 0.0) {
+            return Err(invalid(
+                "limits.stroke_margin".into(),
+                limits.stroke_margin,
+                "must be non-negative and finite",
             ));
         }
         if let Some(flow) = limits.total_flow_max

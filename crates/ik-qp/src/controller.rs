@@ -159,6 +159,9 @@ pub struct IkController {
     desired_lengths: Vector4<f64>,
     cylinder_min: Vector4<f64>,
     cylinder_max: Vector4<f64>,
+    /// The stroke box the commands keep to: the cylinder's shrunk by `limits.stroke_margin`.
+    command_min: Vector4<f64>,
+    command_max: Vector4<f64>,
     last_valid_lengths: Vector4<f64>,
     output: IkStep,
 }
@@ -179,6 +182,17 @@ impl IkController {
     ) -> Result<Self, Error> {
         let qp = IkQp::new(&config)?;
         let clik = Clik::new(&config.clik);
+        let (cylinder_min, cylinder_max) = (kinematics.cylinder_min(), kinematics.cylinder_max());
+        let margin = config.limits.stroke_margin;
+        for i in 0..4 {
+            if 2.0 * margin >= cylinder_max[i] - cylinder_min[i] {
+                return Err(Error::InvalidConfig {
+                    field: "limits.stroke_margin".into(),
+                    value: margin.to_string(),
+                    reason: "must be less than half of every cylinder's stroke",
+                });
+            }
+        }
         let mut controller = Self {
             mode: config.mode,
             qp,
@@ -186,8 +200,10 @@ impl IkController {
             areas,
             reference: TaskReference::default(),
             desired_lengths: *initial_lengths,
-            cylinder_min: kinematics.cylinder_min(),
-            cylinder_max: kinematics.cylinder_max(),
+            cylinder_min,
+            cylinder_max,
+            command_min: cylinder_min.add_scalar(margin),
+            command_max: cylinder_max.add_scalar(-margin),
             last_valid_lengths: *initial_lengths,
             output: IkStep::new(config.horizon, *initial_lengths),
             config,
@@ -513,9 +529,9 @@ impl IkController {
         Vector4::from_fn(|i, _| {
             let next = lengths[i] + h * velocity[i];
             if velocity[i] > 0.0 {
-                next.min(self.cylinder_max[i].max(lengths[i]))
+                next.min(self.command_max[i].max(lengths[i]))
             } else {
-                next.max(self.cylinder_min[i].min(lengths[i]))
+                next.max(self.command_min[i].min(lengths[i]))
             }
         })
     }
@@ -566,8 +582,8 @@ impl IkController {
             cylinder_jacobian: jacobian,
             pose,
             lengths: *measured_lengths,
-            cylinder_min: self.cylinder_min,
-            cylinder_max: self.cylinder_max,
+            cylinder_min: self.command_min,
+            cylinder_max: self.command_max,
             task_velocity: command,
             desired_lengths: self.desired_lengths,
         };
@@ -586,7 +602,13 @@ impl IkController {
 
         // Horizon.
         let horizon = self.config.horizon;
-        let mut previous = *measured_lengths;
+        // The horizon starts from the measurement projected onto the stroke box: a length
+        // measured beyond an end stop (noise, within the stroke tolerance) is the stop itself,
+        // and targets beyond it would ask the MPC to push the cylinder into its stop, stalling
+        // it at supply pressure and saturating the load-sensing pump.
+        let mut previous = Vector4::from_fn(|i, _| {
+            measured_lengths[i].clamp(self.cylinder_min[i], self.cylinder_max[i])
+        });
         let mut velocity = solution.cylinder_velocity;
         let mut horizon_relaxed = solution.report.any_relaxed();
         for k in 0..horizon {

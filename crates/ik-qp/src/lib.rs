@@ -22,8 +22,9 @@
 //! 3.71-3.73 (slack relaxation of the cartesian rows), 3.32 (CLIK PI feedback, with anti-windup,
 //! [`Clik`]), and the reference generation and control modes of section 3.5. Beyond the thesis,
 //! each off by default: task-row weights ([`IkConfig::task_weights`]), a braking time for the
-//! position limits ([`Limits::braking_time`]) and a total-flow budget ([`Limits::total_flow_max`]),
-//! which keep a lagging, pump-limited arm at its limits. The formulation, the
+//! position limits ([`Limits::braking_time`]), a margin from the end stops
+//! ([`Limits::stroke_margin`]) and a total-flow budget ([`Limits::total_flow_max`]), which keep a
+//! lagging, noisy, pump-limited arm at its limits. The formulation, the
 //! corrected factors and signs, the infeasibility handling and the anti-windup are derived in
 //! `docs/ik.md`.
 //!

@@ -154,6 +154,86 @@ fn pushing_against_a_cylinder_end_stop_never_passes_the_stroke() {
     );
 }
 
+/// Push the pitch cylinder into its lower end stop through noisy length measurements (0.2 mm,
+/// a fixed xorshift stream made gaussian by the sum of twelve uniforms), with the plant's stop
+/// as a hard clamp. Returns the mean commanded velocity of that cylinder over the last 300
+/// steps and the lowest horizon length target.
+fn pressing_into_a_stop(stroke_margin: f64) -> (f64, f64) {
+    let arm = PlanarArm::demo();
+    let mut start = arm.middle();
+    start[3] = arm.min[3] + 0.003;
+    let mut config = config();
+    config.limits.stroke_margin = stroke_margin;
+    config.null_space.enabled = false;
+    let mut controller = IkController::new(config, areas(), &arm, &start).expect("valid");
+    let (_, jacobian) = arm.pose_and_jacobian(&start).expect("defined");
+    // A pitch rate that retracts cylinder 4.
+    let command = Vector3::new(0.0, 0.0, -0.2 * jacobian[(2, 3)].signum());
+    let h = controller.config().interval;
+    let mut state = 0x9E37_79B9_7F4A_7C15_u64;
+    let mut gaussian = move || {
+        let mut sum = 0.0;
+        for _ in 0..12 {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            sum += (state >> 11) as f64 / (1u64 << 53) as f64;
+        }
+        sum - 6.0
+    };
+    let mut lengths = start;
+    let (mut sum, mut lowest) = (0.0, f64::INFINITY);
+    for step in 0..600 {
+        let measured = lengths.map(|l| l + 2e-4 * gaussian());
+        let out = controller.step(&arm, &command, &measured).expect("valid");
+        if step >= 300 {
+            sum += out.cylinder_velocity[3];
+        }
+        lowest = out
+            .length_targets
+            .iter()
+            .map(|t| t[3])
+            .fold(lowest, f64::min);
+        lengths += out.cylinder_velocity * h;
+        lengths[3] = lengths[3].max(arm.min[3]);
+    }
+    (sum / 300.0, lowest)
+}
+
+#[test]
+fn a_stroke_margin_keeps_measurement_noise_from_pressing_a_cylinder_into_its_stop() {
+    let stop = PlanarArm::demo().min[3];
+    // Without a margin the noise is rectified: samples inside allow motion into the stop,
+    // samples beyond it forbid motion out, and on average the command pushes into the stop.
+    let (pressing, _) = pressing_into_a_stop(0.0);
+    assert!(pressing < -1e-4, "mean velocity {pressing} m/s");
+    // With 1 mm (5 sigma) the command box ends before the stop: no mean push, and no length
+    // target beyond the margin.
+    let margin = 1e-3;
+    let (resting, lowest) = pressing_into_a_stop(margin);
+    eprintln!(
+        "mean velocity into the stop: {pressing} m/s without, {resting} m/s with the margin; lowest target {lowest}"
+    );
+    assert!(
+        resting.abs() < 0.1 * pressing.abs(),
+        "{resting} vs {pressing} m/s"
+    );
+    assert!(
+        lowest >= stop + margin - 1e-12,
+        "target {lowest}, stop {stop}"
+    );
+
+    // A margin that leaves no stroke is refused, naming the field.
+    let arm = PlanarArm::demo();
+    let mut config = config();
+    config.limits.stroke_margin = 0.2;
+    let error = IkController::new(config, areas(), &arm, &arm.middle()).expect_err("too wide");
+    assert!(
+        error.to_string().contains("limits.stroke_margin"),
+        "{error}"
+    );
+}
+
 #[test]
 fn pushing_against_a_cartesian_wall_at_full_speed_stops_at_the_wall() {
     let arm = PlanarArm::demo();

@@ -377,6 +377,7 @@ pub fn run(setup: &Setup, progress: &mut dyn FnMut(f64)) -> Result<RunResult> {
     let mut length_reference = lengths;
     let mut applied = vec![0.0; N];
     let mut x0 = vec![0.0; 2 * N];
+    let (stroke_min, stroke_max) = (robot.cylinder_min(), robot.cylinder_max());
     let mut targets = vec![0.0; 2 * N * horizon];
     let mut records = Vec::with_capacity(steps);
     let mut failure_streak = 0usize;
@@ -454,8 +455,24 @@ pub fn run(setup: &Setup, progress: &mut dyn FnMut(f64)) -> Result<RunResult> {
                 row[..N].copy_from_slice(lengths_k.as_slice());
                 row[N..].copy_from_slice(flows.as_slice());
             }
-            x0[..N].copy_from_slice(estimate.lengths.as_slice());
-            x0[N..].copy_from_slice(estimated_flows.as_slice());
+            // The MPC starts from the estimate projected onto what a cylinder can do: the true
+            // length cannot lie outside the stroke, and a cylinder on its end stop cannot move
+            // further into it, so a sample beyond a stop, or a flow into it estimated there, is
+            // noise. Unprojected, a cylinder resting on its stop with 0.2 mm of noise shows the
+            // MPC a predicted stroke violation every few samples, and the slack penalty answers
+            // each with a flow spike away from the stop (up to 27 L/min in the `end_stop` fault
+            // case).
+            for i in 0..N {
+                let length = estimate.lengths[i].clamp(stroke_min[i], stroke_max[i]);
+                let mut flow = estimated_flows[i];
+                if (length <= stroke_min[i] && flow < 0.0)
+                    || (length >= stroke_max[i] && flow > 0.0)
+                {
+                    flow = 0.0;
+                }
+                x0[i] = length;
+                x0[N + i] = flow;
+            }
             match mpc.set_reference_trajectory(&targets) {
                 Ok(()) => match mpc.solve(&x0, &applied) {
                     Ok(solution) => {

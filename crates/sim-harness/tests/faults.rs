@@ -331,9 +331,25 @@ fn full_speed_into_an_end_stop_keeps_the_stroke() {
         .expect("a stroke limit");
     assert_eq!(stroke.cylinder, Some(4));
     assert!(r.report.completed);
-    // The pitch row's weight of 0.1 lets the pitch give instead of the path: 18.6 mm off the
+    // The pitch row's weight of 0.1 lets the pitch give instead of the path: 12.5 mm off the
     // reference, against 105 mm with the unweighted cost of eq 3.30 (docs/faults.md).
-    assert!(error_mm(&r) < 30.0, "{} mm", error_mm(&r));
+    assert!(error_mm(&r) < 25.0, "{} mm", error_mm(&r));
+    // The commands keep 1 mm off the stop, so the noise cannot press the cylinder into it:
+    // without the margin cylinder 4 stalled against its stop, its rod side rose to the pump's
+    // 280 bar and the load-sensing pump went to full flow over the relief.
+    none_of(&r, EventKind::PumpSaturated);
+    let rod_peak = r
+        .result
+        .records
+        .iter()
+        .filter(|record| record.time > 1.5)
+        .map(|record| record.rod_pressures[3])
+        .fold(0.0, f64::max);
+    assert!(
+        rod_peak < 200e5,
+        "rod side of cylinder 4 reached {} bar",
+        rod_peak / 1e5
+    );
 }
 
 #[test]
