@@ -16,27 +16,32 @@ fn nominal() -> Scenario {
     Scenario::load(&scenarios().join("nominal.ron")).expect("nominal scenario loads")
 }
 
-/// A short script: rest, 1 s forward and up at 0.1 m/s, 1 s back down, rest.
-fn short(mut scenario: Scenario) -> Scenario {
-    scenario.operator = OperatorScript::Segments(vec![
-        Segment {
-            duration_s: 0.2,
-            velocity: [0.0; 3],
-        },
-        Segment {
-            duration_s: 1.0,
-            velocity: [0.1, 0.05, 0.0],
-        },
-        Segment {
-            duration_s: 1.0,
-            velocity: [0.0, -0.1, 0.0],
-        },
-        Segment {
-            duration_s: 0.4,
-            velocity: [0.0; 3],
-        },
-    ]);
+/// The scenario with its operator replaced by piecewise-constant segments (duration [s],
+/// velocity (x, z, pitch)).
+fn scripted(mut scenario: Scenario, segments: &[(f64, [f64; 3])]) -> Scenario {
+    scenario.operator = OperatorScript::Segments(
+        segments
+            .iter()
+            .map(|&(duration_s, velocity)| Segment {
+                duration_s,
+                velocity,
+            })
+            .collect(),
+    );
     scenario
+}
+
+/// A short script: rest, 1 s forward and up at 0.1 m/s, 1 s back down, rest.
+fn short(scenario: Scenario) -> Scenario {
+    scripted(
+        scenario,
+        &[
+            (0.2, [0.0; 3]),
+            (1.0, [0.1, 0.05, 0.0]),
+            (1.0, [0.0, -0.1, 0.0]),
+            (0.4, [0.0; 3]),
+        ],
+    )
 }
 
 fn run(scenario: Scenario) -> RunResult {
@@ -223,26 +228,16 @@ fn pressure_sensor_noise_reaches_the_valves_only_through_the_feed_forward() {
 }
 
 /// Fast diagonal strokes that ask for more total flow than the pump gives (30 L/min).
-fn fast(mut scenario: Scenario) -> Scenario {
-    scenario.operator = OperatorScript::Segments(vec![
-        Segment {
-            duration_s: 0.2,
-            velocity: [0.0; 3],
-        },
-        Segment {
-            duration_s: 0.6,
-            velocity: [0.5, 0.5, 0.0],
-        },
-        Segment {
-            duration_s: 0.6,
-            velocity: [-0.5, -0.5, 0.0],
-        },
-        Segment {
-            duration_s: 0.6,
-            velocity: [0.0; 3],
-        },
-    ]);
-    scenario
+fn fast(scenario: Scenario) -> Scenario {
+    scripted(
+        scenario,
+        &[
+            (0.2, [0.0; 3]),
+            (0.6, [0.5, 0.5, 0.0]),
+            (0.6, [-0.5, -0.5, 0.0]),
+            (0.6, [0.0; 3]),
+        ],
+    )
 }
 
 #[test]
