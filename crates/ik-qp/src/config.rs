@@ -84,7 +84,7 @@ pub struct Limits {
     /// `(x_max - x) / max(h, T_b)` for the cartesian box and the strokes alike. Default 0, which
     /// gives the thesis's one-interval bound of eq 3.27, `(x_max - x) / h`. That bound assumes the
     /// commanded velocity is realised within one interval; the hydraulics follow their flow
-    /// reference with the valve lag tau_v (about 0.15 s in the default parameters) and the MPC
+    /// reference with the valve lag tau_v (0.125 s in `scenarios/hydraulics/arm.ron`) and the MPC
     /// adds its own, so an arm driven at full speed into a wall overshoots it by roughly
     /// `v tau_v`. A braking time of the order of that lag makes the bound a velocity damper (the
     /// commanded speed decays as `exp(-t / T_b)` towards the limit), so the wall holds.

@@ -6,7 +6,7 @@ use nalgebra::{Matrix3x4, Vector3, Vector4};
 use crate::Error;
 use crate::clik::{Clik, task_error};
 use crate::config::IkConfig;
-use crate::formulation::{ConstraintReport, IkInput, IkQp, IkSolution, check_finite};
+use crate::formulation::{ConstraintReport, IkInput, IkQp, IkSolution, check_finite, unrealised};
 use crate::mode::{ControlMode, HorizonMode};
 
 /// What the IK needs from the arm: the stroke box, and the pose and cylinder-task Jacobian
@@ -559,11 +559,9 @@ impl IkController {
         solution.cylinder_velocity *= scale;
         solution.task_velocity *= scale;
         solution.report.flow_scaled = Some(scale);
-        let selection = self.qp.task_selection();
-        for j in 0..3 {
-            let residual = selection[j] * (solution.task_velocity[j] - command[j]);
-            let tolerance = 1e-6 + 1e-3 * command[j].abs();
-            solution.report.saturated[j] |= residual.abs() > tolerance;
+        let slowed = unrealised(&self.qp.task_selection(), &solution.task_velocity, command);
+        for (saturated, slowed) in solution.report.saturated.iter_mut().zip(slowed) {
+            *saturated |= slowed;
         }
     }
 

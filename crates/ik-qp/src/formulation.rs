@@ -491,11 +491,8 @@ impl IkQp {
         }
         // Saturation (anti-windup): a limit is active and the selected task coordinate is not
         // realised.
-        let limited = report.any_active() || report.any_relaxed();
-        for j in 0..3 {
-            let residual = selection[j] * (task_velocity[j] - input.task_velocity[j]);
-            let tolerance = 1e-6 + 1e-3 * input.task_velocity[j].abs();
-            report.saturated[j] = limited && residual.abs() > tolerance;
+        if report.any_active() || report.any_relaxed() {
+            report.saturated = unrealised(&selection, &task_velocity, &input.task_velocity);
         }
 
         self.solution = IkSolution {
@@ -508,6 +505,19 @@ impl IkQp {
         };
         Ok(&self.solution)
     }
+}
+
+/// Which selected task coordinates a solution's task velocity does not realise, to
+/// `1e-6 + 1e-3 |commanded|`.
+pub(crate) fn unrealised(
+    selection: &Vector3<f64>,
+    realised: &Vector3<f64>,
+    commanded: &Vector3<f64>,
+) -> [bool; 3] {
+    std::array::from_fn(|j| {
+        let residual = selection[j] * (realised[j] - commanded[j]);
+        residual.abs() > 1e-6 + 1e-3 * commanded[j].abs()
+    })
 }
 
 /// Reject NaN and infinite values, naming the field, the index and the value.
