@@ -18,7 +18,7 @@ use anyhow::{Context, Result, bail};
 use clap::Parser;
 use serde::Serialize;
 use sim_harness::closed_loop::{self, Record, RunResult};
-use sim_harness::faults::{self, FaultReport, Mode, SupervisionRecord};
+use sim_harness::faults::{self, EventKind, FaultReport, Mode, SupervisionRecord};
 use sim_harness::scenario::Setup;
 
 use crate::plot::{Panel, Series, save_png};
@@ -110,11 +110,21 @@ fn indicator(
     )
 }
 
-/// The cylinder a case is about: the faulted one, else the one with most rejected samples, else
-/// cylinder 3 (the base path's busiest).
+/// The cylinder a case is about: the faulted one, else the first to reach a stroke limit, else
+/// the one with most rejected samples, else cylinder 3 (the base path's busiest).
 fn cylinder_of(setup: &Setup, result: &RunResult) -> usize {
     if let Some(c) = setup.scenario.faults.iter().find_map(|f| f.kind.cylinder()) {
         return c;
+    }
+    if let Some(c) = result
+        .supervision
+        .events
+        .iter()
+        .find(|e| e.kind == EventKind::StrokeLimit)
+        .and_then(|e| e.cylinder)
+    {
+        // Events number cylinders from 1.
+        return c.saturating_sub(1);
     }
     let mut counts = [0usize; 4];
     for s in &result.supervision.records {
