@@ -366,7 +366,7 @@ impl IkQp {
         check_finite("cylinder_max", input.cylinder_max.as_slice())?;
 
         // Position limits become velocity bounds over max(h, T_b) (eq 3.27 for T_b <= h).
-        let h = self.braking_time;
+        let braking = self.braking_time;
         let jacobian = &input.cylinder_jacobian;
         let selection = self.task_selection;
         let selected = Matrix3x4::from_fn(|r, c| selection[r] * jacobian[(r, c)]);
@@ -416,8 +416,8 @@ impl IkQp {
         let mut bounds = SVector::<f64, ROWS>::zeros();
         for i in 0..4 {
             let (lower, upper, lower_kind, upper_kind, recovering) = merge_interval(
-                (input.cylinder_min[i] - input.lengths[i]) / h,
-                (input.cylinder_max[i] - input.lengths[i]) / h,
+                (input.cylinder_min[i] - input.lengths[i]) / braking,
+                (input.cylinder_max[i] - input.lengths[i]) / braking,
                 self.cylinder_velocity_max[i],
             );
             bounds[CYLINDER_UPPER + i] = upper;
@@ -430,8 +430,8 @@ impl IkQp {
         let mut task_upper = Vector3::zeros();
         for j in 0..3 {
             let (lower, upper, lower_kind, upper_kind, recovering) = merge_interval(
-                (self.cartesian_min[j] - input.pose[j]) / h,
-                (self.cartesian_max[j] - input.pose[j]) / h,
+                (self.cartesian_min[j] - input.pose[j]) / braking,
+                (self.cartesian_max[j] - input.pose[j]) / braking,
                 self.cartesian_velocity_max[j],
             );
             task_lower[j] = lower;
