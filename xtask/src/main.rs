@@ -19,6 +19,7 @@ mod plot;
 mod progress;
 mod square;
 mod step;
+mod test_all;
 mod text;
 mod workspace;
 
@@ -56,6 +57,9 @@ enum Command {
     /// The MPC benchmark's recorded steps as QPs in OSQP's form (P upper CSC, A CSC, q, l, u,
     /// scaling, certified optimum), one JSON file per step.
     MpcQps(mpc_qps::Args),
+    /// Every test of the project (the README's test command, what `.ci/run` calls): the Rust
+    /// tests of the workspace and every further stage, each installing what it needs.
+    Test(test_all::Args),
 }
 
 /// Parses the command line; every argument that takes a value accepts negative numbers, so that
@@ -80,6 +84,7 @@ fn main() -> std::process::ExitCode {
         Command::Square(args) => square::run(args),
         Command::Faults(args) => faults::run(args),
         Command::MpcQps(args) => mpc_qps::run(args),
+        Command::Test(args) => test_all::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
@@ -201,6 +206,8 @@ mod tests {
             &["step"],
             &["square"],
             &["faults"],
+            &["test"],
+            &["test", "--stage", "rust"],
         ] {
             let mut full = vec!["xtask"];
             full.extend_from_slice(argv);

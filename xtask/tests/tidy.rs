@@ -434,3 +434,38 @@ fn every_library_opens_with_its_documentation() {
         }
     }
 }
+
+/// The README's test command (the second line of its first code block) is run, character for
+/// character, by `.ci/run`, and it is `cargo xtask test` (the one entry that runs every stage).
+#[test]
+fn ci_runs_the_readme_test_command() {
+    let readme = std::fs::read_to_string(root().join("README.md")).expect("README.md");
+    let block: Vec<&str> = readme
+        .split("```sh")
+        .nth(1)
+        .and_then(|rest| rest.split("```").next())
+        .expect("README.md opens with a ```sh block")
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect();
+    assert_eq!(
+        block.len(),
+        2,
+        "the README opens with two commands: {block:?}"
+    );
+    let test_line = block[1];
+    assert!(test_line.starts_with("cargo xtask test"), "{test_line}");
+    let ci = std::fs::read_to_string(root().join(".ci/run")).expect(".ci/run");
+    let runs: Vec<&str> = ci
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.starts_with('#') && l.starts_with("cargo "))
+        .filter(|l| !l.starts_with("cargo --version"))
+        .collect();
+    assert_eq!(
+        runs,
+        [test_line],
+        ".ci/run must run exactly the README's test command"
+    );
+}
