@@ -31,7 +31,8 @@ use crate::machine::{MachineModel, N};
 use crate::measurement::{Measurement, OperatorCommand, ValveCommand};
 use crate::mpc_setup::CylinderMpc;
 use crate::supervisor::{
-    Event, MachineLimits, Mode, StepOutcome, StopReason, Supervisor, SupervisorStatus,
+    ChamberPressures, Event, MachineLimits, Mode, StepOutcome, StopReason, Supervisor,
+    SupervisorStatus,
 };
 
 /// What a controller did in one interval, for recording and display (SI units).
@@ -351,9 +352,17 @@ impl Controller for CartesianController {
         let raw_command = Vector3::from(command.velocity);
 
         // 1-2. The supervisor's plausibility checks, a restart, and the estimator.
-        let screened = self
-            .supervisor
-            .screen(t, &measured, &self.estimate, &raw_command);
+        let pressures = ChamberPressures {
+            cap: measurement.cap_pressures,
+            rod: measurement.rod_pressures,
+        };
+        let screened = self.supervisor.screen_with_pressures(
+            t,
+            &measured,
+            &pressures,
+            &self.estimate,
+            &raw_command,
+        );
         let mut resumed = screened.resumed;
         if resumed {
             // Restart after a safe stop: estimator, IK reference and CLIK at the measured state.

@@ -7,9 +7,10 @@
 //! four-link hydraulic manipulator" (section 3.5, Figure 3.4), and the supervisor that a machine
 //! needs around it:
 //! - the **supervisor** ([`supervisor`]): plausibility checks of every sample, bridging of
-//!   rejected samples by the valve model, valve-consistency, sensor-noise and pump-margin checks,
-//!   command screening, the flow guard, safe stop and restart; its events are returned to the
-//!   caller ([`Controller::events`]);
+//!   rejected samples by the valve model, valve-consistency, sensor-noise (a force step in the
+//!   chamber pressures told from sensor noise) and pump-margin checks, command screening, the
+//!   flow guard, safe stop and restart; its events are returned to the caller
+//!   ([`Controller::events`]);
 //! - the **estimator** ([`estimator`]): finite differences (the thesis) or a Kalman filter;
 //! - the **inverse kinematics** (`ik-qp`): the cylinder-space CLIK-QP of eqs 3.27-3.32 with the
 //!   null-space objective, integrating the operator's command, and its targets over the horizon;

@@ -290,7 +290,32 @@ fn sudden_tool_load_is_carried() {
     let r = run("tool_load");
     assert!(r.report.completed);
     none_of(&r, EventKind::SafeStop);
-    assert!(error_mm(&r) < 25.0, "{} mm", error_mm(&r));
+    // The payload lands at 1.2 s: the supervisor sees the force in the boom's chamber
+    // pressures within one interval and does not read the boom's ringing as sensor noise.
+    let step = r
+        .result
+        .supervision
+        .events
+        .iter()
+        .find(|e| e.kind == EventKind::ForceStep)
+        .expect("a force step");
+    assert!((1.2..=1.22 + 1e-9).contains(&step.time_s), "{step:?}");
+    assert_eq!(step.cylinder, Some(1));
+    none_of(&r, EventKind::SensorNoisy);
+    // From the equilibrium start the boom's rod side sits near tank pressure, where entrained
+    // air makes the oil soft: in the interval the 200 kg land, the tool dips 24.4 mm (14.7 mm
+    // from the old start with both chambers preloaded to 190 bar), within the 30 mm that the
+    // path may be left under any fault (issue 14). From the next interval on the loop holds
+    // it much closer, the payload's release at 3.7 s included.
+    assert!(error_mm(&r) < 30.0, "{} mm", error_mm(&r));
+    let after_landing = r
+        .result
+        .records
+        .iter()
+        .filter(|rec| rec.time > 1.22 + 1e-9)
+        .map(|rec| (rec.pose[0] - rec.reference[0]).hypot(rec.pose[1] - rec.reference[1]) * 1e3)
+        .fold(0.0, f64::max);
+    assert!(after_landing < 20.0, "{after_landing} mm after the landing");
     assert!(r.report.time_to_recover_s.expect("recovers") < 0.5);
     // The payload shows in the cylinder forces while it hangs on the tool.
     let at = |t: f64| {

@@ -81,6 +81,21 @@ pub struct SupervisorConfig {
     /// the valve model's acceleration explains) \[m\]. Default 2e-4 (with 1e-4, perfect sensors
     /// raised a noise alarm at 0.3 m/s).
     pub noise_floor_m: f64,
+    /// A change of a cylinder's cap- or rod-side pressure by more than this within one interval
+    /// is a force on the machine (a load landing on the tool, a collision), reported as
+    /// [`ForceStep`](super::EventKind::ForceStep) \[Pa\]. Default 3e6 (30 bar): driving
+    /// changes a chamber pressure of the default machine by at most 20 bar per 20 ms interval
+    /// (`full_dynamics`, `no_rate_penalty`), a 200 kg payload landing on the tool by 95 bar; the
+    /// thesis's 0.5 bar pressure noise changes one by 0.7 bar (one standard deviation).
+    pub force_step_pa: f64,
+    /// For how long after a force step the noise check leaves that cylinder's innovations out
+    /// \[s\]: the linkage rings on the oil's stiffness near half the sampling rate, which no
+    /// statistic over a few samples tells from white sensor noise, but a length sensor's fault
+    /// cannot step the chamber pressures. A new exemption starts no sooner than this time after
+    /// the last one ended, so that a noisy pressure sensor cannot blind the noise check for
+    /// more than half of the time. 0 turns the exemption off. Default 0.2 (the payload's ring
+    /// decays to the noise level within 0.12 s).
+    pub force_step_s: f64,
     /// Fraction of the nominal load-sensing margin dP_LS below which the measured P_s - P_LS
     /// counts as lost. Default 0.5.
     pub pump_margin_fraction: f64,
@@ -115,6 +130,8 @@ impl Default for SupervisorConfig {
             noise_window_s: 0.25,
             noise_alarm_factor: 3.0,
             noise_floor_m: 2e-4,
+            force_step_pa: 3e6,
+            force_step_s: 0.2,
             pump_margin_fraction: 0.5,
             pump_alarm_s: 0.2,
             command_plausible_factor: 2.0,
@@ -145,6 +162,7 @@ impl SupervisorConfig {
             ("consistency_min_motion_m", self.consistency_min_motion_m),
             ("noise_window_s", self.noise_window_s),
             ("noise_alarm_factor", self.noise_alarm_factor),
+            ("force_step_pa", self.force_step_pa),
             ("command_plausible_factor", self.command_plausible_factor),
         ] {
             if !(v.is_finite() && v > 0.0) {
@@ -159,6 +177,7 @@ impl SupervisorConfig {
             ("end_stop_margin_m", self.end_stop_margin_m),
             ("noise_floor_m", self.noise_floor_m),
             ("pump_alarm_s", self.pump_alarm_s),
+            ("force_step_s", self.force_step_s),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(Error::invalid(field(name), v, "a finite number >= 0"));

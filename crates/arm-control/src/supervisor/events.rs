@@ -30,6 +30,10 @@ pub enum EventKind {
     ActuatorFast,
     /// The pump's load-sensing margin was lost while flow was demanded.
     PumpSaturated,
+    /// A chamber pressure of a cylinder changed by more than `force_step_pa` in one interval:
+    /// a force acted on the machine (a load landing on the tool, a collision). Not a fault: the
+    /// cylinder rings for a few intervals, which the noise check does not read as sensor noise.
+    ForceStep,
     /// The operator's command was NaN or infinite, or implausibly large: replaced by zero.
     CommandRejected,
     /// The operator's command exceeded the velocity limit: scaled down to it.
@@ -52,7 +56,7 @@ pub enum EventKind {
 
 impl EventKind {
     /// Every kind, in order.
-    pub const ALL: [EventKind; 18] = [
+    pub const ALL: [EventKind; 19] = [
         Self::SensorNonFinite,
         Self::SensorOutsideStroke,
         Self::SensorJump,
@@ -62,6 +66,7 @@ impl EventKind {
         Self::ActuatorWeak,
         Self::ActuatorFast,
         Self::PumpSaturated,
+        Self::ForceStep,
         Self::CommandRejected,
         Self::CommandSaturated,
         Self::IkFailed,
@@ -302,6 +307,15 @@ pub enum EventDetail {
         /// Flow demanded \[m^3/s\].
         demand_m3_s: f64,
     },
+    /// A chamber pressure step (a force on the machine).
+    ForceStep {
+        /// Change of the cap-side pressure over the interval \[Pa\] (NaN without its sensor).
+        cap_change_pa: f64,
+        /// Change of the rod-side pressure over the interval \[Pa\] (NaN without its sensor).
+        rod_change_pa: f64,
+        /// How long the noise check leaves the cylinder's innovations out \[s\].
+        exempt_s: f64,
+    },
     /// A rejected command.
     CommandRejected {
         /// The command \[m/s, m/s, rad/s\].
@@ -416,6 +430,17 @@ impl std::fmt::Display for EventDetail {
                 margin_pa * 1e-5,
                 nominal_pa * 1e-5,
                 demand_m3_s * 6e4
+            ),
+            Self::ForceStep {
+                cap_change_pa,
+                rod_change_pa,
+                exempt_s,
+            } => write!(
+                f,
+                "chamber pressures changed by {:+.1} bar (cap) and {:+.1} bar (rod) in one interval: a force on the machine; its ringing is not counted as length noise for {:.0} ms",
+                cap_change_pa * 1e-5,
+                rod_change_pa * 1e-5,
+                exempt_s * 1e3
             ),
             Self::CommandRejected {
                 command,

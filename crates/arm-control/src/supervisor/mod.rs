@@ -46,6 +46,23 @@ pub const MAX_EVENTS_PER_STEP: usize = EventKind::ALL.len() * (N + 1);
 /// Longest consistency window, in control intervals (its history is kept sample by sample).
 pub const MAX_WINDOW_INTERVALS: usize = 100_000;
 
+/// The chamber pressures measured in one interval, where sensors are fitted \[Pa\].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ChamberPressures {
+    /// Cap-side pressure of each cylinder.
+    pub cap: [Option<f64>; N],
+    /// Rod-side pressure of each cylinder.
+    pub rod: [Option<f64>; N],
+}
+
+impl ChamberPressures {
+    /// No pressure sensors.
+    pub const NONE: Self = Self {
+        cap: [None; N],
+        rod: [None; N],
+    };
+}
+
 /// What the controller knows about the machine, for the supervisor (SI units).
 #[derive(Debug, Clone, PartialEq)]
 pub struct MachineLimits {
@@ -159,6 +176,9 @@ pub struct Supervisor {
     plausible_run: [usize; N],
     needs_liveness: [bool; N],
     innovation_ms: [f64; N],
+    last_pressures: [[f64; N]; 2],
+    force_exempt_until: [f64; N],
+    force_next_from: [f64; N],
     valve_flow: [f64; N],
     screened_history: Vec<[f64; N]>,
     displacement_history: Vec<[f64; N]>,
@@ -253,6 +273,9 @@ impl Supervisor {
             plausible_run: [0; N],
             needs_liveness: [false; N],
             innovation_ms: [0.0; N],
+            last_pressures: [[f64::NAN; N]; 2],
+            force_exempt_until: [f64::NEG_INFINITY; N],
+            force_next_from: [f64::NEG_INFINITY; N],
             valve_flow: [0.0; N],
             screened_history: vec![[f64::NAN; N]; window + 1],
             displacement_history: vec![[0.0; N]; window],
@@ -345,6 +368,34 @@ impl Supervisor {
         });
     }
 
+    /// Finds the force steps of this interval in the chamber pressures and starts the noise
+    /// check's exemption of each cylinder that had one.
+    fn force_steps(&mut self, t: f64, pressures: &ChamberPressures) {
+        let sides = [pressures.cap, pressures.rod];
+        for i in 0..N {
+            let mut change = [f64::NAN; 2];
+            for (side, measured) in sides.iter().enumerate() {
+                let now = measured[i].filter(|p| p.is_finite()).unwrap_or(f64::NAN);
+                change[side] = now - self.last_pressures[side][i];
+                self.last_pressures[side][i] = now;
+            }
+            // A NaN change (no sensor, or no previous sample) is no step.
+            let step = change.iter().any(|d| d.abs() > self.config.force_step_pa);
+            if step && self.config.force_step_s > 0.0 && t >= self.force_next_from[i] - 1e-9 {
+                let exempt = self.config.force_step_s;
+                self.force_exempt_until[i] = t + exempt;
+                self.force_next_from[i] = t + 2.0 * exempt;
+                self.hold(t, EventKind::ForceStep, Some(i), || {
+                    EventDetail::ForceStep {
+                        cap_change_pa: change[0],
+                        rod_change_pa: change[1],
+                        exempt_s: exempt,
+                    }
+                });
+            }
+        }
+    }
+
     fn gate(&self, i: usize, predicted_intervals: usize) -> f64 {
         self.config.speed_margin * self.max_speed[i] * self.h * (1 + predicted_intervals) as f64
             + self.config.noise_gate_sigmas * 6f64.sqrt() * self.limits.sensors.length_std_m
@@ -364,10 +415,27 @@ impl Supervisor {
     /// exactly while the cylinder was expected to move. Too long a run of rejections, or a
     /// cylinder that does not follow its valve, stops the arm; during a stop, the arm restarts
     /// (`resumed`) once every sensor has been plausible for `recovery_s`.
+    ///
+    /// Without chamber pressure sensors: [`Supervisor::screen_with_pressures`] with none.
     pub fn screen(
         &mut self,
         t: f64,
         measured: &Vector4<f64>,
+        previous: &Estimate,
+        command: &Vector3<f64>,
+    ) -> Screened {
+        self.screen_with_pressures(t, measured, &ChamberPressures::NONE, previous, command)
+    }
+
+    /// [`Supervisor::screen`] with the chamber pressures measured at `t`, where fitted: a cap-
+    /// or rod-side pressure that changed by more than `force_step_pa` since the last interval
+    /// is a force on the machine ([`EventKind::ForceStep`]), and the noise check leaves that
+    /// cylinder's innovations out for `force_step_s` (its ringing is motion, not sensor noise).
+    pub fn screen_with_pressures(
+        &mut self,
+        t: f64,
+        measured: &Vector4<f64>,
+        pressures: &ChamberPressures,
         previous: &Estimate,
         command: &Vector3<f64>,
     ) -> Screened {
@@ -384,6 +452,7 @@ impl Supervisor {
                 resumed: false,
             };
         }
+        self.force_steps(t, pressures);
         let h = self.h;
         let mut screened = *measured;
         let mut accepted = [false; N];
@@ -517,7 +586,7 @@ impl Supervisor {
                     }
                     // The first two samples after a gap carry the prediction's error, not the
                     // sensor's noise.
-                    if self.since_gap[i] >= 2 {
+                    if self.since_gap[i] >= 2 && t >= self.force_exempt_until[i] - 1e-9 {
                         // The prediction L + h L_dot assumes constant velocity; the valve model
                         // knows how the commanded flow changed over the interval (eq 3.26), so
                         // its change of displacement is the acceleration's part, which fast

@@ -351,3 +351,153 @@ fn the_end_stop_guard_brings_the_cylinder_to_rest_short_of_its_end() {
         }
     }
 }
+
+/// The lengths and chamber pressures of a cylinder that rings after a force step: from `onset`,
+/// cylinder 1 alternates +-3 mm about its rest length for five intervals (the linkage on the
+/// oil's stiffness near half the sampling rate, as a 200 kg payload landing on the tool of the
+/// default machine rings it), and, with `pressure_step`, its cap pressure steps by 95 bar at
+/// the onset and stays. Returns the events of the run.
+fn ring(pressures: bool, pressure_step: bool) -> Vec<Event> {
+    let mut s = supervisor();
+    let rest = at_rest(1.2);
+    let zero = Vector3::zeros();
+    let onset = 10;
+    let mut events = Vec::new();
+    for k in 0..40 {
+        let t = f64::from(k) * 0.02;
+        let mut y = Vector4::repeat(1.2);
+        if (onset..onset + 5).contains(&k) {
+            y[0] += if k % 2 == 0 { 3e-3 } else { -3e-3 };
+        }
+        let cap = if pressure_step && k >= onset {
+            160e5
+        } else {
+            65e5
+        };
+        let p = ChamberPressures {
+            cap: [Some(cap), Some(65e5), Some(65e5), Some(65e5)],
+            rod: [Some(2e5); N],
+        };
+        let p = if pressures { p } else { ChamberPressures::NONE };
+        s.screen_with_pressures(t, &y, &p, &rest, &zero);
+        s.finish_step(&outcome(t), &[0.0; N]);
+        events.extend_from_slice(s.events());
+    }
+    events
+}
+
+#[test]
+fn a_force_step_rings_the_cylinder_without_a_noise_alarm() {
+    // Control: the same ring without a pressure step is length noise as far as any sample
+    // statistic can tell, and stops the arm (so the exemption below is what keeps it going).
+    for (pressures, label) in [(false, "no pressure sensors"), (true, "steady pressures")] {
+        let events = ring(pressures, false);
+        assert!(
+            events.iter().any(|e| e.kind == EventKind::SensorNoisy),
+            "{label}: {events:?}"
+        );
+        assert!(events.iter().any(|e| e.kind == EventKind::SafeStop));
+        assert!(!events.iter().any(|e| e.kind == EventKind::ForceStep));
+    }
+    // With the cap pressure stepping 95 bar as the ring starts: one force step on cylinder 1 at
+    // the onset, no noise alarm, no stop.
+    let events = ring(true, true);
+    let steps: Vec<&Event> = events
+        .iter()
+        .filter(|e| e.kind == EventKind::ForceStep)
+        .collect();
+    assert_eq!(steps.len(), 1, "{events:?}");
+    assert_eq!(steps[0].cylinder, Some(1));
+    assert!((steps[0].time_s - 0.2).abs() < 1e-9, "{}", steps[0].time_s);
+    match steps[0].detail {
+        EventDetail::ForceStep {
+            cap_change_pa,
+            rod_change_pa,
+            exempt_s,
+        } => {
+            assert!((cap_change_pa - 95e5).abs() < 1.0, "{cap_change_pa}");
+            assert_eq!(rod_change_pa, 0.0);
+            assert_eq!(exempt_s, 0.2);
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(
+        !events
+            .iter()
+            .any(|e| matches!(e.kind, EventKind::SensorNoisy | EventKind::SafeStop)),
+        "{events:?}"
+    );
+}
+
+#[test]
+fn a_stepping_pressure_sensor_cannot_hide_length_noise() {
+    // Length noise of 2 mm on cylinder 1 from 0.2 s while its cap pressure sensor jumps by
+    // 40 bar every interval (a broken pressure sensor): each exemption lasts 0.2 s and the next
+    // may start only 0.2 s after it ended, so the noise alarm still fires, in the first
+    // unexempted stretch.
+    let mut s = supervisor();
+    let rest = at_rest(1.2);
+    let zero = Vector3::zeros();
+    let mut noise_state = 7u64;
+    let mut stop = None;
+    let mut force_steps = 0;
+    for k in 0..60 {
+        let t = f64::from(k) * 0.02;
+        let mut y = Vector4::repeat(1.2);
+        if k >= 10 {
+            // A deterministic pseudo-random sequence, uniform on [-1, 1], scaled to 2 mm std.
+            noise_state = noise_state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let u = (noise_state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0;
+            y[0] += u * 2e-3 * 3f64.sqrt();
+        }
+        let cap = if k % 2 == 0 { 60e5 } else { 100e5 };
+        let p = ChamberPressures {
+            cap: [Some(cap), Some(65e5), Some(65e5), Some(65e5)],
+            rod: [Some(2e5); N],
+        };
+        s.screen_with_pressures(t, &y, &p, &rest, &zero);
+        s.finish_step(&outcome(t), &[0.0; N]);
+        force_steps += s
+            .events()
+            .iter()
+            .filter(|e| e.kind == EventKind::ForceStep)
+            .count();
+        if stop.is_none() {
+            stop = s
+                .events()
+                .iter()
+                .find(|e| e.kind == EventKind::SafeStop)
+                .map(|e| e.time_s);
+        }
+    }
+    assert!(force_steps >= 2, "{force_steps}");
+    let stop = stop.expect("the noise stops the arm");
+    // Exempt from 0.02 s to 0.22 s (the first step), free until 0.42 s: the alarm fires within
+    // a few intervals of 0.22 s.
+    assert!(stop < 0.42, "stopped at {stop}");
+}
+
+#[test]
+fn the_force_step_settings_are_checked() {
+    for (field, config) in [
+        (
+            "supervisor.force_step_pa",
+            SupervisorConfig {
+                force_step_pa: 0.0,
+                ..SupervisorConfig::default()
+            },
+        ),
+        (
+            "supervisor.force_step_s",
+            SupervisorConfig {
+                force_step_s: f64::NAN,
+                ..SupervisorConfig::default()
+            },
+        ),
+    ] {
+        let error = config.validate().expect_err(field).to_string();
+        assert!(error.contains(field), "{error}");
+    }
+}
