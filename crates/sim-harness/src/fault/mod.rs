@@ -170,26 +170,31 @@ impl FaultKind {
             Self::SensorStuck { cylinder } => format!("length sensor {cylinder} stuck"),
             Self::SensorSpike { cylinder, offset_m } => {
                 format!(
-                    "length sensor {cylinder} offset by {:+.0} mm",
-                    offset_m * 1e3
+                    "length sensor {cylinder} offset by {} mm",
+                    quantity(offset_m * 1e3, 0, true)
                 )
             }
             Self::SensorNoise { cylinder, std_m } => {
-                format!("length sensor {cylinder} noise {:.1} mm std", std_m * 1e3)
+                format!(
+                    "length sensor {cylinder} noise {} mm std",
+                    quantity(std_m * 1e3, 1, false)
+                )
             }
             Self::ValveFlow { cylinder, fraction } => {
                 format!(
-                    "valve {cylinder} delivers {:.0} % of its flow",
-                    fraction * 1e2
+                    "valve {cylinder} delivers {} % of its flow",
+                    quantity(fraction * 1e2, 0, false)
                 )
             }
             Self::PumpFlow { fraction } => {
                 format!(
-                    "pump limited to {:.0} % of its maximum flow",
-                    fraction * 1e2
+                    "pump limited to {} % of its maximum flow",
+                    quantity(fraction * 1e2, 0, false)
                 )
             }
-            Self::ToolLoad { mass_kg } => format!("{mass_kg:.0} kg payload on the tool"),
+            Self::ToolLoad { mass_kg } => {
+                format!("{} kg payload on the tool", quantity(*mass_kg, 0, false))
+            }
             Self::OperatorCommand { velocity } => {
                 format!("operator command replaced by {velocity:?}")
             }
@@ -203,7 +208,7 @@ impl FaultKind {
             } => {
                 let mut text = String::from("MPC solver limited to");
                 if let Some(t) = time_limit_s {
-                    let _ = write!(text, " {:.0} us", t * 1e6);
+                    let _ = write!(text, " {} us", quantity(t * 1e6, 0, false));
                 }
                 if let Some(i) = max_iterations {
                     let _ = write!(text, " {i} iterations");
@@ -214,6 +219,23 @@ impl FaultKind {
                 text
             }
         }
+    }
+}
+
+/// A number for a description: `decimals` after the point (with a sign if `signed`), or in
+/// scientific notation when it is too large for that to be readable (from 1e9 on: a spike of
+/// 1e300 m is `+1e303 mm`, not a 304-digit number in `report.json` and `report.md`).
+fn quantity(value: f64, decimals: usize, signed: bool) -> String {
+    if value.is_finite() && value.abs() < 1e9 {
+        if signed {
+            format!("{value:+.decimals$}")
+        } else {
+            format!("{value:.decimals$}")
+        }
+    } else if signed && value >= 0.0 {
+        format!("+{value:e}")
+    } else {
+        format!("{value:e}")
     }
 }
 
@@ -377,6 +399,53 @@ impl Fault {
 
 #[cfg(test)]
 mod tests {
+    /// Every description stays one short line, however large the fault's figures (a spike of
+    /// 1e300 m printed every digit into the fault report before).
+    #[test]
+    fn descriptions_of_huge_figures_are_short() {
+        use super::FaultKind;
+        let huge = 1e300;
+        for kind in [
+            FaultKind::SensorSpike {
+                cylinder: 1,
+                offset_m: huge,
+            },
+            FaultKind::SensorSpike {
+                cylinder: 1,
+                offset_m: -huge,
+            },
+            FaultKind::SensorNoise {
+                cylinder: 2,
+                std_m: huge,
+            },
+            FaultKind::ValveFlow {
+                cylinder: 3,
+                fraction: huge,
+            },
+            FaultKind::PumpFlow { fraction: huge },
+            FaultKind::ToolLoad { mass_kg: huge },
+            FaultKind::SolverLimits {
+                time_limit_s: Some(huge),
+                max_iterations: None,
+                every: 1,
+            },
+        ] {
+            let text = kind.describe();
+            assert!(text.len() < 60, "{text}");
+            assert!(text.contains("e30"), "{text}");
+        }
+        let spike = FaultKind::SensorSpike {
+            cylinder: 3,
+            offset_m: 0.05,
+        };
+        assert_eq!(spike.describe(), "length sensor 3 offset by +50 mm");
+        let spike = FaultKind::SensorSpike {
+            cylinder: 3,
+            offset_m: huge,
+        };
+        assert_eq!(spike.describe(), "length sensor 3 offset by +1e303 mm");
+    }
+
     use super::*;
 
     #[test]
