@@ -24,6 +24,6 @@ mkdir -p "$WORK/shards"
 # Zero-padded, so that a shell glob lists the shards in order for `morris analyze`.
 out="$(printf '%s/shards/outputs_%03d.csv' "$WORK" "$I")"
 "$XTASK" morris run --design "$WORK/design.csv" --shard "$I/$SHARDS" \
-    --problem "$PROBLEM" --params "$PARAMS" --out "$out.partial"
-# Renamed only when complete, so that a killed task never leaves a short shard behind.
-mv "$out.partial" "$out"
+    --problem "$PROBLEM" --params "$PARAMS" --out "$out"
+# `morris run` writes the shard as outputs_III.partial.csv and renames it only when complete,
+# so a killed task never leaves a short shard behind (and a glob of *_???.csv never sees one).
