@@ -94,6 +94,46 @@ pub fn prepare(out: &OutputDir, cases: &[Case], files: &[&str]) -> Result<Vec<Pa
     Ok(dirs)
 }
 
+/// The case folders of `out` that this run does not write: subfolders holding any of a case's
+/// `files` whose name is none of `cases`' (left by an earlier run with other cases, such as
+/// `faults --case A` after a full run), sorted. The report names them, so that their files
+/// cannot be taken for this run's.
+pub fn earlier_folders(out: &OutputDir, cases: &[Case], files: &[&str]) -> Result<Vec<String>> {
+    let dir = out.path("");
+    let mut earlier = Vec::new();
+    for entry in std::fs::read_dir(&dir).with_context(|| format!("reading {}", dir.display()))? {
+        let entry = entry.with_context(|| format!("reading {}", dir.display()))?;
+        if !entry.file_type().is_ok_and(|t| t.is_dir()) {
+            continue;
+        }
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if cases.iter().any(|c| c.setup.scenario.name == name) {
+            continue;
+        }
+        if files.iter().any(|f| entry.path().join(f).exists()) {
+            earlier.push(name);
+        }
+    }
+    earlier.sort();
+    Ok(earlier)
+}
+
+/// The paragraph of a report (and the line printed) that names the case folders of an earlier
+/// run, or nothing when there are none.
+pub fn earlier_note(earlier: &[String]) -> String {
+    if earlier.is_empty() {
+        return String::new();
+    }
+    let names: Vec<String> = earlier
+        .iter()
+        .map(|n| format!("`{}`", text::name(n)))
+        .collect();
+    format!(
+        "Not from this run: the case folders {} hold the results of an earlier run, as it left them; this report does not cover them.\n",
+        names.join(", ")
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use std::path::Path;
@@ -182,6 +222,38 @@ mod tests {
             );
             assert!(!e.chars().any(char::is_control), "{e:?}");
         }
+        std::fs::remove_dir_all(&dir)?;
+        Ok(())
+    }
+
+    /// A folder of an earlier run's case is named as not from this run; this run's own case
+    /// folders, folders without a case's files and plain files are not.
+    #[test]
+    fn earlier_case_folders_are_named() -> Result<()> {
+        let dir = std::env::temp_dir().join(format!("xtask-earlier-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let scenarios = dir.join("scenarios");
+        std::fs::create_dir_all(&scenarios)?;
+        let a = copy(&scenarios, "a.ron", ("", ""))?;
+        let cases = load(&[a], "fault case", DEFAULT_MAX_STEPS)?;
+        let out = OutputDir::lock(&dir.join("out"))?;
+        for (folder, file) in [
+            ("baseline", "report.json"),
+            ("sensor_nan", "report.json"),
+            ("end_stop", "trajectory.csv"),
+            ("notes", "readme.txt"),
+        ] {
+            std::fs::create_dir_all(out.path(folder))?;
+            std::fs::write(out.path(folder).join(file), "x")?;
+        }
+        std::fs::write(out.path("loose.csv"), "x")?;
+        let files = ["report.json", "trajectory.csv"];
+        let earlier = earlier_folders(&out, &cases, &files)?;
+        assert_eq!(earlier, ["end_stop", "sensor_nan"]);
+        let note = earlier_note(&earlier);
+        assert!(note.contains("`end_stop`, `sensor_nan`") && note.contains("earlier run"));
+        assert_eq!(earlier_note(&[]), "");
+        drop(out);
         std::fs::remove_dir_all(&dir)?;
         Ok(())
     }

@@ -533,6 +533,8 @@ pub fn run(args: Args) -> Result<()> {
         &format!("{total} control intervals in {} cases", cases.len()),
     )?;
     let dirs = crate::cases::prepare(&out, &cases, &CASE_FILES)?;
+    let earlier =
+        crate::cases::earlier_note(&crate::cases::earlier_folders(&out, &cases, &CASE_FILES)?);
     let mut reports = Vec::new();
     let mut sections = String::new();
     for (case, dir) in cases.iter().zip(&dirs) {
@@ -589,10 +591,17 @@ pub fn run(args: Args) -> Result<()> {
         }
         reports.push(report);
     }
+    if !earlier.is_empty() {
+        println!("\n{}", earlier.trim_end());
+    }
     println!("\n{TABLE_HEAD}");
     let mut text = String::from(
         "# Fault report\n\nWritten by `cargo xtask faults`; `docs/faults.md` explains what the controller does in each case. Errors are the largest |controller reference - tool| (the reference is held where the arm is to stand during a safe stop); the time to recover runs from the end of the last fault until the controller is back in normal operation with the error below the bound for the rest of the run. Fallback commands are control intervals in which the valves got a fallback (safe stop, failed MPC or IK) instead of a solved command. The last column is the same case without the supervisor (its sensor checks and safe stop off; the command and flow guards stay on).\n\n",
     );
+    if !earlier.is_empty() {
+        text.push_str(&earlier);
+        text.push('\n');
+    }
     text.push_str(TABLE_HEAD);
     text.push('\n');
     for r in &reports {

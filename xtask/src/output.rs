@@ -9,7 +9,9 @@
 //!   removes every file it is about to write (and the leftovers of interrupted writes; `square`
 //!   and `faults` remove their report first and the files of each case once every case is
 //!   checked), so after a refused input, a failure or an interruption the folder holds only this
-//!   run's complete files, and no summary.
+//!   run's complete files, and no summary. A case folder that this run does not write (left by
+//!   an earlier run with other cases, such as `faults --case A` after a full run) is named in
+//!   the report as not from this run (`cases::earlier_folders`).
 //! - **No file is half-written.** Every file is written as `<stem>.partial.<ext>` and renamed
 //!   when complete ([`write_atomically`], [`with_partial`], [`AtomicFile`]); the summary or
 //!   report is written last, so its presence says the run finished.

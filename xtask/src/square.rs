@@ -424,6 +424,7 @@ pub fn run(args: Args) -> Result<()> {
         &format!("{total} control intervals in {} cases", cases.len()),
     )?;
     let dirs = cases::prepare(&out, &cases, &CASE_FILES)?;
+    let earlier = cases::earlier_note(&cases::earlier_folders(&out, &cases, &CASE_FILES)?);
     let mut rows = Vec::new();
     let mut pressure_rows = Vec::new();
     let mut report = String::new();
@@ -453,6 +454,9 @@ pub fn run(args: Args) -> Result<()> {
             dir.display()
         );
     }
+    if args.all && !earlier.is_empty() {
+        println!("\n{}", earlier.trim_end());
+    }
     println!("\n{TABLE_HEAD}");
     for row in &rows {
         println!("{row}");
@@ -461,6 +465,10 @@ pub fn run(args: Args) -> Result<()> {
         let mut text = String::from(
             "# Square trajectory: every case\n\nWritten by `cargo xtask square --all`. Errors are the largest |operator reference - tool| over the run; the thesis's numbers are from its section 4.2.\n\n",
         );
+        if !earlier.is_empty() {
+            text.push_str(&earlier);
+            text.push('\n');
+        }
         text.push_str(TABLE_HEAD);
         text.push('\n');
         for row in &rows {

@@ -609,7 +609,8 @@ fn large_numbers_in_messages_are_short() {
 }
 
 /// A spike of 1e300 m in a fault case: the case runs (the supervisor rejects the samples) and
-/// the report describes the fault in exponent form, not with 300 digits.
+/// the report describes the fault in exponent form with its sign, as every offset is written
+/// (`+50 mm`), not with 300 digits.
 #[test]
 fn a_spike_of_1e300_is_reported_in_exponent_form() {
     let dir = temp_dir("spike");
@@ -635,7 +636,7 @@ fn a_spike_of_1e300_is_reported_in_exponent_form() {
     assert_eq!(code, Some(0), "{stderr}");
     let report = std::fs::read_to_string(out.join("report.md")).expect("report.md");
     assert!(
-        report.contains("length sensor 3 offset by 1e303 mm"),
+        report.contains("length sensor 3 offset by +1e303 mm"),
         "{report}"
     );
     let longest_digits = report
