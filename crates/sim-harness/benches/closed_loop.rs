@@ -1,0 +1,233 @@
+//! Time of one whole control step and of the whole closed-loop square (issue 15).
+//!
+//! - `control_step/<backend>`: one [`CartesianController::step`] (supervisor, estimator,
+//!   CLIK-QP, MPC data update and solve, flow guard) on the measurements and operator commands
+//!   of the nominal square (`scenarios/square/nominal.ron`), recorded once from the closed loop
+//!   with the scenario's own controller, and replayed to a controller of each MPC backend
+//!   (`riccati`: the default interior point; `active-set`: `Backend::ActiveSet`). Replaying the
+//!   recorded inputs makes every backend step through the same sequence.
+//! - `closed_loop/nominal_square`: `closed_loop::run` of the whole nominal square (controller,
+//!   stiff plant, sensors, records), one iteration per run.
+//!
+//! Before the criterion runs, a report prints per backend the per-step wall-clock p50/p99/max of
+//! the control step, timed interleaved step by step (so that load from other processes hits all
+//! alike), with each median's ratio to the default's; and the closed loop's median time per
+//! simulated second and its real-time factor, split into controller and plant from the loop's
+//! own per-step timers.
+//!
+//! `cargo bench -p sim-harness --bench closed_loop`
+
+use std::hint::black_box;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use arm_control::supervisor::Event;
+use arm_control::{
+    CartesianController, Controller, Measurement, OperatorCommand, StepReport, ValveCommand,
+};
+use criterion::{Criterion, criterion_group, criterion_main};
+use mpc_core::Backend;
+use sim_harness::closed_loop;
+use sim_harness::plant::SimulatedMachine;
+use sim_harness::scenario::Setup;
+
+/// The nominal square, loaded from the workspace's scenarios.
+fn nominal() -> Setup {
+    let path: PathBuf = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../scenarios/square/nominal.ron")
+        .components()
+        .collect();
+    Setup::load(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// A controller that records what it is given and passes everything to the wrapped one.
+struct Recorder {
+    inner: CartesianController,
+    inputs: Vec<(f64, Measurement, OperatorCommand)>,
+}
+
+impl Controller for Recorder {
+    fn reset(&mut self, measurement: &Measurement) -> arm_control::Result<()> {
+        self.inner.reset(measurement)
+    }
+
+    fn step(
+        &mut self,
+        t: f64,
+        measurement: &Measurement,
+        command: &OperatorCommand,
+    ) -> &ValveCommand {
+        self.inputs.push((t, *measurement, *command));
+        self.inner.step(t, measurement, command)
+    }
+
+    fn report(&self) -> &StepReport {
+        self.inner.report()
+    }
+
+    fn events(&self) -> &[Event] {
+        self.inner.events()
+    }
+
+    fn desired_lengths(&self) -> [f64; 4] {
+        self.inner.desired_lengths()
+    }
+
+    fn set_solver_limits(
+        &mut self,
+        time_limit_s: Option<f64>,
+        max_iterations: Option<u32>,
+    ) -> arm_control::Result<()> {
+        self.inner.set_solver_limits(time_limit_s, max_iterations)
+    }
+}
+
+/// The recorded inputs of the nominal square, with the machine's first measurement.
+struct Recording {
+    setup: Setup,
+    first: Measurement,
+    inputs: Vec<(f64, Measurement, OperatorCommand)>,
+}
+
+fn record() -> Recording {
+    let setup = nominal();
+    let mut machine = SimulatedMachine::new(&setup).expect("machine");
+    let first = machine.first_measurement();
+    let inner = closed_loop::controller(&setup, &mut machine).expect("controller");
+    let mut recorder = Recorder {
+        inner,
+        inputs: Vec::new(),
+    };
+    let result =
+        closed_loop::run_with(&setup, &mut machine, &mut recorder, &mut |_| {}).expect("run");
+    assert!(result.summary.completed, "the nominal square completes");
+    Recording {
+        setup,
+        first,
+        inputs: recorder.inputs,
+    }
+}
+
+/// The backends compared: (bench id, backend). The first is the default.
+fn backends() -> [(&'static str, Backend); 2] {
+    [
+        ("riccati", Backend::Riccati),
+        ("active-set", Backend::ActiveSet),
+    ]
+}
+
+/// A controller of the recording's scenario with `backend`, started as the closed loop starts.
+fn controller(rec: &Recording, backend: Backend) -> CartesianController {
+    let mut config = rec.setup.scenario.controller_config();
+    config.mpc.solver.backend = backend;
+    let mut c = CartesianController::new(config, &rec.setup.robot, &rec.setup.nominal_hydraulics)
+        .expect("controller");
+    c.reset_at(&rec.first, &rec.setup.initial_lengths)
+        .expect("start");
+    c
+}
+
+fn percentile(sorted: &[f64], q: f64) -> f64 {
+    let i = ((sorted.len() - 1) as f64 * q).round() as usize;
+    sorted[i]
+}
+
+/// The interleaved report of the control step, and the closed loop's split.
+fn report(rec: &Recording) {
+    let list = backends();
+    let mut controllers: Vec<CartesianController> =
+        list.iter().map(|(_, b)| controller(rec, *b)).collect();
+    let mut times = vec![Vec::with_capacity(rec.inputs.len()); list.len()];
+    for (t, m, c) in &rec.inputs {
+        for (j, ctrl) in controllers.iter_mut().enumerate() {
+            let start = Instant::now();
+            black_box(ctrl.step(*t, m, c));
+            times[j].push(start.elapsed().as_secs_f64() * 1e6);
+        }
+    }
+    println!(
+        "\ncontrol step, nominal square ({} steps, interleaved):",
+        rec.inputs.len()
+    );
+    println!("| backend | p50 [us] | p99 [us] | max [us] | p50 / default |");
+    println!("|---|---|---|---|---|");
+    let mut default_p50 = f64::NAN;
+    for (j, (id, _)) in list.iter().enumerate() {
+        let mut sorted = times[j].clone();
+        sorted.sort_by(f64::total_cmp);
+        let p50 = percentile(&sorted, 0.5);
+        if j == 0 {
+            default_p50 = p50;
+        }
+        println!(
+            "| {id} | {p50:.1} | {:.1} | {:.1} | {:.2} |",
+            percentile(&sorted, 0.99),
+            sorted[sorted.len() - 1],
+            p50 / default_p50
+        );
+    }
+
+    let mut walls = Vec::new();
+    let mut split = (0.0, 0.0, 0.0);
+    let simulated = rec.inputs.len() as f64 * rec.setup.scenario.control_interval_s;
+    for _ in 0..3 {
+        let start = Instant::now();
+        let result = closed_loop::run(&rec.setup, &mut |_| {}).expect("run");
+        walls.push(start.elapsed().as_secs_f64());
+        let n = result.records.len() as f64;
+        split = result.records.iter().fold((0.0, 0.0, 0.0), |s, r| {
+            (s.0 + r.ik_us / n, s.1 + r.mpc_us / n, s.2 + r.plant_us / n)
+        });
+    }
+    walls.sort_by(f64::total_cmp);
+    let wall = walls[walls.len() / 2];
+    println!(
+        "\nclosed loop, nominal square ({simulated:.1} s simulated): median of 3 runs {:.3} s wall, {:.1} ms per simulated second, {:.1} times real time; mean per step: IK {:.1} us, MPC {:.1} us, plant {:.1} us\n",
+        wall,
+        wall / simulated * 1e3,
+        simulated / wall,
+        split.0,
+        split.1,
+        split.2
+    );
+}
+
+fn benches(c: &mut Criterion) {
+    let rec = record();
+    report(&rec);
+
+    let mut group = c.benchmark_group("control_step");
+    for (id, backend) in backends() {
+        group.bench_function(id, |b| {
+            b.iter_custom(|iters| {
+                let mut ctrl = controller(&rec, backend);
+                let mut k = 0;
+                let mut total = std::time::Duration::ZERO;
+                for _ in 0..iters {
+                    if k == rec.inputs.len() {
+                        // Start the square again (not timed).
+                        ctrl = controller(&rec, backend);
+                        k = 0;
+                    }
+                    let (t, m, cmd) = &rec.inputs[k];
+                    let start = Instant::now();
+                    black_box(ctrl.step(*t, m, cmd));
+                    total += start.elapsed();
+                    k += 1;
+                }
+                total
+            });
+        });
+    }
+    group.finish();
+
+    let mut group = c.benchmark_group("closed_loop");
+    group.sample_size(10);
+    group.bench_function("nominal_square", |b| {
+        b.iter(|| black_box(closed_loop::run(&rec.setup, &mut |_| {}).expect("run")));
+    });
+    group.finish();
+}
+
+criterion_group!(closed_loop_benches, benches);
+criterion_main!(closed_loop_benches);
