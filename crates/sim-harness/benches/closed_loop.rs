@@ -13,7 +13,10 @@
 //! the control step, timed interleaved step by step (so that load from other processes hits all
 //! alike), with each median's ratio to the default's; and the closed loop's median time per
 //! simulated second and its real-time factor, split into controller and plant from the loop's
-//! own per-step timers.
+//! own per-step timers; then the nominal square's closed loop on the plant with its default
+//! integrator settings and with `SolverSettings::fast()`, each against a run on a tight
+//! reference plant (ESDIRK3(4), rtol 1e-9): wall time per simulated second, plant time per step,
+//! worst cylinder-position and tool-position differences.
 //!
 //! `cargo bench -p sim-harness --bench closed_loop`
 
@@ -26,6 +29,7 @@ use arm_control::{
     CartesianController, Controller, Measurement, OperatorCommand, StepReport, ValveCommand,
 };
 use criterion::{Criterion, criterion_group, criterion_main};
+use hydro_model::{IntegrationMethod, SolverSettings};
 use mpc_core::Backend;
 use sim_harness::closed_loop;
 use sim_harness::plant::SimulatedMachine;
@@ -192,9 +196,75 @@ fn report(rec: &Recording) {
     );
 }
 
+/// The plant's integrator settings compared in the closed loop: the scenario's (hydro-model's
+/// default), `SolverSettings::fast()`, and the tight reference (ESDIRK3(4), rtol 1e-9) that
+/// both are scored against.
+fn plant_settings() -> [(&'static str, SolverSettings); 3] {
+    [
+        ("default", SolverSettings::default()),
+        ("fast", SolverSettings::fast()),
+        (
+            "reference",
+            SolverSettings {
+                method: IntegrationMethod::Esdirk34,
+                relative_tolerance: 1e-9,
+                position_tolerance: 1e-11,
+                velocity_tolerance: 1e-9,
+                pressure_tolerance: 1e-2,
+                ..SolverSettings::default()
+            },
+        ),
+    ]
+}
+
+/// The nominal square's closed loop with each plant setting: wall time per simulated second,
+/// plant time per step, and the worst cylinder-position and tool-position difference from the
+/// run on the tight reference plant (the controller closes the loop on each, so the
+/// difference is what a user of the results sees).
+fn plant_report(setup: &Setup) {
+    let mut runs = Vec::new();
+    for (id, settings) in plant_settings() {
+        let mut s = setup.clone();
+        s.scenario.plant_solver = settings;
+        let start = Instant::now();
+        let result = closed_loop::run(&s, &mut |_| {}).expect("run");
+        let wall = start.elapsed().as_secs_f64();
+        runs.push((id, wall, result));
+    }
+    let reference = &runs[runs.len() - 1].2;
+    let simulated = reference.records.len() as f64 * setup.scenario.control_interval_s;
+    println!("plant settings in the closed loop, nominal square ({simulated:.1} s simulated):");
+    println!(
+        "| plant | wall per simulated s [ms] | plant per step [us] | worst cylinder-position diff from the reference [um] | worst tool-position diff [um] | max error x / z [mm] |"
+    );
+    println!("|---|---|---|---|---|---|");
+    for (id, wall, result) in &runs {
+        let (mut cyl, mut tool) = (0.0f64, 0.0f64);
+        for (a, b) in result.records.iter().zip(&reference.records) {
+            for i in 0..4 {
+                cyl = cyl.max((a.lengths[i] - b.lengths[i]).abs());
+            }
+            tool = tool.max((a.pose[0] - b.pose[0]).hypot(a.pose[1] - b.pose[1]));
+        }
+        let plant: f64 =
+            result.records.iter().map(|r| r.plant_us).sum::<f64>() / result.records.len() as f64;
+        let e = &result.summary.max_abs_position_error_m;
+        println!(
+            "| {id} | {:.1} | {plant:.1} | {:.2} | {:.2} | {:.3} / {:.3} |",
+            wall / simulated * 1e3,
+            cyl * 1e6,
+            tool * 1e6,
+            e.x * 1e3,
+            e.z * 1e3
+        );
+    }
+    println!();
+}
+
 fn benches(c: &mut Criterion) {
     let rec = record();
     report(&rec);
+    plant_report(&rec.setup);
 
     let mut group = c.benchmark_group("control_step");
     for (id, backend) in backends() {
