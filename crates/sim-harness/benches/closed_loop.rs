@@ -13,8 +13,8 @@
 //! the control step, timed interleaved step by step (so that load from other processes hits all
 //! alike), with each median's ratio to the default's; and the closed loop's median time per
 //! simulated second and its real-time factor, split into controller and plant from the loop's
-//! own per-step timers; then the nominal square's closed loop on the plant with its default
-//! integrator settings and with `SolverSettings::fast()`, each against a run on a tight
+//! own per-step timers; then the closed loop of the nominal square and of the square without
+//! rate penalty on the plant with hydro-model's default integrator settings and with `SolverSettings::fast()`, each against a run on a tight
 //! reference plant (ESDIRK3(4), rtol 1e-9): wall time per simulated second, plant time per step,
 //! worst cylinder-position and tool-position differences.
 //!
@@ -35,13 +35,18 @@ use sim_harness::closed_loop;
 use sim_harness::plant::SimulatedMachine;
 use sim_harness::scenario::Setup;
 
-/// The nominal square, loaded from the workspace's scenarios.
-fn nominal() -> Setup {
+/// A square case of the workspace's scenarios (`scenarios/square/<name>.ron`).
+fn load(name: &str) -> Setup {
     let path: PathBuf = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../scenarios/square/nominal.ron")
+        .join(format!("../../scenarios/square/{name}.ron"))
         .components()
         .collect();
     Setup::load(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// The nominal square.
+fn nominal() -> Setup {
+    load("nominal")
 }
 
 /// A controller that records what it is given and passes everything to the wrapped one.
@@ -196,12 +201,12 @@ fn report(rec: &Recording) {
     );
 }
 
-/// The plant's integrator settings compared in the closed loop: the scenario's (hydro-model's
-/// default), `SolverSettings::fast()`, and the tight reference (ESDIRK3(4), rtol 1e-9) that
+/// The plant's integrator settings compared in the closed loop: hydro-model's default (a
+/// scenario's default `plant_solver`), `SolverSettings::fast()`, and the tight reference (ESDIRK3(4), rtol 1e-9) that
 /// both are scored against.
 fn plant_settings() -> [(&'static str, SolverSettings); 3] {
     [
-        ("default", SolverSettings::default()),
+        ("default (the scenarios')", SolverSettings::default()),
         ("fast", SolverSettings::fast()),
         (
             "reference",
@@ -221,7 +226,7 @@ fn plant_settings() -> [(&'static str, SolverSettings); 3] {
 /// plant time per step, and the worst cylinder-position and tool-position difference from the
 /// run on the tight reference plant (the controller closes the loop on each, so the
 /// difference is what a user of the results sees).
-fn plant_report(setup: &Setup) {
+fn plant_report(setup: &Setup, case: &str) {
     let mut runs = Vec::new();
     for (id, settings) in plant_settings() {
         let mut s = setup.clone();
@@ -233,7 +238,7 @@ fn plant_report(setup: &Setup) {
     }
     let reference = &runs[runs.len() - 1].2;
     let simulated = reference.records.len() as f64 * setup.scenario.control_interval_s;
-    println!("plant settings in the closed loop, nominal square ({simulated:.1} s simulated):");
+    println!("plant settings in the closed loop, {case} ({simulated:.1} s simulated):");
     println!(
         "| plant | wall per simulated s [ms] | plant per step [us] | worst cylinder-position diff from the reference [um] | worst tool-position diff [um] | max error x / z [mm] |"
     );
@@ -264,7 +269,10 @@ fn plant_report(setup: &Setup) {
 fn benches(c: &mut Criterion) {
     let rec = record();
     report(&rec);
-    plant_report(&rec.setup);
+    plant_report(&rec.setup, "nominal square");
+    // The square without the rate penalty: bang-bang flow references excite the lightly damped
+    // piston modes, the case most sensitive to the plant's integration.
+    plant_report(&load("no_rate_penalty"), "no_rate_penalty square");
 
     let mut group = c.benchmark_group("control_step");
     for (id, backend) in backends() {
