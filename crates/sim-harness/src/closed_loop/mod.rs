@@ -15,8 +15,8 @@ mod record;
 mod summary;
 
 pub use record::{
-    Record, SupervisionLog, SupervisionRecord, csv_header, supervision_csv_header, write_csv,
-    write_supervision_csv,
+    CSV_COLUMNS, Record, SupervisionLog, SupervisionRecord, csv_header, supervision_csv_header,
+    write_csv, write_supervision_csv,
 };
 pub use summary::{PressureSummary, SafeStopRecord, Safety, Summary, Timing, TimingBreakdown, Xz};
 

@@ -232,46 +232,62 @@ pub fn csv_header() -> Vec<String> {
     h
 }
 
-/// Writes the records as CSV (header [`csv_header`]), numbers in full precision.
+impl Record {
+    /// The record's values in the order of [`csv_header`] (flags as 0 or 1): one row of
+    /// `trajectory.csv`, and one element of each column of the Python module's trajectory.
+    pub fn csv_values(&self) -> Vec<f64> {
+        let mut row = Vec::with_capacity(CSV_COLUMNS);
+        row.push(self.time);
+        for v in [self.reference, self.pose, self.command, self.task_velocity] {
+            row.extend(v);
+        }
+        for v in [
+            self.lengths,
+            self.measured_lengths,
+            self.length_reference,
+            self.velocities,
+            self.velocity_reference,
+            self.valve_flows,
+            self.estimated_flows,
+            self.flow_targets,
+            self.flow_references,
+            self.cap_pressures,
+            self.rod_pressures,
+        ] {
+            row.extend(v);
+        }
+        row.extend([
+            self.supply_pressure,
+            self.load_sense_pressure,
+            self.pump_flow,
+        ]);
+        row.extend(self.external_forces);
+        row.extend([
+            f64::from(u8::from(self.mpc_solved)),
+            self.mpc_slack,
+            f64::from(u8::from(self.ik_solved)),
+            f64::from(u8::from(self.ik_relaxed)),
+            self.ik_us,
+            self.mpc_us,
+            self.plant_us,
+        ]);
+        row
+    }
+}
+
+/// The number of columns of [`csv_header`] and [`Record::csv_values`].
+pub const CSV_COLUMNS: usize = 1 + 4 * 3 + 11 * N + 3 + N + 7;
+
+/// Writes the records as CSV (header [`csv_header`], rows [`Record::csv_values`]), numbers in
+/// full precision (Rust's shortest round-trip form; flags as `0` and `1`).
 pub fn write_csv(records: &[Record], path: &Path) -> Result<()> {
     let io = |e: std::io::Error| Error::writing(path, &e);
     let csv_err = |e: csv::Error| Error::writing(path, &e);
     let mut w = csv::Writer::from_path(path).map_err(csv_err)?;
     w.write_record(csv_header()).map_err(csv_err)?;
-    let mut row: Vec<String> = Vec::with_capacity(csv_header().len());
     for r in records {
-        row.clear();
-        row.push(r.time.to_string());
-        for v in [r.reference, r.pose, r.command, r.task_velocity] {
-            row.extend(v.iter().map(f64::to_string));
-        }
-        for v in [
-            r.lengths,
-            r.measured_lengths,
-            r.length_reference,
-            r.velocities,
-            r.velocity_reference,
-            r.valve_flows,
-            r.estimated_flows,
-            r.flow_targets,
-            r.flow_references,
-            r.cap_pressures,
-            r.rod_pressures,
-        ] {
-            row.extend(v.iter().map(f64::to_string));
-        }
-        row.extend(
-            [r.supply_pressure, r.load_sense_pressure, r.pump_flow]
-                .iter()
-                .map(f64::to_string),
-        );
-        row.extend(r.external_forces.iter().map(f64::to_string));
-        row.push(u8::from(r.mpc_solved).to_string());
-        row.push(r.mpc_slack.to_string());
-        row.push(u8::from(r.ik_solved).to_string());
-        row.push(u8::from(r.ik_relaxed).to_string());
-        row.extend([r.ik_us, r.mpc_us, r.plant_us].iter().map(f64::to_string));
-        w.write_record(&row).map_err(csv_err)?;
+        w.write_record(r.csv_values().iter().map(f64::to_string))
+            .map_err(csv_err)?;
     }
     w.flush().map_err(io)?;
     Ok(())
@@ -332,4 +348,94 @@ pub fn write_supervision_csv(log: &SupervisionLog, path: &Path) -> Result<()> {
     }
     w.flush().map_err(|e| Error::writing(path, &e))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A record whose every value is distinct, so a column written in the wrong place shows.
+    fn record() -> Record {
+        let v = |base: f64| -> [f64; 4] { std::array::from_fn(|i| base + i as f64) };
+        let t = |base: f64| -> [f64; 3] { std::array::from_fn(|i| base + i as f64) };
+        Record {
+            time: 0.5,
+            reference: t(10.0),
+            pose: t(20.0),
+            command: t(30.0),
+            task_velocity: t(40.0),
+            lengths: v(100.0),
+            measured_lengths: v(110.0),
+            velocities: v(120.0),
+            velocity_reference: v(130.0),
+            length_reference: v(140.0),
+            valve_flows: v(150.0),
+            estimated_flows: v(160.0),
+            flow_targets: v(170.0),
+            flow_references: v(180.0),
+            cap_pressures: v(190.0),
+            rod_pressures: v(200.0),
+            supply_pressure: 300.0,
+            load_sense_pressure: 301.0,
+            pump_flow: 302.0,
+            external_forces: v(310.0),
+            mpc_solved: true,
+            mpc_slack: 0.25,
+            ik_solved: false,
+            ik_relaxed: true,
+            ik_us: 1.5,
+            mpc_us: 2.5,
+            plant_us: 3.5,
+            relieving: false,
+            cavitating: false,
+        }
+    }
+
+    #[test]
+    fn csv_values_follow_the_header() {
+        let header = csv_header();
+        let values = record().csv_values();
+        assert_eq!(header.len(), CSV_COLUMNS);
+        assert_eq!(values.len(), CSV_COLUMNS);
+        let at = |name: &str| {
+            let i = header.iter().position(|h| h == name).expect(name);
+            values[i]
+        };
+        assert_eq!(at("time_s"), 0.5);
+        assert_eq!(at("reference_pitch_rad"), 12.0);
+        assert_eq!(at("task_velocity_x_m_s"), 40.0);
+        // The header lists length_reference before velocity; the record holds velocities first.
+        assert_eq!(at("length_reference1_m"), 140.0);
+        assert_eq!(at("velocity1_m_s"), 120.0);
+        assert_eq!(at("velocity_reference4_m_s"), 133.0);
+        assert_eq!(at("rod_pressure4_pa"), 203.0);
+        assert_eq!(at("pump_flow_m3_s"), 302.0);
+        assert_eq!(at("external_force2_n"), 311.0);
+        assert_eq!(at("mpc_solved"), 1.0);
+        assert_eq!(at("ik_solved"), 0.0);
+        assert_eq!(at("ik_relaxed"), 1.0);
+        assert_eq!(at("plant_us"), 3.5);
+    }
+
+    #[test]
+    fn csv_writes_flags_as_digits_and_numbers_in_full() -> Result<()> {
+        let dir = std::env::temp_dir().join(format!("record-csv-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).map_err(|e| Error::writing(&dir, &e))?;
+        let path = dir.join("trajectory.csv");
+        let mut r = record();
+        r.mpc_slack = 0.1 + 0.2;
+        write_csv(&[r], &path)?;
+        let text = std::fs::read_to_string(&path).map_err(|e| Error::writing(&path, &e))?;
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut lines = text.lines();
+        assert_eq!(lines.next(), Some(csv_header().join(",").as_str()));
+        let row: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+        assert_eq!(row.len(), CSV_COLUMNS);
+        assert_eq!(row[0], "0.5");
+        assert_eq!(
+            row[CSV_COLUMNS - 7..],
+            ["1", "0.30000000000000004", "0", "1", "1.5", "2.5", "3.5"]
+        );
+        Ok(())
+    }
 }
