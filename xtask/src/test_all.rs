@@ -4,6 +4,9 @@
 //! and stops at the first that fails, naming it:
 //!
 //! - `rust`: `cargo test --workspace` with the cargo that runs this command.
+//! - `python`: the Python module of `crates/py` ([`python`]): a virtual environment
+//!   `target/py-venv` with pinned maturin, numpy, pytest and matplotlib, the module built and
+//!   installed into it by `maturin develop --release`, then `pytest crates/py/tests`.
 //!
 //! Each stage prints its name before it starts and its wall time when it ends; a stage that has
 //! to install something (a virtual environment, an npm package, a Debian package) does it itself,
@@ -21,16 +24,19 @@ use anyhow::{Context, Result, bail};
 pub(crate) enum Stage {
     /// The Rust tests of every crate: `cargo test --workspace`.
     Rust,
+    /// The Python module's tests: venv, maturin, pytest (see [`python`]).
+    Python,
 }
 
 impl Stage {
     /// Every stage, in the order they run.
-    const ALL: [Stage; 1] = [Stage::Rust];
+    const ALL: [Stage; 2] = [Stage::Rust, Stage::Python];
 
     /// The stage's name as `--stage` takes it.
     fn name(self) -> &'static str {
         match self {
             Stage::Rust => "rust",
+            Stage::Python => "python",
         }
     }
 }
@@ -56,6 +62,7 @@ pub(crate) fn run(args: Args) -> Result<()> {
         let t = Instant::now();
         let result = match stage {
             Stage::Rust => rust(&root),
+            Stage::Python => python(&root),
         };
         result.with_context(|| format!("test stage `{}` failed", stage.name()))?;
         eprintln!(
@@ -108,4 +115,99 @@ fn rust(root: &Path) -> Result<()> {
     let mut command = cargo();
     command.args(["test", "--workspace"]);
     status(command, root)
+}
+
+/// The Python stage's tools, pinned (installed only when `pip freeze` lacks one of them).
+const PYTHON_PACKAGES: [&str; 4] = [
+    "maturin==1.16.0",
+    "numpy==2.4.6",
+    "pytest==9.2.0",
+    "matplotlib==3.11.2",
+];
+
+/// Runs a command in the workspace root with its output captured; a non-zero exit is a one-line
+/// error naming `what`, after the command's last lines of output.
+fn quiet(mut command: Command, root: &Path, what: &str) -> Result<String> {
+    command.current_dir(root);
+    let output = command
+        .output()
+        .with_context(|| format!("{what}: could not start {command:?}"))?;
+    if !output.status.success() {
+        let text = String::from_utf8_lossy(&output.stderr);
+        let lines: Vec<&str> = text.lines().collect();
+        for line in &lines[lines.len().saturating_sub(20)..] {
+            eprintln!("    {line}");
+        }
+        bail!("{what} failed ({})", output.status);
+    }
+    Ok(String::from_utf8_lossy(&output.stdout).into_owned())
+}
+
+/// The Python stage: creates `target/py-venv` (`python3 -m venv`) if missing, installs the
+/// pinned [`PYTHON_PACKAGES`] that `pip freeze` does not list, builds and installs the module
+/// (`maturin develop --release -m crates/py/Cargo.toml`, cached by cargo like any release
+/// build; its output passes through), and runs `pytest crates/py/tests`. The tests compare against this very binary
+/// (`HAC_XTASK`), so `cargo xtask square` and `morris` are not built twice.
+pub(crate) fn python(root: &Path) -> Result<()> {
+    let venv = root.join("target/py-venv");
+    let bin = venv.join("bin");
+    let python = bin.join("python");
+    if !python.is_file() {
+        let mut command = Command::new("python3");
+        command.args(["-m", "venv"]).arg(&venv);
+        quiet(
+            command,
+            root,
+            "creating the virtual environment target/py-venv (python3 -m venv)",
+        )?;
+    }
+    let mut freeze = Command::new(&python);
+    freeze.args(["-m", "pip", "freeze", "--disable-pip-version-check"]);
+    let installed = quiet(freeze, root, "listing the venv's packages (pip freeze)")?;
+    let missing: Vec<&str> = PYTHON_PACKAGES
+        .into_iter()
+        .filter(|p| !installed.lines().any(|l| l.trim().eq_ignore_ascii_case(p)))
+        .collect();
+    if !missing.is_empty() {
+        let mut pip = Command::new(&python);
+        pip.args([
+            "-m",
+            "pip",
+            "install",
+            "--quiet",
+            "--disable-pip-version-check",
+        ])
+        .args(&missing);
+        quiet(pip, root, &format!("pip install {}", missing.join(" ")))?;
+    }
+    let path = std::env::join_paths(std::iter::once(bin.clone()).chain(std::env::split_paths(
+        &std::env::var_os("PATH").unwrap_or_default(),
+    )))
+    .context("the PATH with the venv's bin folder")?;
+    // The build's output passes through: on a fresh machine it is the stage's long part.
+    let mut maturin = Command::new(bin.join("maturin"));
+    maturin
+        .args(["develop", "--release", "-m", "crates/py/Cargo.toml"])
+        .env("VIRTUAL_ENV", &venv)
+        .env("PATH", &path);
+    status(maturin, root).context(
+        "building and installing the module (maturin develop --release -m crates/py/Cargo.toml)",
+    )?;
+    let mut pytest = Command::new(&python);
+    pytest
+        .args([
+            "-m",
+            "pytest",
+            "-q",
+            "-p",
+            "no:cacheprovider",
+            "crates/py/tests",
+        ])
+        .env("PYTHONDONTWRITEBYTECODE", "1")
+        .env("MPLBACKEND", "Agg")
+        .env("PATH", &path);
+    if let Ok(exe) = std::env::current_exe() {
+        pytest.env("HAC_XTASK", exe);
+    }
+    status(pytest, root)
 }

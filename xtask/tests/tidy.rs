@@ -95,6 +95,12 @@ const LAYERS: &[(&str, &[&str])] = &[
         "xtask",
         &["config-io", "mpc-core", "sensitivity", "sim-harness"],
     ),
+    // The Python module (crates/py): a top layer like xtask; no row allows it, so nothing
+    // depends on it.
+    (
+        "hydraulic-arm-control-py",
+        &["arm-control", "mpc-core", "sensitivity", "sim-harness"],
+    ),
 ];
 
 #[test]
@@ -468,4 +474,65 @@ fn ci_runs_the_readme_test_command() {
         [test_line],
         ".ci/run must run exactly the README's test command"
     );
+}
+
+/// The lint entries of each `[<prefix>.<tool>]` table of a manifest: `(tool, line)`, comments
+/// and blank lines left out.
+fn lint_entries(manifest: &str, prefix: &str) -> BTreeSet<(String, String)> {
+    let mut out = BTreeSet::new();
+    let mut tool: Option<String> = None;
+    for line in manifest.lines().map(str::trim) {
+        if line.starts_with('[') {
+            tool = line
+                .strip_prefix(&format!("[{prefix}."))
+                .and_then(|rest| rest.strip_suffix(']'))
+                .map(str::to_owned);
+        } else if let Some(tool) = &tool
+            && !line.is_empty()
+            && !line.starts_with('#')
+        {
+            out.insert((tool.clone(), line.to_owned()));
+        }
+    }
+    out
+}
+
+/// Every member takes the workspace's lints, except the Python module: its own table is the
+/// workspace's without `unsafe_code` (PyO3's macros expand to FFI code that a `forbid` rejects,
+/// and a `forbid` cannot be lifted inside the crate), and its hand-written source has no
+/// unsafe block, function or impl.
+#[test]
+fn lints_come_from_the_workspace_and_only_pyo3_writes_unsafe_code() {
+    let workspace = std::fs::read_to_string(root().join("Cargo.toml")).expect("manifest");
+    let mut expected = lint_entries(&workspace, "workspace.lints");
+    assert!(!expected.is_empty(), "no [workspace.lints.*] tables found");
+    expected.retain(|(_, line)| !line.starts_with("unsafe_code"));
+    for m in members() {
+        let text = std::fs::read_to_string(m.dir.join("Cargo.toml")).expect("manifest");
+        if m.name == "hydraulic-arm-control-py" {
+            assert_eq!(
+                lint_entries(&text, "lints"),
+                expected,
+                "crates/py's [lints] tables must be the workspace's without unsafe_code"
+            );
+            let mut files = Vec::new();
+            rust_files(&m.dir.join("src"), &mut files);
+            for file in files {
+                let source = std::fs::read_to_string(&file).expect("source");
+                for pattern in ["unsafe {", "unsafe fn", "unsafe impl", "allow(unsafe"] {
+                    assert!(
+                        !source.contains(pattern),
+                        "{} has `{pattern}`: only PyO3's generated code may be unsafe",
+                        file.display()
+                    );
+                }
+            }
+        } else {
+            assert!(
+                text.contains("[lints]\nworkspace = true"),
+                "{} does not take `[lints] workspace = true`",
+                m.name
+            );
+        }
+    }
 }
