@@ -163,8 +163,8 @@ impl PyMpc {
         stage: Option<usize>,
     ) -> PyResult<()> {
         let (n, m) = (self.n(), self.m());
-        let a = matrix("A", a, n, n)?;
-        let b = matrix("B", b, n, m)?;
+        let a = matrix("a", a, n, n)?;
+        let b = matrix("b", b, n, m)?;
         match stage {
             None => self.mpc.set_model(&a, &b),
             Some(k) => self.mpc.set_stage_model(k, &a, &b),
@@ -341,8 +341,8 @@ impl PyMpc {
         self.horizon()
     }
 
-    /// set_model(A, B, stage=None): the discrete model x_{k+1} = A x_k + B u_k of every stage,
-    /// or of stage `stage` in 0..N. A: (n, n), B: (n, m).
+    /// set_model(a, b, stage=None): the discrete model x_{k+1} = A x_k + B u_k of every stage,
+    /// or of stage `stage` in 0..N; `a` is A (n, n), `b` is B (n, m).
     #[pyo3(signature = (a, b, stage=None))]
     fn set_model(
         &mut self,
@@ -353,7 +353,7 @@ impl PyMpc {
         self.model(a, b, stage)
     }
 
-    /// set_continuous_model(A_c, B_c, interval, stage=None): discretises x' = A_c x + B_c u by
+    /// set_continuous_model(a_c, b_c, interval, stage=None): discretises x' = A_c x + B_c u by
     /// zero-order hold over `interval` seconds (eqs 2.63-2.65) and sets it for every stage (or
     /// stage `stage`).
     #[pyo3(signature = (a_c, b_c, interval, stage=None))]
@@ -365,8 +365,8 @@ impl PyMpc {
         stage: Option<usize>,
     ) -> PyResult<()> {
         let (n, m) = (self.n(), self.m());
-        let a = matrix("A_c", a_c, n, n)?;
-        let b = matrix("B_c", b_c, n, m)?;
+        let a = matrix("a_c", a_c, n, n)?;
+        let b = matrix("b_c", b_c, n, m)?;
         let interval = number("interval", interval)?;
         match stage {
             None => self.mpc.set_continuous_model(&a, &b, interval),
@@ -397,8 +397,8 @@ impl PyMpc {
         self.input_reference(reference, stage)
     }
 
-    /// update(*, A=None, B=None, reference=None, input_reference=None, max_iterations=None,
-    /// time_limit=None): changes what is given in place, as OSQP's `update` (A and B together,
+    /// update(*, a=None, b=None, reference=None, input_reference=None, max_iterations=None,
+    /// time_limit=None): changes what is given in place, as OSQP's `update` (a and b together,
     /// for every stage; references as set_reference / set_input_reference). Everything else is
     /// kept, the warm start too.
     #[pyo3(signature = (*, a=None, b=None, reference=None, input_reference=None, max_iterations=None, time_limit=None))]
@@ -414,7 +414,7 @@ impl PyMpc {
         match (a, b) {
             (Some(a), Some(b)) => self.model(a, b, None)?,
             (None, None) => {}
-            _ => return Err(PyValueError::new_err("A, B: give both or neither")),
+            _ => return Err(PyValueError::new_err("a, b: give both or neither")),
         }
         if let Some(r) = reference {
             self.reference(r, None)?;

@@ -18,7 +18,7 @@ def test_wrong_shapes_name_the_argument(mpc):
         mpc.solve([0.0, 0.0, 0.0], [0.0])
     with pytest.raises(ValueError, match=r"u_prev: expected shape \(1,\), got \(1, 1\)"):
         mpc.solve([0.0, 0.0], [[0.0]])
-    with pytest.raises(ValueError, match=r"A: expected shape \(2, 2\), got \(3, 3\)"):
+    with pytest.raises(ValueError, match=r"^a: expected shape \(2, 2\), got \(3, 3\)"):
         mpc.set_model(np.eye(3), [[0.0], [0.1]])
     with pytest.raises(ValueError, match=r"reference: expected shape \(2,\)"):
         mpc.set_reference(np.zeros((2, 2)))
@@ -29,7 +29,7 @@ def test_wrong_shapes_name_the_argument(mpc):
 def test_nan_and_non_numbers_name_the_argument(mpc):
     with pytest.raises(ValueError, match=r"x0: element \[1\] is NaN, must be finite"):
         mpc.solve([0.0, np.nan], [0.0])
-    with pytest.raises(ValueError, match=r"B: element \[1, 0\] is inf, must be finite"):
+    with pytest.raises(ValueError, match=r"^b: element \[1, 0\] is inf, must be finite"):
         mpc.set_model(np.eye(2), [[0.0], [np.inf]])
     with pytest.raises(ValueError, match=r"x0: expected an array of numbers, got a str"):
         mpc.solve("abc", [0.0])
@@ -90,3 +90,14 @@ def test_morris_arguments(tmp_path):
         hac.sample({"names": ["a"], "bounds": [[1.0, 0.0]]}, 4)
     with pytest.raises(ValueError, match="r: must be at least 1"):
         hac.sample(problem, 0)
+
+
+def test_update_takes_the_model_whole(mpc):
+    with pytest.raises(ValueError, match="a, b: give both or neither"):
+        mpc.update(a=np.eye(2))
+    with pytest.raises(ValueError, match=r"^a_c: expected shape \(2, 2\)"):
+        mpc.set_continuous_model(np.eye(3), [[0.0], [1.0]], 0.1)
+    with pytest.raises(ValueError, match="interval: inf is not a finite number"):
+        mpc.set_continuous_model(np.eye(2), [[0.0], [1.0]], float("inf"))
+    with pytest.raises(hac.Error, match="stage"):
+        mpc.set_reference([0.0, 0.0], stage=0)  # references are for stages 1..=N
