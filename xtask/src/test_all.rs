@@ -211,3 +211,33 @@ pub(crate) fn python(root: &Path) -> Result<()> {
     }
     status(pytest, root)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_failing_quiet_step_is_one_line_naming_it() {
+        let root = std::env::temp_dir();
+        let mut command = Command::new("sh");
+        command.args(["-c", "echo some pip noise >&2; exit 3"]);
+        let error = quiet(command, &root, "pip install numpy==2.4.6").expect_err("exit 3 fails");
+        assert_eq!(
+            error.to_string(),
+            "pip install numpy==2.4.6 failed (exit status: 3)"
+        );
+        let missing = Command::new("/nonexistent/python3");
+        let error = quiet(missing, &root, "creating the venv").expect_err("no such program");
+        assert!(
+            error
+                .to_string()
+                .starts_with("creating the venv: could not start")
+        );
+        let mut ok = Command::new("sh");
+        ok.args(["-c", "echo pinned==1.0"]);
+        assert_eq!(
+            quiet(ok, &root, "pip freeze").expect("runs"),
+            "pinned==1.0\n"
+        );
+    }
+}
