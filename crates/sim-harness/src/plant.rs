@@ -156,6 +156,21 @@ impl SimulatedMachine {
         Measurement::lengths(self.sensors.measure_lengths(&self.lengths).into())
     }
 
+    /// The arm's kinematics.
+    pub fn robot(&self) -> &Robot {
+        &self.robot
+    }
+
+    /// Injects `fault` from now on (a live session's fault button): its window is taken at the
+    /// control interval of the run, exactly as if the scenario had listed it after its own
+    /// faults, so that a recorded session replays it identically.
+    ///
+    /// # Errors
+    /// A fault whose values are invalid (the field named).
+    pub fn inject(&mut self, fault: &crate::fault::Fault) -> Result<()> {
+        self.injector.push(fault)
+    }
+
     /// The plant.
     pub fn plant(&self) -> &Simulator {
         &self.plant

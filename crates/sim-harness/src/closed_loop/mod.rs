@@ -86,8 +86,7 @@ pub fn run_with(
     let steps = scenario.steps()?;
     let mut records = Vec::with_capacity(steps);
     let mut supervision = SupervisionLog::with_capacity(steps);
-    let mut scoring = Scoring::new(setup)?;
-    let mut failure_streak = 0usize;
+    let mut stepper = Stepper::new(setup)?;
     let mut stop_reason = None;
     // The operator's whole scripted path in the x/z plane (for the path fraction travelled).
     let script_path: f64 = (0..steps)
@@ -100,54 +99,16 @@ pub fn run_with(
 
     for k in 0..steps {
         let t = k as f64 * h;
-        let truth = machine.begin_step(k)?;
-        if let Some((time_limit, iterations)) = machine.solver_limits_change(k) {
-            controller.set_solver_limits(time_limit, iterations)?;
-        }
-        let measurement = machine.observe(k, &truth);
-        let command = machine.operator_command(k, operator.command(t, h));
-        let flows = controller.step(t, &measurement, &command).flows;
-        let report = *controller.report();
-        if report.resumed {
-            // After a safe stop the operator's path restarts where the arm stands.
-            scoring.restart_at(&setup.robot, &measurement.lengths)?;
-        }
-        let forces = machine.apply(k, &truth, &flows)?;
-        supervision.push(&report, controller.events(), machine.fault_active(k));
-        let mut record = Record::new(t, &truth, &measurement.lengths, &report, &forces);
-        scoring.advance(&mut record, &report, h);
-
-        let plant_start = Instant::now();
-        let advanced = machine.advance(h);
-        record.plant_us = plant_start.elapsed().as_secs_f64() * 1e6;
-        records.push(record);
+        let interval = stepper.step(
+            machine,
+            controller,
+            operator.command(t, h),
+            Some(&mut supervision),
+        )?;
+        records.push(interval.record);
         progress((k + 1) as f64 / steps as f64);
-
-        if let Err(e) = advanced {
-            stop_reason = Some(format!(
-                "the plant's integration failed at t = {:.3} s: {e}",
-                t + h
-            ));
-            break;
-        }
-        failure_streak = if report.mpc_solved && report.ik_solved {
-            0
-        } else {
-            failure_streak + 1
-        };
-        if failure_streak >= scenario.stop.max_failure_streak {
-            stop_reason = Some(format!(
-                "{failure_streak} consecutive failed controller steps at t = {t:.3} s"
-            ));
-            break;
-        }
-        let error =
-            (record.reference[0] - record.pose[0]).hypot(record.reference[1] - record.pose[1]);
-        if error > scenario.stop.max_position_error_m {
-            stop_reason = Some(format!(
-                "position error {error:.3} m exceeds stop.max_position_error_m = {} m at t = {t:.3} s",
-                scenario.stop.max_position_error_m
-            ));
+        if interval.stop_reason.is_some() {
+            stop_reason = interval.stop_reason;
             break;
         }
     }
@@ -163,10 +124,147 @@ pub fn run_with(
     })
 }
 
+/// One control interval of the closed loop, the same for a scripted run ([`run_with`]) and a
+/// live one (the operator station): the machine's true state and what its sensors deliver, the
+/// operator's command (through the machine's fault injector), the controller's step, the valve
+/// command and loads held over the interval, the record with its references, the integration
+/// over h, and the stop rules of [`crate::scenario::StopCriteria`].
+#[derive(Debug)]
+pub struct Stepper {
+    h: f64,
+    k: usize,
+    scoring: Scoring,
+    failure_streak: usize,
+    stop: crate::scenario::StopCriteria,
+}
+
+/// What one interval of [`Stepper::step`] did.
+#[derive(Debug, Clone)]
+pub struct Interval {
+    /// The record of the interval (its references filled in).
+    pub record: Record,
+    /// Why the run must stop after this interval (the plant's integration failed, too many
+    /// failed controller steps, a position error past the stop limit), or `None`.
+    pub stop_reason: Option<String>,
+}
+
+impl Stepper {
+    /// The stepper of a loaded scenario at its first interval (k = 0).
+    ///
+    /// # Errors
+    /// Start lengths outside the linkage domain.
+    pub fn new(setup: &Setup) -> Result<Self> {
+        Ok(Self {
+            h: setup.scenario.control_interval_s,
+            k: 0,
+            scoring: Scoring::new(setup)?,
+            failure_streak: 0,
+            stop: setup.scenario.stop.clone(),
+        })
+    }
+
+    /// The index k of the next interval (the number of intervals run).
+    pub fn next_index(&self) -> usize {
+        self.k
+    }
+
+    /// The start time t_k = k h of the next interval \[s\].
+    pub fn next_time(&self) -> f64 {
+        self.k as f64 * self.h
+    }
+
+    /// The operator's path (the scoring reference) restarts at the pose of `lengths` \[m\]: after
+    /// a safe stop, or when a live session rebuilds its controller.
+    ///
+    /// # Errors
+    /// Lengths outside the linkage domain.
+    pub fn restart_reference_at(
+        &mut self,
+        robot: &arm_kinematics::Robot,
+        lengths: &[f64; 4],
+    ) -> Result<()> {
+        self.scoring.restart_at(robot, lengths)
+    }
+
+    /// Runs interval k with the operator's `command` (x_dot, z_dot, pitch_dot) \[m/s, m/s,
+    /// rad/s\], appending the supervisor's view to `supervision` when given.
+    ///
+    /// # Errors
+    /// A fault the plant rejects, kinematics outside the linkage domain, or solver limits the
+    /// controller rejects. A failed integration is a stop reason, not an error.
+    pub fn step(
+        &mut self,
+        machine: &mut SimulatedMachine,
+        controller: &mut dyn Controller,
+        command: nalgebra::Vector3<f64>,
+        supervision: Option<&mut SupervisionLog>,
+    ) -> Result<Interval> {
+        let (k, h) = (self.k, self.h);
+        let t = k as f64 * h;
+        let truth = machine.begin_step(k)?;
+        if let Some((time_limit, iterations)) = machine.solver_limits_change(k) {
+            controller.set_solver_limits(time_limit, iterations)?;
+        }
+        let measurement = machine.observe(k, &truth);
+        let command = machine.operator_command(k, command);
+        let flows = controller.step(t, &measurement, &command).flows;
+        let report = *controller.report();
+        if report.resumed {
+            // After a safe stop the operator's path restarts where the arm stands.
+            self.scoring
+                .restart_at(machine.robot(), &measurement.lengths)?;
+        }
+        let forces = machine.apply(k, &truth, &flows)?;
+        if let Some(log) = supervision {
+            log.push(&report, controller.events(), machine.fault_active(k));
+        }
+        let mut record = Record::new(t, &truth, &measurement.lengths, &report, &forces);
+        self.scoring.advance(&mut record, &report, h);
+
+        let plant_start = Instant::now();
+        let advanced = machine.advance(h);
+        record.plant_us = plant_start.elapsed().as_secs_f64() * 1e6;
+        self.k += 1;
+
+        let stop_reason = if let Err(e) = advanced {
+            Some(format!(
+                "the plant's integration failed at t = {:.3} s: {e}",
+                t + h
+            ))
+        } else {
+            self.failure_streak = if report.mpc_solved && report.ik_solved {
+                0
+            } else {
+                self.failure_streak + 1
+            };
+            let error =
+                (record.reference[0] - record.pose[0]).hypot(record.reference[1] - record.pose[1]);
+            if self.failure_streak >= self.stop.max_failure_streak {
+                Some(format!(
+                    "{} consecutive failed controller steps at t = {t:.3} s",
+                    self.failure_streak
+                ))
+            } else if error > self.stop.max_position_error_m {
+                Some(format!(
+                    "position error {error:.3} m exceeds stop.max_position_error_m = {} m at t = {t:.3} s",
+                    self.stop.max_position_error_m
+                ))
+            } else {
+                None
+            }
+        };
+        Ok(Interval {
+            record,
+            stop_reason,
+        })
+    }
+}
+
 /// What the run is scored against (thesis section 4.2): the operator's path, the start pose
 /// plus the integral of the accepted command (kept inside the IK's cartesian box when the
 /// scenario says so), and the cylinder-length reference, the start lengths plus the integral of
 /// L_dot_ref.
+#[derive(Debug)]
 struct Scoring {
     reference: nalgebra::Vector3<f64>,
     length_reference: Vector4<f64>,

@@ -18,6 +18,7 @@ use crate::sensors::SensorNoise;
 /// is active. Built once per run; nothing is allocated per step.
 #[derive(Debug, Clone)]
 pub struct FaultInjector {
+    h: f64,
     faults: Vec<(usize, usize, FaultKind)>,
     rng: ChaCha8Rng,
     nominal_length_std: f64,
@@ -48,6 +49,7 @@ impl FaultInjector {
             ));
         }
         Ok(Self {
+            h,
             faults: faults
                 .iter()
                 .map(|f| {
@@ -63,6 +65,19 @@ impl FaultInjector {
             nominal_area_fraction: std::array::from_fn(|i| plant.actuators[i].valve.area_fraction),
             nominal_displacement_limit: plant.pump.displacement_limit,
         })
+    }
+
+    /// Appends `fault` to the injected faults, as if it were listed after them (a live
+    /// session's fault button; the recorded scenario lists it there, so it replays the same).
+    ///
+    /// # Errors
+    /// A fault whose values are invalid (the field named).
+    pub fn push(&mut self, fault: &Fault) -> Result<()> {
+        fault.validate(&format!("faults[{}]", self.faults.len()))?;
+        let (first, end) = fault.steps(self.h);
+        self.faults.push((first, end, fault.kind.clone()));
+        self.stuck.push(f64::NAN);
+        Ok(())
     }
 
     fn active(&self, k: usize) -> impl Iterator<Item = (usize, &FaultKind)> + '_ {
