@@ -14,6 +14,7 @@ mod limits;
 mod morris;
 mod mpc_qps;
 mod oat;
+mod operator;
 mod output;
 mod plot;
 mod progress;
@@ -57,6 +58,9 @@ enum Command {
     /// The MPC benchmark's recorded steps as QPs in OSQP's form (P upper CSC, A CSC, q, l, u,
     /// scaling, certified optimum), one JSON file per step.
     MpcQps(mpc_qps::Args),
+    /// The operator station: drive the simulated arm from a browser in real time (a local web
+    /// server on 127.0.0.1; prints its address).
+    Operator(operator::Args),
     /// Every test of the project (the README's test command, what `.ci/run` calls): the Rust
     /// tests of the workspace and every further stage, each installing what it needs.
     Test(test_all::Args),
@@ -84,6 +88,7 @@ fn main() -> std::process::ExitCode {
         Command::Square(args) => square::run(args),
         Command::Faults(args) => faults::run(args),
         Command::MpcQps(args) => mpc_qps::run(args),
+        Command::Operator(args) => operator::run(args),
         Command::Test(args) => test_all::run(args),
     };
     match result {

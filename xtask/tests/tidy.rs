@@ -91,9 +91,18 @@ const LAYERS: &[(&str, &[&str])] = &[
             "sensitivity",
         ],
     ),
+    // The operator station (a web server, issue 17) sits on the closed loop; only the command
+    // line may run it, so no library of the project pulls in a server.
+    ("operator-station", &["sim-harness"]),
     (
         "xtask",
-        &["config-io", "mpc-core", "sensitivity", "sim-harness"],
+        &[
+            "config-io",
+            "mpc-core",
+            "operator-station",
+            "sensitivity",
+            "sim-harness",
+        ],
     ),
     // The Python module (crates/py): a top layer like xtask; no row allows it, so nothing
     // depends on it.
@@ -102,6 +111,19 @@ const LAYERS: &[(&str, &[&str])] = &[
         &["arm-control", "mpc-core", "sensitivity", "sim-harness"],
     ),
 ];
+
+#[test]
+fn only_the_command_line_depends_on_the_operator_station() {
+    for m in members() {
+        if m.name != "xtask" {
+            assert!(
+                !m.all.iter().any(|dep| dep == "operator-station"),
+                "{} depends on operator-station: only xtask may (it is a web server)",
+                m.name
+            );
+        }
+    }
+}
 
 #[test]
 fn crates_depend_one_way_only() {
@@ -196,6 +218,9 @@ fn the_controller_pulls_in_nothing_that_simulates() {
         "plotters",
         "clap",
         "indicatif",
+        "operator-station",
+        "axum",
+        "tokio",
     ] {
         // `diffsol` also stands for `diffsol-nl` and the like.
         let prefix = format!("{forbidden}-");

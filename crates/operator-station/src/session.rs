@@ -1,0 +1,482 @@
+//! One operator session: the closed loop of sim-harness stepped one control interval at a time
+//! with the operator's live command, and its recording.
+//!
+//! A [`Session`] owns a [`SimulatedMachine`], a [`CartesianController`] and a
+//! [`closed_loop::Stepper`], the same per-interval step that `closed_loop::run_with` uses for a
+//! scripted run, so a live session and the replay of its recording cannot diverge. It holds the
+//! command of the sticks (neutral, zero, until the page sends one, and again when every input
+//! is released or the page is gone); [`Session::step`] runs one interval with it and records it.
+//! Switches rebuild the controller at the current state; fault buttons inject a fault at the
+//! next interval through the machine's fault injector. [`Session::scenario`] is the session as a
+//! scenario: its operator segments (one per run of equal commands) and the injected faults,
+//! which `cargo xtask square --scenario FILE` replays.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Vector3, Vector4};
+use sim_harness::arm_control::{CartesianController, Controller, ControllerConfig};
+use sim_harness::closed_loop::{self, Stepper};
+use sim_harness::fault::{Fault, FaultKind};
+use sim_harness::ik_qp::ControlMode;
+use sim_harness::operator::{OperatorScript, Segment};
+use sim_harness::plant::SimulatedMachine;
+use sim_harness::scenario::{MAX_STEPS, Scenario, Setup};
+
+use crate::protocol::{
+    ClientMessage, Drawing, EstimatorChoice, FaultButton, Frame, Hello, ServerMessage, Settings,
+};
+
+/// The command of a stick at full deflection: 0.1 m/s in x and z (the speed of the thesis's
+/// square, scenarios/square/), 0.1 rad/s in pitch. CHOICE: the IK slows any command the pump
+/// cannot feed along its direction, so full deflection is never more than the machine can do.
+pub const FULL_SPEED: [f64; 3] = [0.1, 0.1, 0.1];
+
+/// What can go wrong in a session (one line each; the session itself goes on).
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// The simulation or the controller failed.
+    #[error(transparent)]
+    Simulation(#[from] sim_harness::Error),
+    /// The controller refused its settings.
+    #[error(transparent)]
+    Controller(#[from] sim_harness::arm_control::Error),
+    /// The session cannot be saved as it is.
+    #[error("cannot save the session: {0}")]
+    Save(String),
+    /// Writing the recording failed.
+    #[error("could not write {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+}
+
+/// Result of this module.
+pub type Result<T> = std::result::Result<T, Error>;
+
+/// A live run of one scenario's machine and controller (see the module docs).
+#[derive(Debug)]
+pub struct Session {
+    setup: Setup,
+    base: PathBuf,
+    machine: SimulatedMachine,
+    controller: CartesianController,
+    config: ControllerConfig,
+    stepper: Stepper,
+    command: Vector3<f64>,
+    commands: Vec<[f64; 3]>,
+    injected: Vec<Fault>,
+    changed_at: Option<f64>,
+    stopped: Option<String>,
+    estimator: EstimatorChoice,
+}
+
+impl Session {
+    /// The session of `setup` (a scenario loaded from the folder `base`, against which its robot
+    /// and hydraulics paths are resolved when the session is saved), at the scenario's start,
+    /// neutral. The scenario's own operator script is not used; its faults are.
+    ///
+    /// # Errors
+    /// A scenario the plant or the controller rejects.
+    pub fn new(setup: Setup, base: &Path) -> Result<Self> {
+        let mut machine = SimulatedMachine::new(&setup)?;
+        let controller = closed_loop::controller(&setup, &mut machine)?;
+        let stepper = Stepper::new(&setup)?;
+        let config = setup.scenario.controller_config();
+        let estimator = match config.estimator {
+            sim_harness::arm_control::estimator::EstimatorKind::FiniteDifference => {
+                EstimatorChoice::FiniteDifference
+            }
+            _ => EstimatorChoice::Kalman,
+        };
+        Ok(Self {
+            base: base.to_path_buf(),
+            machine,
+            controller,
+            config,
+            stepper,
+            command: Vector3::zeros(),
+            commands: Vec::new(),
+            injected: Vec::new(),
+            changed_at: None,
+            stopped: None,
+            estimator,
+            setup,
+        })
+    }
+
+    /// The same scenario from its start again.
+    ///
+    /// # Errors
+    /// As [`Session::new`].
+    pub fn restarted(&self) -> Result<Self> {
+        Self::new(self.setup.clone(), &self.base)
+    }
+
+    /// The control interval h \[s\].
+    pub fn control_interval(&self) -> f64 {
+        self.setup.scenario.control_interval_s
+    }
+
+    /// The time of the next interval \[s\].
+    pub fn time(&self) -> f64 {
+        self.stepper.next_time()
+    }
+
+    /// The command held now \[m/s, m/s, rad/s\].
+    pub fn command(&self) -> [f64; 3] {
+        self.command.into()
+    }
+
+    /// Why the run stopped, once a stop rule ended it.
+    pub fn stopped(&self) -> Option<&str> {
+        self.stopped.as_deref()
+    }
+
+    /// Sets the sticks: each value a fraction in \[-1, 1\] of [`FULL_SPEED`].
+    ///
+    /// # Errors
+    /// A value that is not finite or outside \[-1, 1\], the field named (the command is then
+    /// neutral).
+    pub fn input(&mut self, x: f64, z: f64, pitch: f64) -> std::result::Result<(), String> {
+        let message = ClientMessage::Input { x, z, pitch };
+        if let Err(e) = message.validate() {
+            self.release();
+            return Err(e.to_string());
+        }
+        self.command = Vector3::new(x * FULL_SPEED[0], z * FULL_SPEED[1], pitch * FULL_SPEED[2]);
+        Ok(())
+    }
+
+    /// Every input released, or the page gone: neutral, the controller holds the arm.
+    pub fn release(&mut self) {
+        self.command = Vector3::zeros();
+    }
+
+    /// The settings in force.
+    pub fn settings(&self) -> Settings {
+        Settings {
+            mode: self.controller.mode(),
+            clik: self.config.ik.clik.enabled,
+            null_space: self.config.ik.null_space.enabled,
+            estimator: self.estimator,
+        }
+    }
+
+    /// The greeting: the machine's geometry and limits.
+    ///
+    /// # Errors
+    /// Kinematics outside the linkage domain (not for a validated robot).
+    pub fn hello(&self) -> Result<Hello> {
+        let robot = &self.setup.robot;
+        let workspace = sim_harness::arm_kinematics::workspace::sample_box(robot, 7)
+            .map_err(sim_harness::Error::from)?
+            .iter()
+            .map(|s| [s.pose[0], s.pose[1]])
+            .collect();
+        let limits = &self.config.ik.limits;
+        Ok(Hello {
+            scenario: self.setup.scenario.name.clone(),
+            control_interval_s: self.control_interval(),
+            full_speed: FULL_SPEED,
+            l_min: robot.cylinder_min().into(),
+            l_max: robot.cylinder_max().into(),
+            cartesian_min: limits.cartesian_min,
+            cartesian_max: limits.cartesian_max,
+            workspace,
+            pump_flow_limit: self.config.mpc.pump_flow_limit,
+            settings: self.settings(),
+        })
+    }
+
+    /// Runs one control interval with the command held, records the command, and returns what
+    /// the page draws; `Ok(None)` once the run has stopped (see [`Session::stopped`]).
+    ///
+    /// # Errors
+    /// A failure of the simulation (the session is then stopped with it as the reason).
+    pub fn step(&mut self) -> Result<Option<Frame>> {
+        if self.stopped.is_some() {
+            return Ok(None);
+        }
+        if self.commands.len() >= MAX_STEPS {
+            self.stopped = Some(format!(
+                "the session reached {MAX_STEPS} control intervals, the most a recording holds"
+            ));
+            return Ok(None);
+        }
+        let k = self.stepper.next_index();
+        let interval =
+            match self
+                .stepper
+                .step(&mut self.machine, &mut self.controller, self.command, None)
+            {
+                Ok(interval) => interval,
+                Err(e) => {
+                    self.stopped = Some(e.to_string());
+                    return Err(e.into());
+                }
+            };
+        self.commands.push(self.command.into());
+        let r = &interval.record;
+        let robot = &self.setup.robot;
+        let drawing = robot
+            .joint_angles(&Vector4::from(r.lengths))
+            .and_then(|q| robot.skeleton(&q))
+            .map_err(sim_harness::Error::from)?;
+        let xz = |v: nalgebra::Vector2<f64>| [v[0], v[1]];
+        let frame = Frame {
+            t: r.time,
+            pose: r.pose,
+            reference: r.reference,
+            command: self.command.into(),
+            accepted: r.command,
+            error_m: (r.reference[0] - r.pose[0]).hypot(r.reference[1] - r.pose[1]),
+            lengths: r.lengths,
+            drawing: Drawing {
+                ground: xz(drawing.ground),
+                joints: drawing.joints.map(xz),
+                tool: xz(drawing.tool_point),
+                cylinders: drawing.cylinders.map(|(a, b)| [xz(a), xz(b)]),
+                four_bar: drawing.four_bar.map(xz),
+            },
+            valve_flows: r.valve_flows,
+            pump_flow: r.pump_flow,
+            cap_pressures: r.cap_pressures,
+            rod_pressures: r.rod_pressures,
+            supply_pressure: r.supply_pressure,
+            events: self
+                .controller
+                .events()
+                .iter()
+                .map(ToString::to_string)
+                .collect(),
+            safe_stop: self.controller.report().supervisor.mode
+                == sim_harness::arm_control::supervisor::Mode::SafeStop,
+            fault_active: self.machine.fault_active(k),
+            settings: self.settings(),
+            lag_s: 0.0,
+        };
+        if let Some(reason) = interval.stop_reason {
+            self.stopped = Some(reason);
+        }
+        Ok(Some(frame))
+    }
+
+    /// Applies a message from the page (other than the sticks, which [`Session::input`] takes,
+    /// and `restart`, which the server does by replacing the session) and returns the answer to
+    /// show.
+    ///
+    /// # Errors
+    /// Settings the controller refuses, or a save that fails; the session goes on unchanged.
+    pub fn apply(&mut self, message: &ClientMessage, record_dir: &Path) -> Result<ServerMessage> {
+        let notice = |message: String| Ok(ServerMessage::Notice { message });
+        match message {
+            ClientMessage::Input { x, z, pitch } => match self.input(*x, *z, *pitch) {
+                Ok(()) => notice(String::new()),
+                Err(message) => Ok(ServerMessage::Error { message }),
+            },
+            ClientMessage::Release => {
+                self.release();
+                notice("neutral: the controller holds the arm".into())
+            }
+            ClientMessage::Mode { mode } => {
+                self.set_mode(*mode);
+                notice(format!("control mode {mode:?}"))
+            }
+            ClientMessage::Clik { enabled } => {
+                let mut config = self.config.clone();
+                config.ik.clik.enabled = *enabled;
+                self.rebuild(config)?;
+                notice(format!("CLIK {}", on_off(*enabled)))
+            }
+            ClientMessage::NullSpace { enabled } => {
+                let mut config = self.config.clone();
+                config.ik.null_space.enabled = *enabled;
+                self.rebuild(config)?;
+                notice(format!("null-space objective {}", on_off(*enabled)))
+            }
+            ClientMessage::Estimator { estimator } => {
+                let mut config = self.config.clone();
+                config.estimator = estimator.kind(self.setup.scenario.sensors.length_std_m);
+                self.rebuild(config)?;
+                self.estimator = *estimator;
+                notice(format!("estimator {estimator:?}"))
+            }
+            ClientMessage::Fault { fault } => {
+                let injected = self.inject(*fault)?;
+                notice(format!(
+                    "injected at t = {:.2} s: {:?}",
+                    injected.start_s, injected.kind
+                ))
+            }
+            ClientMessage::Save { name } => {
+                let path = self.save(record_dir, name)?;
+                Ok(ServerMessage::Saved {
+                    path: path.display().to_string(),
+                    steps: self.commands.len(),
+                })
+            }
+            ClientMessage::Restart => notice("restart is the server's".into()),
+        }
+    }
+
+    /// Switches the control mode (the IK's reference stays where it is).
+    pub fn set_mode(&mut self, mode: ControlMode) {
+        if mode != self.controller.mode() {
+            self.controller.set_mode(mode);
+            self.config.ik.mode = mode;
+            self.mark_changed();
+        }
+    }
+
+    fn mark_changed(&mut self) {
+        if self.changed_at.is_none() {
+            self.changed_at = Some(self.time());
+        }
+    }
+
+    /// A new controller with `config`, started at the machine's current state: its references
+    /// at the true lengths (a simulation knows them), the null-space target kept.
+    fn rebuild(&mut self, mut config: ControllerConfig) -> Result<()> {
+        config.ik.mode = self.controller.mode();
+        if config.ik.null_space.desired_lengths.is_none() {
+            config.ik.null_space.desired_lengths = Some(self.controller.desired_lengths());
+        }
+        let mut controller = CartesianController::new(
+            config.clone(),
+            &self.setup.robot,
+            &self.setup.nominal_hydraulics,
+        )?;
+        let k = self.stepper.next_index();
+        let truth = self.machine.begin_step(k)?;
+        let lengths: [f64; 4] = truth.lengths.into();
+        controller.reset_at(
+            &sim_harness::arm_control::Measurement::lengths(lengths),
+            &truth.lengths,
+        )?;
+        self.stepper
+            .restart_reference_at(&self.setup.robot, &lengths)?;
+        self.controller = controller;
+        self.config = config;
+        self.mark_changed();
+        Ok(())
+    }
+
+    /// Injects the fault of a button from the next interval on; returns it as the recording
+    /// lists it.
+    ///
+    /// # Errors
+    /// A fault the injector refuses (not for the buttons' values).
+    pub fn inject(&mut self, button: FaultButton) -> Result<Fault> {
+        let (duration, kind) = match button {
+            FaultButton::SensorNoise => (
+                1.0,
+                FaultKind::SensorNoise {
+                    cylinder: 3,
+                    std_m: 0.002,
+                },
+            ),
+            FaultButton::SensorStuck => (0.5, FaultKind::SensorStuck { cylinder: 3 }),
+            FaultButton::ValveHalfFlow => (
+                1.5,
+                FaultKind::ValveFlow {
+                    cylinder: 3,
+                    fraction: 0.5,
+                },
+            ),
+        };
+        let fault = Fault {
+            start_s: self.time(),
+            duration_s: Some(duration),
+            kind,
+        };
+        self.machine.inject(&fault)?;
+        self.injected.push(fault.clone());
+        Ok(fault)
+    }
+
+    /// The session so far as a scenario: the loaded scenario with its robot and hydraulics paths
+    /// made absolute, its operator the recorded commands as segments (one per run of equal
+    /// commands, each a whole number of intervals), and its faults followed by the injected ones.
+    ///
+    /// # Errors
+    /// Nothing recorded yet, or controller settings switched during the session (a scenario
+    /// holds one setting; the error names the time of the first switch).
+    pub fn scenario(&self) -> Result<Scenario> {
+        if let Some(t) = self.changed_at {
+            return Err(Error::Save(format!(
+                "the controller settings were switched at t = {t:.2} s and a scenario holds one setting; restart, set the switches, then drive and save"
+            )));
+        }
+        if self.commands.is_empty() {
+            return Err(Error::Save("nothing recorded yet".into()));
+        }
+        let h = self.control_interval();
+        let mut segments: Vec<(usize, [f64; 3])> = Vec::new();
+        for c in &self.commands {
+            match segments.last_mut() {
+                Some((n, v)) if v == c => *n += 1,
+                _ => segments.push((1, *c)),
+            }
+        }
+        let mut scenario = self.setup.scenario.clone();
+        scenario.name = format!("{}_operator", scenario.name);
+        scenario.description = format!(
+            "An operator session of {} s on scenario {}, recorded by `cargo xtask operator`",
+            self.commands.len() as f64 * h,
+            self.setup.scenario.name
+        );
+        let absolute = |p: &Path| {
+            let joined = self.base.join(p);
+            joined.canonicalize().unwrap_or(joined)
+        };
+        scenario.robot = absolute(&scenario.robot);
+        scenario.hydraulics = absolute(&scenario.hydraulics);
+        scenario.operator = OperatorScript::Segments(
+            segments
+                .into_iter()
+                .map(|(n, velocity)| Segment {
+                    duration_s: n as f64 * h,
+                    velocity,
+                })
+                .collect(),
+        );
+        scenario.faults.extend(self.injected.iter().cloned());
+        Ok(scenario)
+    }
+
+    /// Writes [`Session::scenario`] as `dir/name.ron` (the folder created if needed) and returns
+    /// the path. `name` is checked as the protocol checks it.
+    ///
+    /// # Errors
+    /// As [`Session::scenario`], a bad name, or the file cannot be written.
+    pub fn save(&self, dir: &Path, name: &str) -> Result<PathBuf> {
+        ClientMessage::Save { name: name.into() }
+            .validate()
+            .map_err(|e| Error::Save(e.to_string()))?;
+        let scenario = self.scenario()?;
+        let text = ron::ser::to_string_pretty(&scenario, ron::ser::PrettyConfig::default())
+            .map_err(|e| Error::Save(format!("the scenario could not be written as RON: {e}")))?;
+        std::fs::create_dir_all(dir).map_err(|source| Error::Io {
+            path: dir.to_path_buf(),
+            source,
+        })?;
+        let path = dir.join(format!("{name}.ron"));
+        let header = format!(
+            "// {}\n// Replay: cargo xtask square --scenario {}\n",
+            scenario.description,
+            path.display()
+        );
+        std::fs::write(&path, header + &text).map_err(|source| Error::Io {
+            path: path.clone(),
+            source,
+        })?;
+        Ok(path)
+    }
+}
+
+fn on_off(enabled: bool) -> &'static str {
+    if enabled { "on" } else { "off" }
+}

@@ -1,0 +1,409 @@
+// The operator station's page: draws what the server sends, sends what the operator does.
+// SI units on the wire; mm, bar and L/min on the screen. No build step: plain browser JavaScript.
+'use strict';
+
+const state = {
+  socket: null,
+  connected: false,
+  refused: false,
+  hello: null,
+  frame: null,
+  path: [],        // tool (x, z) history
+  refPath: [],     // reference (x, z) history
+  history: [],     // frames for the strip charts
+  sources: {},     // input source -> {x, z, pitch}
+  sent: null,      // last command sent
+  events: [],
+};
+const HISTORY_S = 20;
+const PATH_POINTS = 6000;
+
+// ---------------------------------------------------------------- input, through one function
+// Every input source (on-screen sticks, keyboard, gamepad, a test) reports its deflection here:
+// operatorInput(source, {x, z, pitch}) with values in [-1, 1], or operatorInput(source, null)
+// when it is released. The command is the sum over the sources, clipped to [-1, 1]; when every
+// source is released the page sends `release` (neutral: the controller holds the arm).
+function operatorInput(source, value) {
+  if (value === null || value === undefined) {
+    delete state.sources[source];
+  } else {
+    state.sources[source] = {
+      x: Number(value.x || 0), z: Number(value.z || 0), pitch: Number(value.pitch || 0),
+    };
+  }
+  const sum = { x: 0, z: 0, pitch: 0 };
+  for (const v of Object.values(state.sources)) {
+    sum.x += v.x; sum.z += v.z; sum.pitch += v.pitch;
+  }
+  const clip = (v) => Math.max(-1, Math.min(1, v));
+  const neutral = Object.values(state.sources).every((v) => v.x === 0 && v.z === 0 && v.pitch === 0);
+  const command = neutral ? null : { x: clip(sum.x), z: clip(sum.z), pitch: clip(sum.pitch) };
+  const key = JSON.stringify(command);
+  if (key !== state.sent) {
+    state.sent = key;
+    if (command === null) send({ type: 'release' });
+    else send({ type: 'input', x: command.x, z: command.z, pitch: command.pitch });
+  }
+  return command;
+}
+window.operatorInput = operatorInput;
+
+function send(message) {
+  if (state.socket && state.socket.readyState === WebSocket.OPEN) {
+    state.socket.send(JSON.stringify(message));
+    return true;
+  }
+  return false;
+}
+window.operatorSend = send;
+
+// Keyboard: WASD and arrows for x/z, Q/E for pitch.
+const keys = new Set();
+const KEYMAP = {
+  KeyD: ['x', 1], ArrowRight: ['x', 1], KeyA: ['x', -1], ArrowLeft: ['x', -1],
+  KeyW: ['z', 1], ArrowUp: ['z', 1], KeyS: ['z', -1], ArrowDown: ['z', -1],
+  KeyE: ['pitch', -1], KeyQ: ['pitch', 1],
+};
+function keyboardInput() {
+  const v = { x: 0, z: 0, pitch: 0 };
+  for (const code of keys) { const [axis, sign] = KEYMAP[code]; v[axis] += sign; }
+  operatorInput('keyboard', keys.size ? v : null);
+}
+window.addEventListener('keydown', (e) => {
+  if (!(e.code in KEYMAP) || e.target.tagName === 'INPUT') return;
+  e.preventDefault(); keys.add(e.code); keyboardInput();
+});
+window.addEventListener('keyup', (e) => {
+  if (!(e.code in KEYMAP)) return;
+  keys.delete(e.code); keyboardInput();
+});
+window.addEventListener('blur', () => { keys.clear(); keyboardInput(); });
+
+// On-screen sticks (pointer events cover mouse, pen and touch).
+function stick(id, toValue) {
+  const el = document.getElementById(id);
+  const knob = el.querySelector('.knob');
+  const radius = 65;
+  const move = (e) => {
+    const r = el.getBoundingClientRect();
+    let dx = (e.clientX - r.left - radius) / (radius - 22);
+    let dy = (e.clientY - r.top - radius) / (radius - 22);
+    const n = Math.hypot(dx, dy);
+    if (n > 1) { dx /= n; dy /= n; }
+    knob.style.left = (43 + dx * (radius - 22)) + 'px';
+    knob.style.top = (43 + dy * (radius - 22)) + 'px';
+    operatorInput(id, toValue(dx, -dy));
+  };
+  const release = () => {
+    knob.style.left = '43px'; knob.style.top = '43px';
+    operatorInput(id, null);
+  };
+  el.addEventListener('pointerdown', (e) => { el.setPointerCapture(e.pointerId); move(e); });
+  el.addEventListener('pointermove', (e) => { if (el.hasPointerCapture(e.pointerId)) move(e); });
+  el.addEventListener('pointerup', release);
+  el.addEventListener('pointercancel', release);
+}
+stick('stick-left', (x, y) => ({ x, z: y, pitch: 0 }));
+stick('stick-right', (x) => ({ x: 0, z: 0, pitch: -x }));
+
+// Gamepad (the browser's Gamepad API): left stick x/z, right stick pitch, 0.15 dead band.
+function pollGamepad() {
+  const pads = navigator.getGamepads ? navigator.getGamepads() : [];
+  const pad = Array.from(pads || []).find((p) => p && p.connected);
+  if (pad) {
+    const dead = (v) => (Math.abs(v) < 0.15 ? 0 : v);
+    const v = { x: dead(pad.axes[0] || 0), z: -dead(pad.axes[1] || 0), pitch: -dead(pad.axes[2] || 0) };
+    operatorInput('gamepad', v.x || v.z || v.pitch ? v : null);
+  } else if ('gamepad' in state.sources) {
+    operatorInput('gamepad', null);
+  }
+}
+
+// ---------------------------------------------------------------- switches and buttons
+document.getElementById('mode').addEventListener('change', (e) => send({ type: 'mode', mode: e.target.value }));
+document.getElementById('clik').addEventListener('change', (e) => send({ type: 'clik', enabled: e.target.checked }));
+document.getElementById('null_space').addEventListener('change', (e) => send({ type: 'null_space', enabled: e.target.checked }));
+document.getElementById('estimator').addEventListener('change', (e) => send({ type: 'estimator', estimator: e.target.value }));
+for (const b of document.querySelectorAll('[data-fault]')) {
+  b.addEventListener('click', () => send({ type: 'fault', fault: b.dataset.fault }));
+}
+document.getElementById('save').addEventListener('click', () => send({ type: 'save', name: document.getElementById('save-name').value }));
+document.getElementById('restart').addEventListener('click', () => send({ type: 'restart' }));
+
+// ---------------------------------------------------------------- connection
+function setStatus(text, kind) {
+  const el = document.getElementById('status');
+  el.textContent = text;
+  el.className = kind || '';
+}
+function show(message, error) {
+  const el = document.getElementById('message');
+  el.textContent = message;
+  el.className = error ? 'error' : '';
+}
+window.operatorHistory = () => state.history.slice();
+window.operatorStatus = () => ({
+  connected: state.connected, refused: state.refused,
+  status: document.getElementById('status').textContent,
+  message: document.getElementById('message').textContent,
+  frame: state.frame, events: state.events.slice(), hello: state.hello,
+});
+
+function connect() {
+  const socket = new WebSocket(`ws://${location.host}/ws`);
+  state.socket = socket;
+  socket.onopen = () => { state.connected = true; state.sent = null; setStatus('connected, neutral', 'ok'); operatorInput('_resync', null); };
+  socket.onmessage = (e) => {
+    let m;
+    try { m = JSON.parse(e.data); } catch (err) { show('the server sent something that is not JSON', true); return; }
+    receive(m);
+  };
+  socket.onclose = () => {
+    const was = state.connected;
+    state.connected = false;
+    state.sent = null;
+    if (state.refused) return;
+    setStatus('disconnected: neutral, the arm is held', 'bad');
+    if (was) show('connection lost: the machine is neutral (the controller holds the arm); reconnecting', true);
+    setTimeout(connect, 1000);
+  };
+}
+
+function receive(m) {
+  switch (m.type) {
+    case 'hello':
+      state.hello = m;
+      syncSwitches(m.settings);
+      break;
+    case 'state':
+      state.frame = m;
+      state.path.push([m.pose[0], m.pose[1]]);
+      state.refPath.push([m.reference[0], m.reference[1]]);
+      if (state.path.length > PATH_POINTS) { state.path.shift(); state.refPath.shift(); }
+      state.history.push(m);
+      while (state.history.length && state.history[0].t < m.t - HISTORY_S) state.history.shift();
+      for (const ev of m.events) addEvent(ev, m.fault_active);
+      if (state.connected) {
+        const moving = m.command.some((v) => v !== 0);
+        setStatus(m.safe_stop ? 'SAFE STOP' : (moving ? 'driving' : 'connected, neutral'), m.safe_stop ? 'bad' : 'ok');
+      }
+      break;
+    case 'error': show(m.message, true); break;
+    case 'notice':
+      if (m.message) show(m.message, false);
+      if (m.message.startsWith('restarted')) { state.path = []; state.refPath = []; state.history = []; }
+      break;
+    case 'saved': show(`saved ${m.steps} intervals to ${m.path}`, false); break;
+    case 'stopped': show(`the run stopped: ${m.reason}; press restart`, true); break;
+    case 'refused':
+      state.refused = true;
+      setStatus('refused', 'bad');
+      show(m.message, true);
+      break;
+    default: show(`unknown message from the server: ${m.type}`, true);
+  }
+}
+
+function syncSwitches(s) {
+  if (!s) return;
+  document.getElementById('mode').value = s.mode;
+  document.getElementById('clik').checked = s.clik;
+  document.getElementById('null_space').checked = s.null_space;
+  document.getElementById('estimator').value = s.estimator;
+}
+
+function addEvent(text, fault) {
+  state.events.push(text);
+  const li = document.createElement('li');
+  li.textContent = text;
+  if (fault) li.className = 'fault';
+  const list = document.getElementById('events');
+  list.prepend(li);
+  while (list.children.length > 200) list.lastChild.remove();
+}
+
+// ---------------------------------------------------------------- drawing
+function drawArm() {
+  const c = document.getElementById('arm');
+  const g = c.getContext('2d');
+  g.clearRect(0, 0, c.width, c.height);
+  const hello = state.hello; const f = state.frame;
+  if (!hello) return;
+  // World bounds from the workspace, the same scale on both axes (drawn to scale).
+  let x0 = 0, x1 = 0, z0 = 0, z1 = 0;
+  for (const [x, z] of hello.workspace) { x0 = Math.min(x0, x); x1 = Math.max(x1, x); z0 = Math.min(z0, z); z1 = Math.max(z1, z); }
+  const pad = 0.3;
+  x0 -= pad; x1 += pad; z0 -= pad; z1 += pad;
+  const s = Math.min(c.width / (x1 - x0), c.height / (z1 - z0));
+  const X = (x) => (x - x0) * s;
+  const Z = (z) => c.height - (z - z0) * s;
+  // Workspace.
+  g.fillStyle = 'rgba(90, 130, 200, 0.10)';
+  for (const [x, z] of hello.workspace) g.fillRect(X(x) - 3, Z(z) - 3, 6, 6);
+  // The IK's cartesian box.
+  g.strokeStyle = '#8e24aa'; g.setLineDash([6, 4]); g.lineWidth = 1;
+  const bx0 = Math.max(hello.cartesian_min[0], x0), bx1 = Math.min(hello.cartesian_max[0], x1);
+  const bz0 = Math.max(hello.cartesian_min[1], z0), bz1 = Math.min(hello.cartesian_max[1], z1);
+  g.strokeRect(X(bx0), Z(bz1), (bx1 - bx0) * s, (bz1 - bz0) * s);
+  g.setLineDash([]);
+  // Ground line and scale bar.
+  g.strokeStyle = '#999'; g.beginPath(); g.moveTo(0, Z(0)); g.lineTo(c.width, Z(0)); g.stroke();
+  g.fillStyle = '#333'; g.fillRect(10, c.height - 14, s, 3); g.fillText('1 m', 14, c.height - 18);
+  // Reference and tool path.
+  const line = (pts, color, dash) => {
+    if (pts.length < 2) return;
+    g.strokeStyle = color; g.setLineDash(dash); g.lineWidth = 1.5; g.beginPath();
+    g.moveTo(X(pts[0][0]), Z(pts[0][1]));
+    for (const p of pts) g.lineTo(X(p[0]), Z(p[1]));
+    g.stroke(); g.setLineDash([]);
+  };
+  line(state.refPath, '#ef6c00', [5, 3]);
+  line(state.path, '#1565c0', []);
+  if (!f) return;
+  const d = f.drawing;
+  // Links.
+  g.strokeStyle = '#37474f'; g.lineWidth = 7; g.lineCap = 'round'; g.beginPath();
+  g.moveTo(X(d.ground[0]), Z(d.ground[1]));
+  for (const j of d.joints) g.lineTo(X(j[0]), Z(j[1]));
+  g.lineTo(X(d.tool[0]), Z(d.tool[1]));
+  g.stroke();
+  // Tool four-bar.
+  g.strokeStyle = '#78909c'; g.lineWidth = 3; g.beginPath();
+  g.moveTo(X(d.four_bar[0][0]), Z(d.four_bar[0][1]));
+  for (const p of d.four_bar) g.lineTo(X(p[0]), Z(p[1]));
+  g.stroke();
+  // Cylinders: barrel (L_min long, from the base-side pin) and rod.
+  d.cylinders.forEach(([a, b], i) => {
+    const len = Math.hypot(b[0] - a[0], b[1] - a[1]);
+    const frac = Math.min(1, (hello.l_min[i] * 0.55) / len);
+    const m = [a[0] + (b[0] - a[0]) * frac, a[1] + (b[1] - a[1]) * frac];
+    g.lineCap = 'butt';
+    g.strokeStyle = '#c62828'; g.lineWidth = 9; g.beginPath(); g.moveTo(X(a[0]), Z(a[1])); g.lineTo(X(m[0]), Z(m[1])); g.stroke();
+    g.strokeStyle = '#bdbdbd'; g.lineWidth = 4; g.beginPath(); g.moveTo(X(m[0]), Z(m[1])); g.lineTo(X(b[0]), Z(b[1])); g.stroke();
+  });
+  // Joints and tool point.
+  g.fillStyle = '#000';
+  for (const j of [d.ground, ...d.joints]) { g.beginPath(); g.arc(X(j[0]), Z(j[1]), 3.5, 0, 7); g.fill(); }
+  g.fillStyle = '#1565c0'; g.beginPath(); g.arc(X(d.tool[0]), Z(d.tool[1]), 5, 0, 7); g.fill();
+  drawInset(g, c, d.tool);
+  // Legend.
+  g.font = '11px system-ui'; g.fillStyle = '#1565c0'; g.fillText('tool path', c.width - 150, 16);
+  g.fillStyle = '#ef6c00'; g.fillText('reference', c.width - 150, 30);
+  g.fillStyle = '#8e24aa'; g.fillText('cartesian box (IK)', c.width - 150, 44);
+  g.fillStyle = 'rgba(90,130,200,0.8)'; g.fillText('reachable workspace', c.width - 150, 58);
+}
+
+// The tool path and its reference enlarged around where the tool has been (0.1 m grid).
+function drawInset(g, c, tool) {
+  const size = 200, left = c.width - size - 10, top = 100;
+  let x0 = tool[0], x1 = tool[0], z0 = tool[1], z1 = tool[1];
+  for (const p of state.path.concat(state.refPath)) {
+    x0 = Math.min(x0, p[0]); x1 = Math.max(x1, p[0]); z0 = Math.min(z0, p[1]); z1 = Math.max(z1, p[1]);
+  }
+  const span = Math.max(0.4, x1 - x0 + 0.1, z1 - z0 + 0.1);
+  const cx = (x0 + x1) / 2, cz = (z0 + z1) / 2;
+  const s = size / span;
+  const X = (x) => left + size / 2 + (x - cx) * s;
+  const Z = (z) => top + size / 2 - (z - cz) * s;
+  g.save();
+  g.fillStyle = '#fff'; g.fillRect(left, top, size, size);
+  g.beginPath(); g.rect(left, top, size, size); g.clip();
+  g.strokeStyle = '#eee'; g.lineWidth = 1;
+  for (let x = Math.ceil((cx - span / 2) * 10) / 10; x < cx + span / 2; x += 0.1) { g.beginPath(); g.moveTo(X(x), top); g.lineTo(X(x), top + size); g.stroke(); }
+  for (let z = Math.ceil((cz - span / 2) * 10) / 10; z < cz + span / 2; z += 0.1) { g.beginPath(); g.moveTo(left, Z(z)); g.lineTo(left + size, Z(z)); g.stroke(); }
+  const line = (pts, color, dash) => {
+    if (pts.length < 2) return;
+    g.strokeStyle = color; g.setLineDash(dash); g.lineWidth = 1.5; g.beginPath();
+    g.moveTo(X(pts[0][0]), Z(pts[0][1]));
+    for (const p of pts) g.lineTo(X(p[0]), Z(p[1]));
+    g.stroke(); g.setLineDash([]);
+  };
+  line(state.refPath, '#ef6c00', [5, 3]);
+  line(state.path, '#1565c0', []);
+  g.fillStyle = '#1565c0'; g.beginPath(); g.arc(X(tool[0]), Z(tool[1]), 4, 0, 7); g.fill();
+  g.restore();
+  g.strokeStyle = '#999'; g.strokeRect(left, top, size, size);
+  g.fillStyle = '#333'; g.font = '11px system-ui'; g.fillText('tool path, enlarged (0.1 m grid)', left, top - 4);
+}
+
+function drawStrokes() {
+  const c = document.getElementById('strokes'); const g = c.getContext('2d');
+  g.clearRect(0, 0, c.width, c.height);
+  const f = state.frame, h = state.hello;
+  if (!f || !h) return;
+  g.font = '11px system-ui';
+  for (let i = 0; i < 4; i++) {
+    const y = 4 + i * 16;
+    const frac = (f.lengths[i] - h.l_min[i]) / (h.l_max[i] - h.l_min[i]);
+    g.fillStyle = '#333'; g.fillText(`cyl ${i + 1}`, 0, y + 10);
+    g.strokeStyle = '#999'; g.strokeRect(40, y, 400, 12);
+    g.fillStyle = frac < 0.03 || frac > 0.97 ? '#c62828' : '#43a047';
+    g.fillRect(40, y, 400 * Math.max(0, Math.min(1, frac)), 12);
+    g.fillStyle = '#333';
+    g.fillText(`${((f.lengths[i] - h.l_min[i]) * 1000).toFixed(0)} / ${((h.l_max[i] - h.l_min[i]) * 1000).toFixed(0)} mm`, 448, y + 10);
+  }
+}
+
+const COLORS = ['#1565c0', '#2e7d32', '#ef6c00', '#6a1b9a'];
+function chart(id, title, unit, series, limits) {
+  const c = document.getElementById(id); const g = c.getContext('2d');
+  g.clearRect(0, 0, c.width, c.height);
+  const hist = state.history;
+  const left = 50, right = c.width - 90, top = 14, bottom = c.height - 14;
+  g.font = '11px system-ui'; g.fillStyle = '#333'; g.fillText(`${title} [${unit}]`, left, 10);
+  if (hist.length < 2) return;
+  let lo = Infinity, hi = -Infinity;
+  for (const s of series) for (const fr of hist) { const v = s.value(fr); if (Number.isFinite(v)) { lo = Math.min(lo, v); hi = Math.max(hi, v); } }
+  for (const l of limits || []) { lo = Math.min(lo, l.value); hi = Math.max(hi, l.value); }
+  if (!(hi > lo)) { hi = lo + 1; }
+  const span = hi - lo; lo -= 0.05 * span; hi += 0.05 * span;
+  const t1 = hist[hist.length - 1].t, t0 = t1 - HISTORY_S;
+  const X = (t) => left + (t - t0) / HISTORY_S * (right - left);
+  const Y = (v) => bottom - (v - lo) / (hi - lo) * (bottom - top);
+  g.strokeStyle = '#ccc'; g.strokeRect(left, top, right - left, bottom - top);
+  g.fillStyle = '#555'; g.fillText(hi.toPrecision(3), 2, top + 8); g.fillText(lo.toPrecision(3), 2, bottom);
+  for (const l of limits || []) {
+    g.strokeStyle = '#c62828'; g.setLineDash([4, 3]); g.beginPath(); g.moveTo(left, Y(l.value)); g.lineTo(right, Y(l.value)); g.stroke(); g.setLineDash([]);
+    g.fillStyle = '#c62828'; g.fillText(l.label, left + 4, Y(l.value) - 3);
+  }
+  series.forEach((s, k) => {
+    g.strokeStyle = s.color || COLORS[k % 4]; g.lineWidth = 1.2; g.setLineDash(s.dash || []); g.beginPath();
+    hist.forEach((fr, i) => { const v = s.value(fr); if (i === 0) g.moveTo(X(fr.t), Y(v)); else g.lineTo(X(fr.t), Y(v)); });
+    g.stroke(); g.setLineDash([]);
+    g.fillStyle = s.color || COLORS[k % 4]; g.fillText(s.label, right + 4, top + 10 + 11 * k);
+  });
+}
+
+function drawCharts() {
+  const h = state.hello;
+  if (!h) return;
+  const lpm = 60000; // m^3/s -> L/min
+  chart('chart-error', 'position error', 'mm', [{ label: '|e| x/z', value: (f) => f.error_m * 1000 }]);
+  const flows = [0, 1, 2, 3].map((i) => ({ label: `Q${i + 1}`, value: (f) => f.valve_flows[i] * lpm }));
+  flows.push({ label: 'sum |Q|', color: '#000', value: (f) => f.valve_flows.reduce((a, q) => a + Math.abs(q), 0) * lpm });
+  chart('chart-flow', 'valve flows', 'L/min', flows, [{ label: 'pump limit', value: h.pump_flow_limit * lpm }]);
+  const pressures = [];
+  for (let i = 0; i < 4; i++) {
+    pressures.push({ label: `cap ${i + 1}`, color: COLORS[i], value: (f) => f.cap_pressures[i] / 1e5 });
+    pressures.push({ label: `rod ${i + 1}`, color: COLORS[i], dash: [3, 2], value: (f) => f.rod_pressures[i] / 1e5 });
+  }
+  chart('chart-pressure', 'chamber pressures', 'bar', pressures);
+}
+
+function readout() {
+  const f = state.frame;
+  if (!f) return;
+  document.getElementById('readout').textContent =
+    `t ${f.t.toFixed(2)} s  x ${(f.pose[0] * 1000).toFixed(0)} mm  z ${(f.pose[1] * 1000).toFixed(0)} mm  ` +
+    `pitch ${(f.pose[2] * 180 / Math.PI).toFixed(1)} deg  error ${(f.error_m * 1000).toFixed(1)} mm` +
+    (f.lag_s > 0.05 ? `  (behind real time by ${f.lag_s.toFixed(2)} s)` : '');
+}
+
+function frame() {
+  pollGamepad();
+  drawArm(); drawStrokes(); drawCharts(); readout();
+  requestAnimationFrame(frame);
+}
+
+connect();
+requestAnimationFrame(frame);

@@ -1,0 +1,179 @@
+//! The session logic without a browser: stepping with the sticks, neutral on release and on a
+//! bad value, switches, fault buttons, and the recording replayed through the scripted closed
+//! loop (`sim_harness::closed_loop::run`, what `cargo xtask square --scenario` runs).
+
+use std::path::{Path, PathBuf};
+
+use operator_station::protocol::{ClientMessage, FaultButton, Frame, ServerMessage};
+use operator_station::{FULL_SPEED, Session};
+use sim_harness::closed_loop;
+use sim_harness::scenario::Setup;
+
+fn scenario(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../../scenarios/square/{name}.ron"))
+}
+
+fn session(name: &str) -> Session {
+    let path = scenario(name);
+    let setup = Setup::load(&path).expect("scenario loads");
+    Session::new(setup, path.parent().expect("folder")).expect("session starts")
+}
+
+fn run(session: &mut Session, steps: usize, frames: &mut Vec<Frame>) {
+    for _ in 0..steps {
+        frames.push(session.step().expect("step").expect("running"));
+    }
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("operator-station-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+#[test]
+fn the_sticks_move_the_tool_and_release_holds_it() {
+    let mut s = session("nominal");
+    let h = s.control_interval();
+    let mut frames = Vec::new();
+    run(&mut s, 10, &mut frames);
+    let start = frames[frames.len() - 1].pose;
+    // Full right for 2 s: 0.2 m at 0.1 m/s.
+    s.input(1.0, 0.0, 0.0).expect("valid");
+    assert_eq!(s.command(), [FULL_SPEED[0], 0.0, 0.0]);
+    run(&mut s, 100, &mut frames);
+    s.release();
+    assert_eq!(s.command(), [0.0; 3]);
+    run(&mut s, 75, &mut frames);
+    let after = frames[frames.len() - 1].pose;
+    let commanded = 100.0 * h * FULL_SPEED[0];
+    let (dx, dz) = (after[0] - start[0], after[1] - start[1]);
+    assert!(
+        (dx - commanded).abs() < 0.01,
+        "moved {dx} m right for {commanded} m"
+    );
+    assert!(dz.abs() < 0.005, "moved {dz} m up on a move right");
+    // Released: the reference stands still and the tool stays on it.
+    let held = frames[frames.len() - 1].clone();
+    run(&mut s, 50, &mut frames);
+    let last = &frames[frames.len() - 1];
+    assert_eq!(last.command, [0.0; 3]);
+    assert!((last.reference[0] - held.reference[0]).abs() < 1e-12);
+    let drift = (last.pose[0] - held.pose[0]).hypot(last.pose[1] - held.pose[1]);
+    assert!(drift < 0.002, "the released arm drifted {drift} m in 1 s");
+    assert!(
+        last.error_m < 0.005,
+        "held {} m off its reference",
+        last.error_m
+    );
+}
+
+#[test]
+fn a_bad_stick_value_is_refused_by_name_and_means_neutral() {
+    let mut s = session("nominal");
+    s.input(0.5, 0.0, 0.0).expect("valid");
+    let e = s.input(0.5, f64::NAN, 0.0).expect_err("NaN refused");
+    assert!(e.contains("`z`") && e.contains("NaN"), "{e}");
+    assert_eq!(s.command(), [0.0; 3]);
+    let e = s.input(1.5, 0.0, 0.0).expect_err("out of range refused");
+    assert!(e.contains("`x` = 1.5"), "{e}");
+    assert_eq!(s.command(), [0.0; 3]);
+}
+
+#[test]
+fn switches_change_the_controller_and_a_switched_session_is_not_saved() {
+    let mut s = session("nominal");
+    let dir = temp_dir("switch");
+    let mut frames = Vec::new();
+    run(&mut s, 5, &mut frames);
+    assert!(frames[4].settings.clik && frames[4].settings.null_space);
+    let answer = s
+        .apply(&ClientMessage::Clik { enabled: false }, &dir)
+        .expect("CLIK off");
+    assert!(matches!(answer, ServerMessage::Notice { ref message } if message == "CLIK off"));
+    s.apply(&ClientMessage::NullSpace { enabled: false }, &dir)
+        .expect("null space off");
+    s.apply(
+        &ClientMessage::Mode {
+            mode: sim_harness::ik_qp::ControlMode::LinearPitchFree,
+        },
+        &dir,
+    )
+    .expect("mode");
+    s.input(0.0, 1.0, 0.0).expect("valid");
+    run(&mut s, 50, &mut frames);
+    let last = &frames[frames.len() - 1];
+    assert!(!last.settings.clik && !last.settings.null_space);
+    assert_eq!(
+        last.settings.mode,
+        sim_harness::ik_qp::ControlMode::LinearPitchFree
+    );
+    // The rebuilt controller still drives: 1 s up at 0.1 m/s.
+    let dz = last.pose[1] - frames[4].pose[1];
+    assert!(
+        (dz - 0.1).abs() < 0.02,
+        "moved {dz} m up after the switches"
+    );
+    let e = s.save(&dir, "switched").expect_err("refused").to_string();
+    assert!(e.contains("switched at t = 0.10 s"), "{e}");
+    assert!(!dir.join("switched.ron").exists());
+}
+
+#[test]
+fn a_fault_button_makes_the_supervisor_act() {
+    let mut s = session("noise");
+    let mut frames = Vec::new();
+    run(&mut s, 25, &mut frames);
+    let fault = s.inject(FaultButton::SensorNoise).expect("injected");
+    assert!((fault.start_s - 0.5).abs() < 1e-12);
+    run(&mut s, 50, &mut frames);
+    assert!(frames[25].fault_active && !frames[24].fault_active);
+    let events: Vec<&String> = frames[25..].iter().flat_map(|f| &f.events).collect();
+    assert!(
+        events
+            .iter()
+            .any(|e| e.contains("SensorNoisy (cylinder 3)")),
+        "{events:?}"
+    );
+}
+
+#[test]
+fn a_saved_session_replays_the_same_path_through_the_scripted_loop() {
+    let mut s = session("noise");
+    let dir = temp_dir("replay");
+    let mut frames = Vec::new();
+    run(&mut s, 25, &mut frames);
+    s.input(1.0, 0.0, 0.0).expect("valid");
+    run(&mut s, 60, &mut frames);
+    s.input(0.4, 1.0, -0.5).expect("valid");
+    run(&mut s, 40, &mut frames);
+    s.inject(FaultButton::ValveHalfFlow).expect("fault");
+    run(&mut s, 40, &mut frames);
+    s.release();
+    run(&mut s, 35, &mut frames);
+    let path = s.save(&dir, "replay").expect("saved");
+    assert_eq!(path, dir.join("replay.ron"));
+
+    // Replayed as `cargo xtask square --scenario` does: load the file, run the scripted loop.
+    let setup = Setup::load(&path).expect("the saved scenario loads");
+    assert_eq!(setup.scenario.steps().expect("steps"), frames.len());
+    assert_eq!(setup.scenario.faults.len(), 1);
+    let result = closed_loop::run(&setup, &mut |_| {}).expect("replay runs");
+    assert_eq!(result.records.len(), frames.len());
+    assert!(result.summary.stop_reason.is_none());
+    let mut worst: f64 = 0.0;
+    for (k, (live, replay)) in frames.iter().zip(&result.records).enumerate() {
+        assert_eq!(live.t, replay.time);
+        // The script gives back, interval by interval, the command the sticks held.
+        assert_eq!(live.command, result.supervision.records[k].operator_command);
+        for j in 0..3 {
+            worst = worst.max((live.pose[j] - replay.pose[j]).abs());
+        }
+    }
+    // The same step, the same inputs, the same integrator: the paths agree to far below the
+    // integrator's tolerance.
+    eprintln!("live and replayed paths differ by at most {worst:e} m");
+    assert!(worst < 1e-9, "live and replayed paths differ by {worst}");
+    let moved = frames[frames.len() - 1].pose[0] - frames[0].pose[0];
+    assert!(moved > 0.1, "the session moved only {moved} m");
+}
