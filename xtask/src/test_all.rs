@@ -7,6 +7,11 @@
 //! - `python`: the Python module of `crates/py` ([`python`]): a virtual environment
 //!   `target/py-venv` with pinned maturin, numpy, pytest and matplotlib, the module built and
 //!   installed into it by `maturin develop --release`, then `pytest crates/py/tests`.
+//! - `browser`: the operator station's page end to end in a real headless browser
+//!   (browser-test/operator.test.mjs): Debian's `chromium` (installed with apt-get when
+//!   /usr/bin/chromium is missing) driven by `playwright-core` (pinned in browser-test/package.json
+//!   and its lock, installed with `npm ci` into browser-test/node_modules when missing; its own
+//!   browser is never downloaded), against the operator server of this very binary.
 //!
 //! Each stage prints its name before it starts and its wall time when it ends; a stage that has
 //! to install something (a virtual environment, an npm package, a Debian package) does it itself,
@@ -26,17 +31,20 @@ pub(crate) enum Stage {
     Rust,
     /// The Python module's tests: venv, maturin, pytest (see [`python`]).
     Python,
+    /// The operator station's page in headless chromium (node's test runner, playwright-core).
+    Browser,
 }
 
 impl Stage {
     /// Every stage, in the order they run.
-    const ALL: [Stage; 2] = [Stage::Rust, Stage::Python];
+    const ALL: [Stage; 3] = [Stage::Rust, Stage::Python, Stage::Browser];
 
     /// The stage's name as `--stage` takes it.
     fn name(self) -> &'static str {
         match self {
             Stage::Rust => "rust",
             Stage::Python => "python",
+            Stage::Browser => "browser",
         }
     }
 }
@@ -63,6 +71,7 @@ pub(crate) fn run(args: Args) -> Result<()> {
         let result = match stage {
             Stage::Rust => rust(&root),
             Stage::Python => python(&root),
+            Stage::Browser => browser(&root),
         };
         result.with_context(|| format!("test stage `{}` failed", stage.name()))?;
         eprintln!(
@@ -210,6 +219,64 @@ pub(crate) fn python(root: &Path) -> Result<()> {
         pytest.env("HAC_XTASK", exe);
     }
     status(pytest, root)
+}
+
+/// Chromium as Debian packages it; the browser test drives this one.
+const CHROMIUM: &str = "/usr/bin/chromium";
+
+/// The browser stage: installs what is missing (chromium, node and npm with apt-get;
+/// playwright-core with `npm ci`), then runs browser-test/operator.test.mjs with node's test
+/// runner against `xtask operator` of this binary (the release build `cargo xtask` runs).
+fn browser(root: &Path) -> Result<()> {
+    let apt = |packages: &[&str]| -> Result<()> {
+        eprintln!("installing {} with apt-get", packages.join(" "));
+        let mut update = Command::new("apt-get");
+        update.args(["update", "-qq"]);
+        status(update, root)?;
+        let mut install = Command::new("apt-get");
+        install
+            .args(["install", "-y", "-qq", "--no-install-recommends"])
+            .args(packages)
+            .env("DEBIAN_FRONTEND", "noninteractive");
+        status(install, root)
+    };
+    if !Path::new(CHROMIUM).is_file() {
+        apt(&["chromium"])?;
+    }
+    let on_path = |tool: &str| {
+        Command::new(tool)
+            .arg("--version")
+            .output()
+            .is_ok_and(|o| o.status.success())
+    };
+    if !on_path("node") || !on_path("npm") {
+        apt(&["nodejs", "npm"])?;
+    }
+    let dir = root.join("browser-test");
+    if !playwright_installed(&dir)? {
+        let mut npm = Command::new("npm");
+        npm.args(["ci", "--no-audit", "--no-fund"])
+            .env("PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD", "1");
+        status(npm, &dir)?;
+    }
+    let xtask = std::env::current_exe().context("the path of the running xtask")?;
+    let mut node = Command::new("node");
+    node.args(["--test", "operator.test.mjs"])
+        .env("OPERATOR_XTASK", &xtask)
+        .env("OPERATOR_ROOT", root);
+    status(node, &dir)
+}
+
+/// Whether browser-test/node_modules holds playwright-core at the version package.json pins.
+fn playwright_installed(dir: &Path) -> Result<bool> {
+    let read = |path: &Path| -> Result<serde_json::Value> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("could not read {}", path.display()))?;
+        serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))
+    };
+    let pinned = read(&dir.join("package.json"))?["dependencies"]["playwright-core"].clone();
+    let installed = dir.join("node_modules/playwright-core/package.json");
+    Ok(installed.is_file() && read(&installed)?["version"] == pinned)
 }
 
 #[cfg(test)]
