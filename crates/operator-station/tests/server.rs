@@ -147,3 +147,41 @@ async fn get_page(address: std::net::SocketAddr) -> String {
     );
     text
 }
+
+#[test]
+fn the_pages_save_and_restart_go_through_the_station() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/square/nominal.ron");
+    let setup = Setup::load(&path).expect("scenario");
+    let session = Session::new(setup, path.parent().expect("folder")).expect("session");
+    let dir = std::env::temp_dir().join(format!("operator-station-save-{}", std::process::id()));
+    let station = Station::new(session, dir.clone());
+    let handle = |text: &str| operator_station::server::handle(&station, text);
+    // Nothing recorded yet: a clear refusal.
+    let answer = handle(r#"{"type":"save","name":"empty"}"#).expect("an answer");
+    assert!(
+        matches!(&answer, operator_station::ServerMessage::Error { message } if message.contains("nothing recorded yet")),
+        "{answer:?}"
+    );
+    assert!(handle(r#"{"type":"input","x":0,"z":1,"pitch":0}"#).is_none());
+    for _ in 0..20 {
+        station.session().step().expect("step").expect("running");
+    }
+    let answer = handle(r#"{"type":"save","name":"up"}"#).expect("an answer");
+    match answer {
+        operator_station::ServerMessage::Saved { path, steps } => {
+            assert_eq!(steps, 20);
+            assert!(Path::new(&path).is_file(), "{path}");
+            let saved = Setup::load(Path::new(&path)).expect("the saved file loads");
+            assert_eq!(saved.scenario.steps().expect("steps"), 20);
+        }
+        other => panic!("{other:?}"),
+    }
+    let answer = handle(r#"{"type":"restart"}"#).expect("an answer");
+    assert!(
+        matches!(&answer, operator_station::ServerMessage::Notice { message } if message.starts_with("restarted")),
+        "{answer:?}"
+    );
+    assert_eq!(station.session().time(), 0.0);
+    assert_eq!(station.session().command(), [0.0; 3]);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -117,6 +117,7 @@ fn switches_change_the_controller_and_a_switched_session_is_not_saved() {
     let e = s.save(&dir, "switched").expect_err("refused").to_string();
     assert!(e.contains("switched at t = 0.10 s"), "{e}");
     assert!(!dir.join("switched.ron").exists());
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -176,4 +177,5 @@ fn a_saved_session_replays_the_same_path_through_the_scripted_loop() {
     assert!(worst < 1e-9, "live and replayed paths differ by {worst}");
     let moved = frames[frames.len() - 1].pose[0] - frames[0].pose[0];
     assert!(moved > 0.1, "the session moved only {moved} m");
+    let _ = std::fs::remove_dir_all(&dir);
 }
