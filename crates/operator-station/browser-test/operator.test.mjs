@@ -6,8 +6,8 @@
 // right and then up through the page's one input function (window.operatorInput), and checks
 // each move against the integral of the command the server reports it held; checks that
 // releasing holds the arm, that a fault button produces a supervisor event on the page, that a
-// second page is refused, that the keyboard drives through the same function, and that a dropped
-// connection is shown as neutral; saves a screenshot.
+// second page is refused, that the keyboard and the on-screen stick drive through the same
+// function, and that a dropped connection is shown as neutral; saves a screenshot.
 import { test } from 'node:test';
 import assert from 'node:assert/strict';
 import { spawn } from 'node:child_process';
@@ -134,6 +134,19 @@ test('the operator station drives, holds, shows faults, refuses a second page', 
     assert.deepEqual((await status(page)).frame.command, [0.1, 0, 0]);
     await page.keyboard.up('KeyD');
     await page.waitForFunction(() => window.operatorStatus().frame.command[0] === 0, null, { timeout: 10000 });
+    await waitSim(page, 1.0);
+
+    // The left on-screen stick with the pointer: pushed fully up is full speed up, let go is
+    // neutral.
+    const box = await page.locator('#stick-left').boundingBox();
+    await page.mouse.move(box.x + box.width / 2, box.y + box.height / 2);
+    await page.mouse.down();
+    await page.mouse.move(box.x + box.width / 2, box.y - 20, { steps: 4 });
+    await page.waitForFunction(() => window.operatorStatus().frame.command[1] > 0, null, { timeout: 10000 });
+    const stickCommand = (await status(page)).frame.command;
+    assert.ok(Math.abs(stickCommand[0]) < 1e-9 && Math.abs(stickCommand[1] - 0.1) < 1e-9, `stick up gave ${stickCommand}`);
+    await page.mouse.up();
+    await page.waitForFunction(() => window.operatorStatus().frame.command.every((v) => v === 0), null, { timeout: 10000 });
     await waitSim(page, 1.0);
 
     // A fault button, clicked as a person would: the supervisor's event appears on the page.

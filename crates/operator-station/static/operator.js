@@ -83,15 +83,15 @@ window.addEventListener('blur', () => { keys.clear(); keyboardInput(); });
 function stick(id, toValue) {
   const el = document.getElementById(id);
   const knob = el.querySelector('.knob');
-  const radius = 65;
+  const travel = 43; // knob travel from the centre [px]
   const move = (e) => {
     const r = el.getBoundingClientRect();
-    let dx = (e.clientX - r.left - radius) / (radius - 22);
-    let dy = (e.clientY - r.top - radius) / (radius - 22);
+    let dx = (e.clientX - (r.left + r.width / 2)) / travel;
+    let dy = (e.clientY - (r.top + r.height / 2)) / travel;
     const n = Math.hypot(dx, dy);
     if (n > 1) { dx /= n; dy /= n; }
-    knob.style.left = (43 + dx * (radius - 22)) + 'px';
-    knob.style.top = (43 + dy * (radius - 22)) + 'px';
+    knob.style.left = (43 + dx * travel) + 'px';
+    knob.style.top = (43 + dy * travel) + 'px';
     operatorInput(id, toValue(dx, -dy));
   };
   const release = () => {
