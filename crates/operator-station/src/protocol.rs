@@ -78,7 +78,9 @@ pub enum EstimatorChoice {
 impl EstimatorChoice {
     /// The estimator's settings for sensors of length noise `length_std_m` \[m\]: the Kalman
     /// filter assumes at least 0.1 mm (a filter that trusts a noiseless sensor completely is a
-    /// finite difference with extra steps) and the acceleration density of scenarios/square.
+    /// finite difference with extra steps). CHOICE: acceleration density 1 m^2/s^3 (no scenario
+    /// sets one): light filtering, so a switch while driving keeps the arm on its path
+    /// (tests/session.rs drives 0.2 m with it to within 10 mm).
     pub fn kind(self, length_std_m: f64) -> EstimatorKind {
         match self {
             Self::FiniteDifference => EstimatorKind::FiniteDifference,

@@ -179,3 +179,39 @@ fn a_saved_session_replays_the_same_path_through_the_scripted_loop() {
     assert!(moved > 0.1, "the session moved only {moved} m");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn the_kalman_filter_switched_in_while_driving_still_drives() {
+    use operator_station::protocol::EstimatorChoice;
+    let mut s = session("noise");
+    let dir = temp_dir("kalman");
+    let mut frames = Vec::new();
+    run(&mut s, 10, &mut frames);
+    s.apply(
+        &ClientMessage::Estimator {
+            estimator: EstimatorChoice::Kalman,
+        },
+        &dir,
+    )
+    .expect("Kalman");
+    s.input(0.0, 1.0, 0.0).expect("valid");
+    run(&mut s, 100, &mut frames);
+    s.release();
+    run(&mut s, 50, &mut frames);
+    let last = &frames[frames.len() - 1];
+    assert_eq!(last.settings.estimator, EstimatorChoice::Kalman);
+    let dz = last.pose[1] - frames[9].pose[1];
+    eprintln!(
+        "Kalman: moved {dz} m up for 0.2 m, error {} m",
+        last.error_m
+    );
+    assert!(
+        (dz - 0.2).abs() < 0.01,
+        "moved {dz} m up for 0.2 m with the Kalman filter"
+    );
+    assert!(
+        last.error_m < 0.006,
+        "held {} m off its reference",
+        last.error_m
+    );
+}
