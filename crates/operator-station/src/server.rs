@@ -318,7 +318,9 @@ pub fn run_blocking(
         .enable_all()
         .build()?;
     runtime.block_on(async move {
-        let (listener, address) = bind(port).await?;
+        let (listener, address) = bind(port).await.map_err(|e| {
+            std::io::Error::new(e.kind(), format!("cannot listen on 127.0.0.1:{port}: {e}"))
+        })?;
         bound(address);
         serve(listener, station).await
     })?;
