@@ -8,10 +8,11 @@
 //!   `target/py-venv` with pinned maturin, numpy, pytest and matplotlib, the module built and
 //!   installed into it by `maturin develop --release`, then `pytest crates/py/tests`.
 //! - `browser`: the operator station's page end to end in a real headless browser
-//!   (browser-test/operator.test.mjs): Debian's `chromium` (installed with apt-get when
-//!   /usr/bin/chromium is missing) driven by `playwright-core` (pinned in browser-test/package.json
-//!   and its lock, installed with `npm ci` into browser-test/node_modules when missing; its own
-//!   browser is never downloaded), against the operator server of this very binary.
+//!   (`crates/operator-station/browser-test/operator.test.mjs`): Debian's `chromium` (installed
+//!   with apt-get when /usr/bin/chromium is missing) driven by `playwright-core` (pinned in the
+//!   test's package.json and its lock, installed with `npm ci` into its node_modules when
+//!   missing; its own browser is never downloaded), against the operator server of this very
+//!   binary.
 //!
 //! Each stage prints its name before it starts and its wall time when it ends; a stage that has
 //! to install something (a virtual environment, an npm package, a Debian package) does it itself,
@@ -225,7 +226,8 @@ pub(crate) fn python(root: &Path) -> Result<()> {
 const CHROMIUM: &str = "/usr/bin/chromium";
 
 /// The browser stage: installs what is missing (chromium, node and npm with apt-get;
-/// playwright-core with `npm ci`), then runs browser-test/operator.test.mjs with node's test
+/// playwright-core with `npm ci`), then runs
+/// `crates/operator-station/browser-test/operator.test.mjs` with node's test
 /// runner against `xtask operator` of this binary (the release build `cargo xtask` runs).
 fn browser(root: &Path) -> Result<()> {
     let apt = |packages: &[&str]| -> Result<()> {
@@ -252,7 +254,7 @@ fn browser(root: &Path) -> Result<()> {
     if !on_path("node") || !on_path("npm") {
         apt(&["nodejs", "npm"])?;
     }
-    let dir = root.join("browser-test");
+    let dir = root.join("crates/operator-station/browser-test");
     if !playwright_installed(&dir)? {
         let mut npm = Command::new("npm");
         npm.args(["ci", "--no-audit", "--no-fund"])
@@ -267,7 +269,7 @@ fn browser(root: &Path) -> Result<()> {
     status(node, &dir)
 }
 
-/// Whether browser-test/node_modules holds playwright-core at the version package.json pins.
+/// Whether the browser test's node_modules holds playwright-core at the version package.json pins.
 fn playwright_installed(dir: &Path) -> Result<bool> {
     let read = |path: &Path| -> Result<serde_json::Value> {
         let text = std::fs::read_to_string(path)

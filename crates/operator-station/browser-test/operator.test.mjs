@@ -17,7 +17,7 @@ import path from 'node:path';
 import { chromium } from 'playwright-core';
 
 const xtask = process.env.OPERATOR_XTASK;
-const root = process.env.OPERATOR_ROOT || path.resolve(import.meta.dirname, '..');
+const root = process.env.OPERATOR_ROOT || path.resolve(import.meta.dirname, '..', '..', '..');
 const screenshot = process.env.OPERATOR_SCREENSHOT || path.join(root, 'target', 'browser-test', 'operator.png');
 const MOVE_S = 3.0;
 // Stated error of a move: 10 mm plus 10 % of the commanded displacement (the tool lags its
