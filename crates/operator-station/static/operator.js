@@ -223,6 +223,20 @@ function addEvent(text, fault) {
 }
 
 // ---------------------------------------------------------------- drawing
+// The reference path (orange, dashed) and the tool's path (blue) through the view's transform
+// from metres to pixels (X, Z): the arm's view and its enlarged inset draw the same two lines.
+function drawPaths(g, X, Z) {
+  const line = (pts, color, dash) => {
+    if (pts.length < 2) return;
+    g.strokeStyle = color; g.setLineDash(dash); g.lineWidth = 1.5; g.beginPath();
+    g.moveTo(X(pts[0][0]), Z(pts[0][1]));
+    for (const p of pts) g.lineTo(X(p[0]), Z(p[1]));
+    g.stroke(); g.setLineDash([]);
+  };
+  line(state.refPath, '#ef6c00', [5, 3]);
+  line(state.path, '#1565c0', []);
+}
+
 function drawArm() {
   const c = document.getElementById('arm');
   const g = c.getContext('2d');
@@ -250,15 +264,7 @@ function drawArm() {
   g.strokeStyle = '#999'; g.beginPath(); g.moveTo(0, Z(0)); g.lineTo(c.width, Z(0)); g.stroke();
   g.fillStyle = '#333'; g.fillRect(10, c.height - 14, s, 3); g.fillText('1 m', 14, c.height - 18);
   // Reference and tool path.
-  const line = (pts, color, dash) => {
-    if (pts.length < 2) return;
-    g.strokeStyle = color; g.setLineDash(dash); g.lineWidth = 1.5; g.beginPath();
-    g.moveTo(X(pts[0][0]), Z(pts[0][1]));
-    for (const p of pts) g.lineTo(X(p[0]), Z(p[1]));
-    g.stroke(); g.setLineDash([]);
-  };
-  line(state.refPath, '#ef6c00', [5, 3]);
-  line(state.path, '#1565c0', []);
+  drawPaths(g, X, Z);
   if (!f) return;
   const d = f.drawing;
   // Links.
@@ -311,15 +317,7 @@ function drawInset(g, c, tool) {
   g.strokeStyle = '#eee'; g.lineWidth = 1;
   for (let x = Math.ceil((cx - span / 2) * 10) / 10; x < cx + span / 2; x += 0.1) { g.beginPath(); g.moveTo(X(x), top); g.lineTo(X(x), top + size); g.stroke(); }
   for (let z = Math.ceil((cz - span / 2) * 10) / 10; z < cz + span / 2; z += 0.1) { g.beginPath(); g.moveTo(left, Z(z)); g.lineTo(left + size, Z(z)); g.stroke(); }
-  const line = (pts, color, dash) => {
-    if (pts.length < 2) return;
-    g.strokeStyle = color; g.setLineDash(dash); g.lineWidth = 1.5; g.beginPath();
-    g.moveTo(X(pts[0][0]), Z(pts[0][1]));
-    for (const p of pts) g.lineTo(X(p[0]), Z(p[1]));
-    g.stroke(); g.setLineDash([]);
-  };
-  line(state.refPath, '#ef6c00', [5, 3]);
-  line(state.path, '#1565c0', []);
+  drawPaths(g, X, Z);
   g.fillStyle = '#1565c0'; g.beginPath(); g.arc(X(tool[0]), Z(tool[1]), 4, 0, 7); g.fill();
   g.restore();
   g.strokeStyle = '#999'; g.strokeRect(left, top, size, size);
