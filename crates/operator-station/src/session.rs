@@ -307,8 +307,13 @@ impl Session {
             ClientMessage::Fault { fault } => {
                 let injected = self.inject(*fault)?;
                 notice(format!(
-                    "injected at t = {:.2} s: {:?}",
-                    injected.start_s, injected.kind
+                    "injected at t = {:.2} s: {}{}",
+                    injected.start_s,
+                    injected.kind.describe(),
+                    injected
+                        .duration_s
+                        .map(|d| format!(" for {d:.1} s"))
+                        .unwrap_or_default()
                 ))
             }
             ClientMessage::Save { name } => {
