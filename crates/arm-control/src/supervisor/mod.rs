@@ -178,7 +178,6 @@ pub struct Supervisor {
     innovation_ms: [f64; N],
     last_pressures: [[f64; N]; 2],
     force_exempt_until: [f64; N],
-    force_next_from: [f64; N],
     valve_flow: [f64; N],
     screened_history: Vec<[f64; N]>,
     displacement_history: Vec<[f64; N]>,
@@ -275,7 +274,6 @@ impl Supervisor {
             innovation_ms: [0.0; N],
             last_pressures: [[f64::NAN; N]; 2],
             force_exempt_until: [f64::NEG_INFINITY; N],
-            force_next_from: [f64::NEG_INFINITY; N],
             valve_flow: [0.0; N],
             screened_history: vec![[f64::NAN; N]; window + 1],
             displacement_history: vec![[0.0; N]; window],
@@ -381,10 +379,11 @@ impl Supervisor {
             }
             // A NaN change (no sensor, or no previous sample) is no step.
             let step = change.iter().any(|d| d.abs() > self.config.force_step_pa);
-            if step && self.config.force_step_s > 0.0 && t >= self.force_next_from[i] - 1e-9 {
-                let exempt = self.config.force_step_s;
+            // A new exemption starts no sooner than `force_step_s` after the last one ended.
+            let exempt = self.config.force_step_s;
+            let next_from = self.force_exempt_until[i] + exempt;
+            if step && exempt > 0.0 && t >= next_from - 1e-9 {
                 self.force_exempt_until[i] = t + exempt;
-                self.force_next_from[i] = t + 2.0 * exempt;
                 self.hold(t, EventKind::ForceStep, Some(i), || {
                     EventDetail::ForceStep {
                         cap_change_pa: change[0],
