@@ -398,6 +398,20 @@ impl ProblemData {
         })
     }
 
+    /// The linear cost term of input `i` of stage `k` (`0..N`): `-2 (R~ v~_k)_i` from the input
+    /// reference and, at stage 0, `-2 (S~ u~_{-1})_i` from the rate penalty against the previous
+    /// input. The sparse QP and the condensed QP of the active-set backend both take it from here.
+    pub(crate) fn input_linear_term(&self, data: &StepData, k: usize, i: usize) -> f64 {
+        let mut value = 0.0;
+        for j in 0..self.m {
+            value -= 2.0 * self.r[(i, j)] * data.input_reference[k][j];
+            if k == 0 {
+                value -= 2.0 * self.s[(i, j)] * data.previous_input[j];
+            }
+        }
+        value
+    }
+
     /// `Q~_k` for stage `k` in `1..=N`.
     pub(crate) fn stage_state_weight(&self, stage: usize) -> &DMatrix<f64> {
         if stage == self.horizon {

@@ -361,14 +361,7 @@ impl SparseQp {
         let (n, m) = (problem.n, problem.m);
         for (k, stage) in self.stages.iter().enumerate() {
             for i in 0..m {
-                let mut value = 0.0;
-                for j in 0..m {
-                    value -= 2.0 * problem.r[(i, j)] * data.input_reference[k][j];
-                    if k == 0 {
-                        value -= 2.0 * problem.s[(i, j)] * data.previous_input[j];
-                    }
-                }
-                self.q[stage.input + i] = value;
+                self.q[stage.input + i] = problem.input_linear_term(data, k, i);
             }
             let weight = problem.stage_state_weight(k + 1);
             for i in 0..n {

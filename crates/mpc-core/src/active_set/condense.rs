@@ -176,14 +176,7 @@ impl Condensed {
                 &self.work_weighted,
             );
             for i in 0..m {
-                let mut value = 0.0;
-                for j in 0..m {
-                    value -= 2.0 * problem.r[(i, j)] * data.input_reference[k][j];
-                    if k == 0 {
-                        value -= 2.0 * problem.s[(i, j)] * data.previous_input[j];
-                    }
-                }
-                gradient[k * m + i] += value;
+                gradient[k * m + i] += problem.input_linear_term(data, k, i);
             }
         }
         for (target, value) in self.unconstrained.iter_mut().zip(gradient.iter()) {
