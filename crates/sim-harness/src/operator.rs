@@ -49,6 +49,18 @@ pub enum OperatorScript {
 }
 
 impl OperatorScript {
+    /// A piecewise-constant script from `(duration [s], velocity (x, z, pitch))` pairs, in order.
+    pub fn from_segments(list: &[(f64, [f64; 3])]) -> Self {
+        Self::Segments(
+            list.iter()
+                .map(|&(duration_s, velocity)| Segment {
+                    duration_s,
+                    velocity,
+                })
+                .collect(),
+        )
+    }
+
     /// Checks every number; the error names the field and the value.
     pub fn validate(&self) -> Result<(), Error> {
         let positive = |field: &str, v: f64| {

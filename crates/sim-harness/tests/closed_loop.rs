@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use sim_harness::closed_loop::{self, RunResult};
-use sim_harness::operator::{OperatorScript, Segment};
+use sim_harness::operator::OperatorScript;
 use sim_harness::scenario::{Scenario, Setup};
 use sim_harness::sensors::SensorNoise;
 
@@ -19,15 +19,7 @@ fn nominal() -> Scenario {
 /// The scenario with its operator replaced by piecewise-constant segments (duration [s],
 /// velocity (x, z, pitch)).
 fn scripted(mut scenario: Scenario, segments: &[(f64, [f64; 3])]) -> Scenario {
-    scenario.operator = OperatorScript::Segments(
-        segments
-            .iter()
-            .map(|&(duration_s, velocity)| Segment {
-                duration_s,
-                velocity,
-            })
-            .collect(),
-    );
+    scenario.operator = OperatorScript::from_segments(segments);
     scenario
 }
 

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use sim_harness::arm_control::supervisor::{EventKind, Mode};
 use sim_harness::closed_loop::{self, RunResult};
 use sim_harness::fault::{Fault, FaultKind};
-use sim_harness::operator::{OperatorScript, Segment};
+use sim_harness::operator::OperatorScript;
 use sim_harness::scenario::Setup;
 
 fn base() -> Setup {
@@ -61,16 +61,12 @@ fn path_error(setup: &Setup, result: &RunResult) -> (f64, f64) {
 }
 
 fn segments(speed: f64, side_s: f64) -> OperatorScript {
-    let seg = |duration_s: f64, v: [f64; 3]| Segment {
-        duration_s,
-        velocity: v,
-    };
-    OperatorScript::Segments(vec![
-        seg(0.3, [0.0; 3]),
-        seg(side_s, [speed, 0.0, 0.0]),
-        seg(0.3, [0.0; 3]),
-        seg(side_s, [0.0, speed, 0.0]),
-        seg(0.3, [0.0; 3]),
+    OperatorScript::from_segments(&[
+        (0.3, [0.0; 3]),
+        (side_s, [speed, 0.0, 0.0]),
+        (0.3, [0.0; 3]),
+        (side_s, [0.0, speed, 0.0]),
+        (0.3, [0.0; 3]),
     ])
 }
 
@@ -204,16 +200,12 @@ fn driving_out_of_reach_keeps_every_cylinder_out_of_its_end_stops() {
         setup.scenario.sensors.length_std_m = std_m;
         setup.scenario.sensors.seed = seed;
         setup.scenario.faults.clear();
-        let seg = |duration_s: f64, v: [f64; 3]| Segment {
-            duration_s,
-            velocity: v,
-        };
         let v = 0.5;
-        setup.scenario.operator = OperatorScript::Segments(vec![
-            seg(3.0, [v, 0.0, 0.0]),
-            seg(3.0, [0.0, v, 0.0]),
-            seg(6.0, [-v, 0.0, 0.0]),
-            seg(6.0, [0.0, -v, 0.0]),
+        setup.scenario.operator = OperatorScript::from_segments(&[
+            (3.0, [v, 0.0, 0.0]),
+            (3.0, [0.0, v, 0.0]),
+            (6.0, [-v, 0.0, 0.0]),
+            (6.0, [0.0, -v, 0.0]),
         ]);
         let result = closed_loop::run(&setup, &mut |_| {}).expect("run");
         let (l_min, l_max) = (setup.robot.cylinder_min(), setup.robot.cylinder_max());

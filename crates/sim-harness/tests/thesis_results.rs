@@ -7,7 +7,7 @@
 use std::path::{Path, PathBuf};
 
 use sim_harness::closed_loop::{self, RunResult};
-use sim_harness::operator::{OperatorScript, Segment};
+use sim_harness::operator::OperatorScript;
 use sim_harness::scenario::{Scenario, Setup};
 
 fn scenarios() -> PathBuf {
@@ -19,20 +19,12 @@ fn scenarios() -> PathBuf {
 fn case(name: &str) -> Scenario {
     let mut scenario =
         Scenario::load(&scenarios().join(format!("{name}.ron"))).expect("scenario loads");
-    scenario.operator = OperatorScript::Segments(
-        [
-            (0.3, [0.0; 3]),
-            (1.5, [0.1, 0.05, 0.0]),
-            (1.5, [0.0, -0.1, 0.0]),
-            (0.7, [0.0; 3]),
-        ]
-        .iter()
-        .map(|&(duration_s, velocity)| Segment {
-            duration_s,
-            velocity,
-        })
-        .collect(),
-    );
+    scenario.operator = OperatorScript::from_segments(&[
+        (0.3, [0.0; 3]),
+        (1.5, [0.1, 0.05, 0.0]),
+        (1.5, [0.0, -0.1, 0.0]),
+        (0.7, [0.0; 3]),
+    ]);
     scenario
 }
 
