@@ -461,12 +461,21 @@ pub enum Fallback {
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[non_exhaustive]
 pub enum Backend {
+    /// The default: [`Backend::ActiveSet`] wherever it applies (every soft bound has a positive
+    /// quadratic weight, and at most 12 inputs when a total-input limit is set), otherwise
+    /// [`Backend::Riccati`]. Chosen once, in [`Mpc::new`](crate::Mpc::new);
+    /// [`Mpc::backend`](crate::Mpc::backend) tells which one runs. The active set is the
+    /// default because it is exact and, on the thesis's MPC in its closed loop, several times
+    /// faster than the interior point at the median and over fifty times at p99
+    /// (`cargo bench -p sim-harness --bench closed_loop`); the interior point stays the answer
+    /// for the problems the active set cannot take.
+    #[default]
+    Auto,
     /// A primal-dual interior-point method written for this problem's structure: the Newton
     /// system is solved by a Riccati recursion over the horizon (cost linear in `N`, dense in the
     /// stage dimensions), the slacks, the total-input auxiliaries and the bounds are eliminated
-    /// stage by stage. Allocation-free per step. The default. Its own settings:
+    /// stage by stage. Allocation-free per step. Its own settings:
     /// [`SolverSettings::riccati`].
-    #[default]
     Riccati,
     /// An exact dual active-set method (in the manner of DAQP) on the condensed problem: the
     /// states eliminated through the model, the total-input limit as its `2^m` sign rows per
@@ -579,7 +588,8 @@ impl Default for OsqpSettings {
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[cfg_attr(feature = "serde", serde(deny_unknown_fields, default))]
 pub struct SolverSettings {
-    /// Which QP solver. Default: [`Backend::Riccati`].
+    /// Which QP solver. Default: [`Backend::Auto`] (the active set where it applies, else the
+    /// Riccati interior point).
     pub backend: Backend,
     /// Convergence tolerance on the internally scaled problem: relative duality gap and
     /// primal/dual residuals for the interior-point backends, `eps_abs = eps_rel` for OSQP.

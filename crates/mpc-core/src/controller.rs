@@ -98,8 +98,13 @@ impl Mpc {
         }
         let (n, m, horizon) = (problem.n, problem.m, problem.horizon);
         let data = StepData::new(&problem);
-        let backend = match settings.backend {
-            Backend::Riccati => {
+        let backend_kind = match settings.backend {
+            Backend::Auto if ActiveSetBackend::applies(&problem) => Backend::ActiveSet,
+            Backend::Auto => Backend::Riccati,
+            chosen => chosen,
+        };
+        let backend = match backend_kind {
+            Backend::Auto | Backend::Riccati => {
                 BackendImpl::Riccati(Box::new(RiccatiBackend::new(&problem, &settings)))
             }
             Backend::ActiveSet => {
@@ -162,9 +167,22 @@ impl Mpc {
         &self.config
     }
 
-    /// The solver settings.
+    /// The solver settings, as given (with [`Backend::Auto`] if that was asked for).
     pub fn settings(&self) -> &SolverSettings {
         &self.settings
+    }
+
+    /// The backend that solves this controller's QPs: [`SolverSettings::backend`], with
+    /// [`Backend::Auto`] resolved to the one it chose.
+    pub fn backend(&self) -> Backend {
+        match &self.backend {
+            BackendImpl::Riccati(_) => Backend::Riccati,
+            BackendImpl::ActiveSet(_) => Backend::ActiveSet,
+            #[cfg(feature = "clarabel")]
+            BackendImpl::Clarabel(_) => Backend::Clarabel,
+            #[cfg(feature = "osqp")]
+            BackendImpl::Osqp(_) => Backend::Osqp,
+        }
     }
 
     /// `n`.

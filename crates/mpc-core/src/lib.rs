@@ -125,7 +125,9 @@
 //!
 //! # Solvers
 //!
-//! [`Backend::Riccati`] (the default) is an interior-point method written for this structure:
+//! The default, [`Backend::Auto`], takes the exact active set below wherever it applies and
+//! the Riccati interior point otherwise; [`Mpc::backend`] tells which one runs.
+//! [`Backend::Riccati`] is an interior-point method written for this structure:
 //! Mehrotra predictor-corrector steps whose Newton systems are solved by a Riccati recursion over
 //! the horizon, with the slacks, the total-limit auxiliaries and the move-suppression coupling
 //! eliminated stage by stage; it never forms the whole QP and allocates nothing per step. In a

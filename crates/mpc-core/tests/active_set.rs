@@ -21,6 +21,64 @@ fn active_set() -> SolverSettings {
 }
 
 #[test]
+fn auto_takes_the_active_set_exactly_where_it_applies() {
+    let auto = || SolverSettings::default();
+    assert_eq!(SolverSettings::default().backend, Backend::Auto);
+    let mpc = Mpc::new(hydraulic::thesis_config(), auto()).expect("valid test data");
+    assert_eq!(mpc.backend(), Backend::ActiveSet);
+    assert_eq!(mpc.settings().backend, Backend::Auto);
+    // An exact (linear-only) slack penalty: no curvature for the dual, so the interior point.
+    let mut linear_only = hydraulic::thesis_config();
+    linear_only.state_slack = SlackPenalty {
+        quadratic: Some(Weight::Scalar(0.0)),
+        linear: Some(Weight::Scalar(1e3)),
+    };
+    let mpc = Mpc::new(linear_only.clone(), auto()).expect("valid test data");
+    assert_eq!(mpc.backend(), Backend::Riccati);
+    assert!(Mpc::new(linear_only, active_set()).is_err());
+    // 13 inputs under a total limit: 2^13 sign rows per stage are refused, so the interior point.
+    let wide = MpcConfig {
+        horizon: 3,
+        input_limits: Some(Limits::symmetric(&[1.0; 13])),
+        total_input_limit: Some(2.0),
+        ..MpcConfig::new(2, 13)
+    };
+    let mpc = Mpc::new(wide.clone(), auto()).expect("valid test data");
+    assert_eq!(mpc.backend(), Backend::Riccati);
+    assert!(Mpc::new(wide, active_set()).is_err());
+}
+
+#[test]
+fn auto_solves_as_the_backend_it_chose() {
+    let mut recorder = Mpc::new(
+        hydraulic::thesis_config(),
+        SolverSettings {
+            backend: Backend::Riccati,
+            ..SolverSettings::default()
+        },
+    )
+    .expect("valid test data");
+    let records = hydraulic::record_closed_loop(&mut recorder, 40);
+    let mut auto =
+        Mpc::new(hydraulic::thesis_config(), SolverSettings::default()).expect("valid test data");
+    let mut chosen = Mpc::new(hydraulic::thesis_config(), active_set()).expect("valid test data");
+    for (step, record) in records.iter().enumerate() {
+        hydraulic::load(&mut auto, record);
+        hydraulic::load(&mut chosen, record);
+        let a = auto
+            .solve(&record.x0, &record.u_prev)
+            .map(|s| s.first_input().to_vec());
+        let b = chosen
+            .solve(&record.x0, &record.u_prev)
+            .map(|s| s.first_input().to_vec());
+        match (a, b) {
+            (Ok(a), Ok(b)) => assert_eq!(a, b, "step {step}"),
+            _ => panic!("step {step}: a solve failed"),
+        }
+    }
+}
+
+#[test]
 fn thesis_steps_match_the_certified_optimum() {
     let mut recorder =
         Mpc::new(hydraulic::thesis_config(), SolverSettings::default()).expect("valid test data");

@@ -6,12 +6,14 @@
 mod hydraulic;
 
 use hydraulic::{CYLINDERS, INTERVAL, continuous_model, thesis_config};
-use mpc_core::{Mpc, RiccatiSettings, SolverSettings, discretize_zoh};
+use mpc_core::{Backend, Mpc, RiccatiSettings, SolverSettings, discretize_zoh};
 
-/// Cold starts, so that each plan is a deterministic function of the step's data and plans can be
-/// compared exactly.
+/// The Riccati backend from cold starts, so that each plan is a deterministic function of the
+/// step's data and plans can be compared exactly (the active set starts from its last working
+/// set, so its plans agree to rounding, not bit for bit).
 fn settings() -> SolverSettings {
     SolverSettings {
+        backend: Backend::Riccati,
         riccati: RiccatiSettings { warm_start: false },
         ..SolverSettings::default()
     }
@@ -92,12 +94,15 @@ fn continuous_and_discrete_models_give_the_same_plan() {
     assert_eq!(rescheduled, solve(&mut continuous));
 }
 
-/// Warm starts (the default) give the cold start's inputs, in fewer iterations, over a closed
-/// loop that pushes every limit.
+/// The Riccati backend's warm starts (its default) give the cold start's inputs, in fewer
+/// iterations, over a closed loop that pushes every limit.
 #[test]
 fn warm_start_matches_cold_start_with_fewer_iterations() {
-    let mut warm =
-        Mpc::new(thesis_config(), SolverSettings::default()).expect("valid configuration");
+    let riccati = SolverSettings {
+        backend: Backend::Riccati,
+        ..SolverSettings::default()
+    };
+    let mut warm = Mpc::new(thesis_config(), riccati).expect("valid configuration");
     let mut cold = Mpc::new(thesis_config(), settings()).expect("valid configuration");
     let records = hydraulic::record_closed_loop(&mut warm, 150);
     let (mut warm_iterations, mut cold_iterations, mut largest_difference) = (0, 0, 0.0f64);

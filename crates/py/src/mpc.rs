@@ -79,12 +79,13 @@ fn limits(
 
 fn backend(name: &str) -> PyResult<Backend> {
     match name {
+        "auto" => Ok(Backend::Auto),
         "riccati" => Ok(Backend::Riccati),
         "active_set" => Ok(Backend::ActiveSet),
         "clarabel" => Ok(Backend::Clarabel),
         other => Err(bad(
             "backend",
-            format!("'{other}' is not one of 'riccati', 'active_set', 'clarabel'"),
+            format!("'{other}' is not one of 'auto', 'riccati', 'active_set', 'clarabel'"),
         )),
     }
 }
@@ -125,15 +126,17 @@ fn status_name(status: SolveStatus) -> &'static str {
 /// Mpc(n, m, horizon, *, state_weight=1.0, input_weight=1.0, input_rate_weight=0.0,
 ///     terminal_weight=None, state_lower=None, state_upper=None, input_lower=None,
 ///     input_upper=None, total_input_limit=None, slack_quadratic=None, slack_linear=None,
-///     backend="riccati", tolerance=1e-8, max_iterations=100, time_limit=None,
+///     backend="auto", tolerance=1e-8, max_iterations=100, time_limit=None,
 ///     fallback="hold")
 ///
 /// Solves, for the model x_{k+1} = A_k x_k + B_k u_k from the measured x0 and the last applied
 /// input u_prev, min sum_{k=1}^{N-1} |x_k - r_k|_Q^2 + |x_N - r_N|_P^2 + sum_k |u_k - v_k|_R^2
 /// + |u_k - u_{k-1}|_S^2 + slack penalties, with soft state limits, hard input limits and
 /// sum_i |u_{k,i}| <= total_input_limit. Weights are a number, a diagonal (vector) or a matrix;
-/// limits are vectors with +-inf for no bound. `backend` is 'riccati' (interior point with a
-/// Riccati recursion, the default), 'active_set' (exact dual active set) or 'clarabel'.
+/// limits are vectors with +-inf for no bound. `backend` is 'auto' (the default: 'active_set'
+/// where it applies, a positive slack_quadratic on every soft limit and at most 12 inputs with
+/// a total limit, else 'riccati'; the `backend` attribute tells which runs), 'riccati'
+/// (interior point with a Riccati recursion), 'active_set' (exact dual active set) or 'clarabel'.
 /// `fallback` is what a failed step returns: 'hold' (zero input), 'previous_input',
 /// 'shifted_plan' or a constant input vector; it is always projected onto the input limits.
 ///
@@ -241,7 +244,7 @@ impl PyMpc {
         n, m, horizon, *, state_weight=None, input_weight=None, input_rate_weight=None,
         terminal_weight=None, state_lower=None, state_upper=None, input_lower=None,
         input_upper=None, total_input_limit=None, slack_quadratic=None, slack_linear=None,
-        backend="riccati", tolerance=1e-8, max_iterations=100, time_limit=None, fallback=None,
+        backend="auto", tolerance=1e-8, max_iterations=100, time_limit=None, fallback=None,
     ))]
     fn new(
         n: usize,
@@ -333,6 +336,17 @@ impl PyMpc {
     #[getter]
     fn input_dimension(&self) -> usize {
         self.m()
+    }
+
+    /// The backend that solves this controller's QPs: 'riccati', 'active_set' or 'clarabel'
+    /// ('auto' resolved to the one it chose).
+    #[getter]
+    fn backend(&self) -> &'static str {
+        match self.mpc.backend() {
+            Backend::ActiveSet => "active_set",
+            Backend::Clarabel => "clarabel",
+            _ => "riccati",
+        }
     }
 
     /// The horizon N.
@@ -572,7 +586,7 @@ impl PyMpc {
             self.n(),
             self.m(),
             self.horizon(),
-            self.mpc.settings().backend
+            self.mpc.backend()
         )
     }
 }

@@ -212,3 +212,16 @@ def test_reference_trajectory_per_stage():
     np.testing.assert_allclose(
         mpc.solve([0.0, 0.0], [0.0]).inputs, by_stage.solve([0.0, 0.0], [0.0]).inputs, atol=1e-12
     )
+
+
+def test_auto_backend_takes_the_active_set_where_it_applies():
+    def build(**slack):
+        return hac.Mpc(
+            2, 2, 5, state_weight=[10.0, 10.0], input_weight=0.01,
+            state_lower=[-1.0, -1.0], state_upper=[0.25, 0.25],
+            input_lower=[-1.0, -1.0], input_upper=[1.0, 1.0], total_input_limit=1.2, **slack,
+        )
+    assert build(slack_quadratic=1e3).backend == "active_set"
+    # an exact (linear-only) slack penalty leaves the dual without curvature: the interior point
+    assert build(slack_quadratic=0.0, slack_linear=1e2).backend == "riccati"
+    assert hac.Mpc(2, 1, 5, backend="riccati").backend == "riccati"

@@ -56,6 +56,19 @@ fn positive_slack_weights(
 }
 
 impl ActiveSetBackend {
+    /// Whether this backend can take `problem` (what [`ActiveSetBackend::new`] checks): a
+    /// positive quadratic weight on every soft bound, and at most
+    /// [`MAX_SIGN_ROW_INPUTS`](crate::condensed_qp::MAX_SIGN_ROW_INPUTS) inputs when a total
+    /// limit is set. [`Backend::Auto`](crate::Backend::Auto) chooses it then.
+    pub(crate) fn applies(problem: &ProblemData) -> bool {
+        let positive =
+            |soft: &crate::problem::SoftBounds| soft.quadratic.iter().all(|&weight| weight > 0.0);
+        positive(&problem.state_soft)
+            && problem.input_soft.as_ref().is_none_or(positive)
+            && (problem.total_coefficients.is_none()
+                || problem.m <= crate::condensed_qp::MAX_SIGN_ROW_INPUTS)
+    }
+
     pub(crate) fn new(problem: &ProblemData, settings: &SolverSettings) -> Result<Self, Error> {
         positive_slack_weights("state_slack.quadratic", &problem.state_soft)?;
         if let Some(soft) = &problem.input_soft {
