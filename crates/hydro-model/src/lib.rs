@@ -77,6 +77,8 @@ pub mod load;
 pub mod model;
 pub mod params;
 #[cfg(feature = "simulator")]
+mod rosenbrock;
+#[cfg(feature = "simulator")]
 pub mod simulator;
 #[cfg(feature = "simulator")]
 pub mod smooth;

@@ -29,6 +29,7 @@ use crate::model::{
     validate_pressure_offsets,
 };
 use crate::params::HydraulicParameters;
+use crate::rosenbrock::{self, Ros34Pw2};
 
 type Mat = NalgebraMat<f64>;
 type Vec64 = NalgebraVec<f64>;
@@ -46,6 +47,12 @@ pub enum IntegrationMethod {
     /// ESDIRK3(4), a one-step L-stable third-order SDIRK with an embedded fourth-order
     /// estimate.
     Esdirk34,
+    /// ROS34PW2 (Rang and Angermann 2005), this crate's own linearly implicit method: a
+    /// four-stage L-stable, stiffly accurate Rosenbrock-W method of order 3 with an embedded
+    /// order-2 estimate. One Jacobian and one LU factorisation per step, no Newton iteration,
+    /// every buffer allocated once; the dense output between steps is a cubic Hermite
+    /// interpolant (module `rosenbrock`).
+    Ros34Pw2,
 }
 
 /// Tolerances and limits of the integrator. All absolute tolerances in SI units.
@@ -104,6 +111,24 @@ impl SolverSettings {
     pub fn fast() -> Self {
         Self {
             relative_tolerance: 1.0e-4,
+            pressure_tolerance: 1.0e4,
+            velocity_tolerance: 1.0e-3,
+            restart_step: 1.0e-3,
+            ..Self::default()
+        }
+    }
+
+    /// The closed loop's settings (the scenarios' default `plant_solver`): the crate's own
+    /// [`IntegrationMethod::Ros34Pw2`] with relative tolerance 1e-5 (as the default, so the
+    /// positions keep the default's accuracy), pressures to 1e4 Pa, velocities to 1e-3 m/s and
+    /// a first step of 1 ms after each input change. On the square-like run of the
+    /// four-cylinder arm (the test `closed_loop_settings_track_a_tight_reference`) the worst
+    /// cylinder-position difference against a tight ESDIRK3(4) reference is 2.8 um (default
+    /// 2.9 um, [`Self::fast`] 12.5 um) for about half the default's instructions (valgrind
+    /// callgrind: 38 M against 75 M per 2 s run; `fast` 35 M); see docs/hydraulics.md.
+    pub fn closed_loop() -> Self {
+        Self {
+            method: IntegrationMethod::Ros34Pw2,
             pressure_tolerance: 1.0e4,
             velocity_tolerance: 1.0e-3,
             restart_step: 1.0e-3,
@@ -184,6 +209,9 @@ struct PlantEquations {
     model: HydraulicModel,
     inputs: Inputs,
     scales: Vec<f64>,
+    /// `scales[col] / scales[row]` at `col * n + row`: the scaling of the Jacobian as one
+    /// product per entry ([`IntegrationMethod::Ros34Pw2`] only; diffsol's path divides).
+    jacobian_scales: Vec<f64>,
     initial: Vec<f64>,
     work: RefCell<Work>,
     ctx: NalgebraContext,
@@ -403,7 +431,9 @@ impl Simulator {
             .map(|(i, s)| settings_tolerance(&model, &settings, i) / s)
             .collect();
         let actuators = model.actuator_count();
+        let jacobian_scales = (0..n * n).map(|i| scales[i / n] / scales[i % n]).collect();
         let eqn = PlantEquations {
+            jacobian_scales,
             inputs: Inputs::zeros(actuators),
             initial: initial.iter().zip(&scales).map(|(x, s)| x / s).collect(),
             work: RefCell::new(Work {
@@ -762,6 +792,24 @@ enum SolverState {
     Bdf(BdfState<Vec64>),
     TrBdf2(RkState<Vec64>),
     Esdirk34(RkState<Vec64>),
+    Ros34Pw2(Box<Ros34Pw2>),
+}
+
+impl rosenbrock::Equations for PlantEquations {
+    fn rhs(&self, y: &[f64], out: &mut [f64]) {
+        self.eval_rhs(y, out);
+    }
+    fn jacobian(&self, y: &[f64], out: &mut [f64]) {
+        let mut work = self.work.borrow_mut();
+        let Work { x, scratch, .. } = &mut *work;
+        for ((x, y), s) in x.iter_mut().zip(y).zip(&self.scales) {
+            *x = y * s;
+        }
+        self.model.jacobian(x, &self.inputs, out, scratch);
+        for (j, s) in out.iter_mut().zip(&self.jacobian_scales) {
+            *j *= s;
+        }
+    }
 }
 
 /// A solver state for `method` at time `t` from the equations' `initial` vector.
@@ -786,6 +834,12 @@ fn fresh_state(
         IntegrationMethod::Bdf => SolverState::Bdf(build(problem, t, h)?),
         IntegrationMethod::TrBdf2 => SolverState::TrBdf2(build(problem, t, h)?),
         IntegrationMethod::Esdirk34 => SolverState::Esdirk34(build(problem, t, h)?),
+        IntegrationMethod::Ros34Pw2 => SolverState::Ros34Pw2(Box::new(Ros34Pw2::new(
+            &problem.eqn.initial,
+            h,
+            problem.rtol,
+            problem.atol.inner().as_slice(),
+        ))),
     })
 }
 
@@ -847,7 +901,81 @@ fn run_interval(
             &setup,
             io,
         )?),
+        SolverState::Ros34Pw2(mut s) => {
+            drive_rosenbrock(&mut s, problem, &setup, io)?;
+            SolverState::Ros34Pw2(s)
+        }
     })
+}
+
+/// [`drive`] for the crate's own [`Ros34Pw2`]: steps to the end of the interval, restarting
+/// first if asked, and feeds the observer (samples from the Hermite interpolant).
+fn drive_rosenbrock(
+    solver: &mut Ros34Pw2,
+    problem: &OdeSolverProblem<PlantEquations>,
+    setup: &IntervalSetup,
+    io: IntervalIo<'_, '_>,
+) -> IntervalResult<()> {
+    if setup.restart {
+        solver.restart(setup.restart_step.min(setup.t_end - setup.start));
+    }
+    let mut counters = rosenbrock::Counters::default();
+    let mut next_sample = io
+        .observer
+        .as_ref()
+        .map(|(dt, _)| ((setup.start / dt + 1e-9).floor() + 1.0, *dt));
+    let scales = io.scales;
+    let interpolated = io.interpolated.inner_mut().as_mut_slice();
+    let interpolated_si = &mut *io.interpolated_si;
+    let si_state = &mut *io.si_state;
+    let observer = &mut *io.observer;
+    let result = solver.integrate(
+        &problem.eqn,
+        setup.start,
+        setup.t_end,
+        problem.ode_options.max_number_timesteps,
+        &mut counters,
+        |step| {
+            let (Some((k, dt)), Some((_, obs))) = (next_sample.as_mut(), observer.as_mut()) else {
+                return;
+            };
+            loop {
+                let t_sample = *k * *dt;
+                if t_sample > step.t1 + 1e-9 * *dt {
+                    break;
+                }
+                rosenbrock::hermite(step, t_sample.min(step.t1), interpolated);
+                for ((x, y), s) in interpolated_si.iter_mut().zip(&*interpolated).zip(scales) {
+                    *x = y * s;
+                }
+                obs(Observation {
+                    time: t_sample,
+                    state: interpolated_si,
+                    kind: ObservationKind::Sample,
+                });
+                *k += 1.0;
+            }
+            for ((x, y), s) in si_state.iter_mut().zip(step.y1).zip(scales) {
+                *x = y * s;
+            }
+            obs(Observation {
+                time: step.t1,
+                state: si_state,
+                kind: ObservationKind::Step,
+            });
+        },
+    );
+    io.statistics.steps += counters.steps;
+    io.statistics.linear_solver_setups += counters.factorisations;
+    io.statistics.error_test_failures += counters.rejected;
+    for ((x, y), s) in io.si_state.iter_mut().zip(solver.state()).zip(scales) {
+        *x = y * s;
+    }
+    result?;
+    if let Some(i) = io.si_state.iter().position(|v| !v.is_finite()) {
+        return Err((setup.t_end, format!("state entry {i} became non-finite")));
+    }
+    Ok(())
 }
 
 /// Steps `solver` to the end of the interval, restarting first if asked, and feeds the

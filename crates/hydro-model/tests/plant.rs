@@ -184,6 +184,16 @@ fn spool_controlled_valve_follows_the_orifice_equation() {
 
 #[test]
 fn volumes_balance_the_integrated_flows() {
+    volume_balance(hydro_model::IntegrationMethod::TrBdf2);
+}
+
+#[test]
+fn volumes_balance_the_integrated_flows_with_the_rosenbrock_method() {
+    // the crate's own integrator, sampled through its Hermite dense output
+    volume_balance(hydro_model::IntegrationMethod::Ros34Pw2);
+}
+
+fn volume_balance(method: hydro_model::IntegrationMethod) {
     // Continuity (eqs 3.3, 3.4, 3.17) integrated over a whole step test: the net flow into each
     // chamber equals its volume change plus its compression term, and the pump's net
     // delivery equals the compression of its own volume.
@@ -196,6 +206,7 @@ fn volumes_balance_the_integrated_flows() {
     );
     // tight tolerances: this checks the model's continuity, not the integrator's error
     let tight = SolverSettings {
+        method,
         relative_tolerance: 1e-8,
         pressure_tolerance: 0.1,
         velocity_tolerance: 1e-8,
@@ -637,10 +648,11 @@ fn square_like(settings: SolverSettings, seconds: f64) -> Vec<[f64; 4]> {
 }
 
 #[test]
-fn fast_settings_track_a_tight_reference_over_a_square_like_run() {
-    // The closed-loop settings (SolverSettings::fast) against a tight-tolerance reference:
-    // the worst cylinder-position difference stays within that of the default settings' order
-    // (a few micrometres; 20 um is the bound, a tenth of the 0.2 mm sensor noise).
+fn closed_loop_settings_track_a_tight_reference() {
+    // The looser settings (SolverSettings::fast, SolverSettings::closed_loop) against a
+    // tight-tolerance reference: the worst cylinder-position difference stays within that of
+    // the default settings' order (a few micrometres; 20 um is the bound, a tenth of the
+    // 0.2 mm sensor noise; the closed loop's own settings keep the default's 5 um).
     let tight = SolverSettings {
         method: hydro_model::IntegrationMethod::Esdirk34,
         relative_tolerance: 1e-9,
@@ -651,9 +663,11 @@ fn fast_settings_track_a_tight_reference_over_a_square_like_run() {
     };
     let seconds = 2.0;
     let reference = square_like(tight, seconds);
-    for (name, settings) in [
-        ("default", SolverSettings::default()),
-        ("fast", SolverSettings::fast()),
+    for (name, settings, bound) in [
+        ("default", SolverSettings::default(), 2e-5),
+        ("fast", SolverSettings::fast(), 2e-5),
+        // the closed loop's own: the default's accuracy (2.8 um here)
+        ("closed_loop", SolverSettings::closed_loop(), 5e-6),
     ] {
         let run = square_like(settings, seconds);
         let worst = run
@@ -661,6 +675,6 @@ fn fast_settings_track_a_tight_reference_over_a_square_like_run() {
             .zip(&reference)
             .flat_map(|(a, b)| a.iter().zip(b).map(|(x, y)| (x - y).abs()))
             .fold(0.0f64, f64::max);
-        assert!(worst < 2e-5, "{name}: worst position difference {worst} m");
+        assert!(worst < bound, "{name}: worst position difference {worst} m");
     }
 }
