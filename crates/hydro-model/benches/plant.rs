@@ -4,8 +4,9 @@
 //! four-cylinder second with a coupled rigid load on the rods (a reflected inertia of about
 //! 1e3 kg, set anew every interval, as the closed loop's full-dynamics option does) measures
 //! the load path; the first two are the no-load path, which the load must not slow down. The
-//! last two run the same seconds with `SolverSettings::fast()` (issue 15: the plant's share of
-//! a closed-loop step), compared side by side in one run.
+//! last four run the same seconds with `SolverSettings::fast()` (TR-BDF2, looser) and with
+//! `SolverSettings::closed_loop()` (ROS34PW2, the scenarios' default; issue 15: the plant's
+//! share of a closed-loop step), compared side by side in one run.
 
 use std::hint::black_box;
 
@@ -144,7 +145,7 @@ fn benches(c: &mut Criterion) {
     group.bench_function("four_cylinders_1s_in_20ms_intervals_rigid_load", |b| {
         b.iter(|| black_box(four_cylinder_second(&params, Some(&load), default)))
     });
-    // the same seconds with the closed-loop settings (SolverSettings::fast)
+    // the same seconds with the looser TR-BDF2 settings (SolverSettings::fast)
     let fast = SolverSettings::fast();
     group.bench_function("four_cylinders_1s_in_20ms_intervals_fast_settings", |b| {
         b.iter(|| black_box(four_cylinder_second(&params, None, fast)))
@@ -152,6 +153,16 @@ fn benches(c: &mut Criterion) {
     group.bench_function(
         "four_cylinders_1s_in_20ms_intervals_rigid_load_fast_settings",
         |b| b.iter(|| black_box(four_cylinder_second(&params, Some(&load), fast))),
+    );
+    // and with the closed loop's own (SolverSettings::closed_loop: ROS34PW2)
+    let closed_loop = SolverSettings::closed_loop();
+    group.bench_function(
+        "four_cylinders_1s_in_20ms_intervals_closed_loop_settings",
+        |b| b.iter(|| black_box(four_cylinder_second(&params, None, closed_loop))),
+    );
+    group.bench_function(
+        "four_cylinders_1s_in_20ms_intervals_rigid_load_closed_loop_settings",
+        |b| b.iter(|| black_box(four_cylinder_second(&params, Some(&load), closed_loop))),
     );
     group.finish();
 }

@@ -138,6 +138,8 @@ pub(crate) struct Ros34Pw2 {
     jacobian_current: bool,
     /// The step size `lu` was factorised for (NaN: none).
     factored_h: f64,
+    /// Why the last step was rejected (for the error message when the step size collapses).
+    last_failure: &'static str,
     rtol: f64,
     atol: Vec<f64>,
     jac: Vec<f64>,
@@ -166,6 +168,7 @@ impl Ros34Pw2 {
             jacobian_valid: false,
             jacobian_current: false,
             factored_h: f64::NAN,
+            last_failure: "none",
             rtol,
             atol: atol.to_vec(),
             jac: vec![0.0; n * n],
@@ -215,11 +218,18 @@ impl Ros34Pw2 {
                 return Err((t, format!("more than {max_steps} steps in one interval")));
             }
             let remaining = t_end - t;
-            // Land on t_end exactly; a last step within 1e-12 of the end is merged into this one.
-            let last = self.h >= remaining * (1.0 - 1e-12);
+            // Land on t_end exactly; a rest of less than 1e-12 (1 + |t_end|) s after this
+            // step is merged into it (a rest of a few ulps of t would be a step too small).
+            let last = self.h >= remaining - 1e-12 * (1.0 + t_end.abs());
             let h = if last { remaining } else { self.h };
             if !(h > 1e-14 * span) {
-                return Err((t, format!("step size {h:e} s too small")));
+                return Err((
+                    t,
+                    format!(
+                        "step size {h:e} s too small (last rejection: {})",
+                        self.last_failure
+                    ),
+                ));
             }
             let error = self.try_step(eqn, h, counters);
             let factor = if error.is_finite() && error > 0.0 {
@@ -233,6 +243,7 @@ impl Ros34Pw2 {
                 eqn.rhs(&self.y_new, &mut self.f_new);
                 if self.f_new.iter().any(|v| !v.is_finite()) {
                     counters.rejected += 1;
+                    self.last_failure = "a non-finite slope at the step's end";
                     self.h = h * MIN_SHRINK;
                     continue;
                 }
@@ -262,6 +273,13 @@ impl Ros34Pw2 {
                 self.h = if last { self.h.max(proposal) } else { proposal };
             } else {
                 counters.rejected += 1;
+                self.last_failure = if error.is_finite() {
+                    "the error test"
+                } else if self.last_failure.starts_with("a singular") {
+                    self.last_failure
+                } else {
+                    "a non-finite stage"
+                };
                 if !self.jacobian_current {
                     self.jacobian_valid = false;
                 }
@@ -277,9 +295,17 @@ impl Ros34Pw2 {
     fn try_step(&mut self, eqn: &impl Equations, h: f64, counters: &mut Counters) -> f64 {
         let n = self.n;
         if !self.jacobian_valid {
-            eqn.jacobian(&self.y, &mut self.jac);
+            // Into the LU buffer first: a Jacobian with a non-finite entry (a derivative that
+            // is infinite at a clamp, say) is not taken; the last finite one stays, which a
+            // W-method may use (or none: J = 0, explicit stages, small steps).
+            eqn.jacobian(&self.y, &mut self.lu);
+            if self.lu.iter().all(|v| v.is_finite()) {
+                self.jac.copy_from_slice(&self.lu);
+                self.jacobian_current = true;
+            } else {
+                self.last_failure = "a non-finite Jacobian entry";
+            }
             self.jacobian_valid = true;
-            self.jacobian_current = true;
             self.factored_h = f64::NAN;
         }
         if self.factored_h != h {
@@ -294,6 +320,7 @@ impl Ros34Pw2 {
             if !lu_factor(&mut self.lu, &mut self.pivots, n) {
                 self.factored_h = f64::NAN;
                 self.jacobian_valid = false;
+                self.last_failure = "a singular iteration matrix";
                 return f64::INFINITY;
             }
             self.factored_h = h;

@@ -120,17 +120,19 @@ impl SolverSettings {
 
     /// The closed loop's settings (the scenarios' default `plant_solver`): the crate's own
     /// [`IntegrationMethod::Ros34Pw2`] with relative tolerance 1e-5 (as the default, so the
-    /// positions keep the default's accuracy), pressures to 1e4 Pa, velocities to 1e-3 m/s and
-    /// a first step of 1 ms after each input change. On the square-like run of the
-    /// four-cylinder arm (the test `closed_loop_settings_track_a_tight_reference`) the worst
-    /// cylinder-position difference against a tight ESDIRK3(4) reference is 2.8 um (default
-    /// 2.9 um, [`Self::fast`] 12.5 um) for about half the default's instructions (valgrind
-    /// callgrind: 38 M against 75 M per 2 s run; `fast` 35 M); see docs/hydraulics.md.
+    /// positions keep the default's accuracy), pressures to 1e3 Pa, velocities to 1e-4 m/s and
+    /// a first step of 1 ms after each input change. Against tight ESDIRK3(4) references: the
+    /// square-like run of the four-cylinder arm (test `closed_loop_settings_track_a_tight_reference`)
+    /// stays within the default's few micrometres, and the 200 kg tool landing of the fault
+    /// case `tool_load` peaks at 170.2 bar (reference 170.5 bar, TR-BDF2 default 170.4 bar;
+    /// 1e4 Pa on pressures, as [`Self::fast`], gave 165.0 bar and a chamber at the cavitation
+    /// floor for one interval that the reference does not have). See docs/hydraulics.md for
+    /// the cost.
     pub fn closed_loop() -> Self {
         Self {
             method: IntegrationMethod::Ros34Pw2,
-            pressure_tolerance: 1.0e4,
-            velocity_tolerance: 1.0e-3,
+            pressure_tolerance: 1.0e3,
+            velocity_tolerance: 1.0e-4,
             restart_step: 1.0e-3,
             ..Self::default()
         }

@@ -4,7 +4,8 @@
 //!   CLIK-QP, MPC data update and solve, flow guard) on the measurements and operator commands
 //!   of the nominal square (`scenarios/square/nominal.ron`), recorded once from the closed loop
 //!   with the scenario's own controller, and replayed to a controller of each MPC backend
-//!   (`riccati`: the default interior point; `active-set`: `Backend::ActiveSet`). Replaying the
+//!   (`active-set`: `Backend::ActiveSet`, what the default `Backend::Auto` runs here;
+//!   `riccati`: the interior point, the default before). Replaying the
 //!   recorded inputs makes every backend step through the same sequence.
 //! - `closed_loop/nominal_square`: `closed_loop::run` of the whole nominal square (controller,
 //!   stiff plant, sensors, records), one iteration per run.
@@ -14,7 +15,8 @@
 //! alike), with each median's ratio to the default's; and the closed loop's median time per
 //! simulated second and its real-time factor, split into controller and plant from the loop's
 //! own per-step timers; then the closed loop of the nominal square and of the square without
-//! rate penalty on the plant with hydro-model's default integrator settings and with `SolverSettings::fast()`, each against a run on a tight
+//! rate penalty on the plant with the scenarios' default `SolverSettings::closed_loop()`
+//! (ROS34PW2), hydro-model's default (TR-BDF2) and `SolverSettings::fast()`, each against a run on a tight
 //! reference plant (ESDIRK3(4), rtol 1e-9): wall time per simulated second, plant time per step,
 //! worst cylinder-position and tool-position differences.
 //!
@@ -117,11 +119,12 @@ fn record() -> Recording {
     }
 }
 
-/// The backends compared: (bench id, backend). The first is the default.
+/// The backends compared: (bench id, backend). The first is the default (`Backend::Auto`
+/// takes the active set on this problem).
 fn backends() -> [(&'static str, Backend); 2] {
     [
-        ("riccati", Backend::Riccati),
         ("active-set", Backend::ActiveSet),
+        ("riccati", Backend::Riccati),
     ]
 }
 
@@ -201,12 +204,17 @@ fn report(rec: &Recording) {
     );
 }
 
-/// The plant's integrator settings compared in the closed loop: hydro-model's default (a
-/// scenario's default `plant_solver`), `SolverSettings::fast()`, and the tight reference (ESDIRK3(4), rtol 1e-9) that
-/// both are scored against.
-fn plant_settings() -> [(&'static str, SolverSettings); 3] {
+/// The plant's integrator settings compared in the closed loop: the scenarios' default
+/// `plant_solver` (`SolverSettings::closed_loop()`, ROS34PW2), hydro-model's default (TR-BDF2),
+/// `SolverSettings::fast()`, and the tight reference (ESDIRK3(4), rtol 1e-9) that all are
+/// scored against.
+fn plant_settings() -> [(&'static str, SolverSettings); 4] {
     [
-        ("default (the scenarios')", SolverSettings::default()),
+        (
+            "closed_loop (the scenarios')",
+            SolverSettings::closed_loop(),
+        ),
+        ("default (TR-BDF2)", SolverSettings::default()),
         ("fast", SolverSettings::fast()),
         (
             "reference",

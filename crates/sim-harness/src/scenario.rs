@@ -126,8 +126,15 @@ pub struct Scenario {
     /// How the simulated machine starts. Default: [`PlantStart::Equilibrium`].
     #[serde(default)]
     pub plant_start: PlantStart,
-    /// The plant's integrator settings. Default: hydro-model's defaults.
-    #[serde(default)]
+    /// The plant's integrator settings. Default: [`SolverSettings::closed_loop`] (hydro-model's
+    /// own ROS34PW2 at the default's position accuracy, about half its cost; see
+    /// docs/hydraulics.md). A section given in part, `plant_solver: (relative_tolerance: 1e-6)`,
+    /// takes the rest from [`SolverSettings::default`] (TR-BDF2), as every settings struct of
+    /// hydro-model does; name the `method` when you give one.
+    ///
+    /// [`SolverSettings::closed_loop`]: hydro_model::SolverSettings::closed_loop
+    /// [`SolverSettings::default`]: hydro_model::SolverSettings::default
+    #[serde(default = "hydro_model::SolverSettings::closed_loop")]
     pub plant_solver: hydro_model::SolverSettings,
     /// Faults injected into the run ([`crate::fault`]). Default: none.
     #[serde(default)]
