@@ -125,8 +125,10 @@ fn a_failing_solver_falls_back_then_stops_the_arm() {
         let flows = *controller.step(k as f64 * H, &machine.measure(), &push);
         machine.run(&flows, H);
     }
+    // A 1 ns time limit and one iteration: no backend can solve (the default active set,
+    // warm-started on a steady push, needs a single iteration, so the limit alone would not do).
     controller
-        .set_solver_limits(None, Some(1))
+        .set_solver_limits(Some(1e-9), Some(1))
         .expect("limits accepted");
     let mut failures = 0;
     let mut stop = None;
