@@ -1,8 +1,9 @@
 //! The nonlinear hydraulic plant of a demolition-robot arm: double-acting cylinders, critically
 //! centred 4-way valves (spool-position or flow controlled) and one shared load-sensing
 //! variable-displacement pump, as a stiff ODE with an analytic Jacobian; its integration with
-//! diffsol (TR-BDF2 by default, BDF and ESDIRK3(4) selectable, see [`IntegrationMethod`]); and
-//! the first-order control model used by the MPC.
+//! diffsol (TR-BDF2 by default, BDF and ESDIRK3(4) selectable) or with the crate's own
+//! Rosenbrock-W method ROS34PW2 (what the closed loop uses, [`SolverSettings::closed_loop`]; see
+//! [`IntegrationMethod`]); and the first-order control model used by the MPC.
 //!
 //! # Main types
 //! - [`HydraulicParameters`] (with [`FluidParameters`], [`PumpParameters`], and per actuator
@@ -62,7 +63,9 @@
 //! - [`CounterbalanceParameters`]: a counterbalance (load-holding) valve in one work line per
 //!   cylinder, opened by the load and the opposite line's pilot pressure (thesis 5.1.1 names
 //!   it as missing); its opening is [`CylinderOutputs::counterbalance_opening`].
-//! - [`SolverSettings::fast`]: closed-loop integration settings, about four times fewer steps.
+//! - [`SolverSettings::closed_loop`]: the closed loop's integration settings (ROS34PW2 at the
+//!   default's position accuracy, about half its cost); [`SolverSettings::fast`]: TR-BDF2 with
+//!   pressures to 0.1 bar only, about four times fewer steps.
 //!
 //! The modelling choices the thesis leaves open (P_LS rule, alpha_min, dead volumes, initial
 //! state, regularisations) are argued in `docs/hydraulics.md`.

@@ -7,8 +7,10 @@
 //! QPs. The reference of every error is the certified exact optimum of each recorded QP
 //! (`Mpc::export_qp`, `CondensedQp::certified_solution`: Goldfarb-Idnani on the condensed QP,
 //! checked by its KKT residuals, which the report prints). Bench ids:
-//! - `mpc_step/mpc-core`: this crate's default (Riccati interior point, tolerance 1e-8);
-//! - `mpc_step/active-set`: `Backend::ActiveSet` (exact dual active set, warm-started);
+//! - `mpc_step/mpc-core`: this crate's default, `Backend::Auto`, which runs the exact dual
+//!   active set (warm-started) on this problem;
+//! - `mpc_step/riccati`: `Backend::Riccati` (the interior point, tolerance 1e-8; the default
+//!   before the active set);
 //! - `mpc_step/clarabel`: the same QP through Clarabel, tuned (presolve off, no iterative
 //!   refinement, sparse model pattern, in-place updates), tolerance 1e-8;
 //! - `mpc_step/osqp` (feature `osqp`): the same QP through OSQP 0.6.3, warm-started,
@@ -57,9 +59,9 @@ fn solvers() -> Vec<(&'static str, SolverSettings)> {
     let mut list = vec![
         ("mpc-core", SolverSettings::default()),
         (
-            "active-set",
+            "riccati",
             SolverSettings {
-                backend: Backend::ActiveSet,
+                backend: Backend::Riccati,
                 ..SolverSettings::default()
             },
         ),
