@@ -28,10 +28,10 @@
 //! [`IntegrationMethod::Ros34Pw2`]: crate::IntegrationMethod::Ros34Pw2
 
 /// gamma, the diagonal of the method.
-const GAMMA: f64 = 4.358_665_215_084_590e-1;
+const GAMMA: f64 = 4.358_665_215_084_59e-1;
 /// alpha_ij (strictly lower triangular, row by row: 21, 31, 32, 41, 42, 43).
 const ALPHA: [f64; 6] = [
-    8.717_330_430_169_180e-1,
+    8.717_330_430_169_18e-1,
     8.445_706_001_536_942e-1,
     -1.129_906_423_648_419e-1,
     0.0,
@@ -40,7 +40,7 @@ const ALPHA: [f64; 6] = [
 ];
 /// gamma_ij below the diagonal (row by row: 21, 31, 32, 41, 42, 43).
 const GAMMA_LOWER: [f64; 6] = [
-    -8.717_330_430_169_180e-1,
+    -8.717_330_430_169_18e-1,
     -9.033_805_701_304_408e-1,
     5.418_067_238_809_533e-2,
     2.421_238_070_609_535e-1,
@@ -52,7 +52,7 @@ const B: [f64; 4] = [
     2.421_238_070_609_535e-1,
     -1.223_250_583_904_515,
     1.545_260_255_335_102,
-    4.358_665_215_084_590e-1,
+    4.358_665_215_084_59e-1,
 ];
 /// b_hat_i, the embedded order-2 weights.
 const B_HAT: [f64; 4] = [
@@ -222,7 +222,7 @@ impl Ros34Pw2 {
             // step is merged into it (a rest of a few ulps of t would be a step too small).
             let last = self.h >= remaining - 1e-12 * (1.0 + t_end.abs());
             let h = if last { remaining } else { self.h };
-            if !(h > 1e-14 * span) {
+            if h.is_nan() || h <= 1e-14 * span {
                 return Err((
                     t,
                     format!(
@@ -391,7 +391,7 @@ fn lu_factor(a: &mut [f64], pivots: &mut [usize], n: usize) -> bool {
                 best_abs = v.abs();
             }
         }
-        if !(best_abs > 0.0 && best_abs.is_finite()) {
+        if best_abs.is_nan() || best_abs <= 0.0 || best_abs.is_infinite() {
             return false;
         }
         pivots[col] = best;
