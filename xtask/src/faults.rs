@@ -478,6 +478,21 @@ fn pressure_section(reports: &[CaseReport]) -> String {
     text
 }
 
+/// The hydraulic energy of each case's supervised run, one row per case
+/// (`sim_harness::closed_loop::EnergySummary`).
+fn energy_section(reports: &[CaseReport]) -> String {
+    let mut text = format!(
+        "\nHydraulic energy of the supervised runs (integrated by the plant over its own steps):\n\n{}\n",
+        sim_harness::report::ENERGY_TABLE_HEAD
+    );
+    for r in reports {
+        let s = &r.supervised;
+        text.push_str(&sim_harness::report::energy_table_row(&s.case, &s.energy));
+        text.push('\n');
+    }
+    text
+}
+
 const TABLE_HEAD: &str = "| case | fault | detected | max position error x / z / xz [mm] | time to recover [s] | worst violation: stroke [mm] / cartesian box [mm] / pump [L/min] / valve [L/min] / non-finite | fallback commands | completed | without supervisor: max error [mm] / stroke [mm] / run |\n|---|---|---|---|---|---|---|---|---|";
 
 /// Entry point.
@@ -611,6 +626,7 @@ pub fn run(args: Args) -> Result<()> {
         text.push('\n');
     }
     text.push_str(&pressure_section(&reports));
+    text.push_str(&energy_section(&reports));
     text.push_str(&sections);
     output::write_atomically(
         &out.path("report.json"),

@@ -427,6 +427,7 @@ pub fn run(args: Args) -> Result<()> {
     let earlier = cases::earlier_note(&cases::earlier_folders(&out, &cases, &CASE_FILES)?);
     let mut rows = Vec::new();
     let mut pressure_rows = Vec::new();
+    let mut energy_rows = Vec::new();
     let mut report = String::new();
     for (case, dir) in cases.iter().zip(&dirs) {
         let (result, files) = run_case(case, dir)?;
@@ -434,6 +435,10 @@ pub fn run(args: Args) -> Result<()> {
         pressure_rows.push(sim_harness::report::pressure_table_row(
             &result.summary.case,
             &result.summary.pressures,
+        ));
+        energy_rows.push(sim_harness::report::energy_table_row(
+            &result.summary.case,
+            &result.summary.energy,
         ));
         let _ = writeln!(
             report,
@@ -461,6 +466,10 @@ pub fn run(args: Args) -> Result<()> {
     for row in &rows {
         println!("{row}");
     }
+    println!("\n{}", sim_harness::report::ENERGY_TABLE_HEAD);
+    for row in &energy_rows {
+        println!("{row}");
+    }
     if args.all {
         let mut text = String::from(
             "# Square trajectory: every case\n\nWritten by `cargo xtask square --all`. Errors are the largest |operator reference - tool| over the run; the thesis's numbers are from its section 4.2.\n\n",
@@ -479,6 +488,13 @@ pub fn run(args: Args) -> Result<()> {
         text.push_str(sim_harness::report::PRESSURE_TABLE_HEAD);
         text.push('\n');
         for row in &pressure_rows {
+            text.push_str(row);
+            text.push('\n');
+        }
+        text.push_str("\nHydraulic energy (integrated by the plant over its own steps; `energy` in each summary.json):\n\n");
+        text.push_str(sim_harness::report::ENERGY_TABLE_HEAD);
+        text.push('\n');
+        for row in &energy_rows {
             text.push_str(row);
             text.push('\n');
         }

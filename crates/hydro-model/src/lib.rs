@@ -25,6 +25,9 @@
 //!   [`Simulator::state`] and [`Simulator::outputs`], change parameters between intervals
 //!   ([`Simulator::update_parameters`], revalidated). A failed integration is an
 //!   [`Error::Integration`] value, never a panic.
+//! - [`EnergyMeter`] ([`energy`]): the pump's delivered energy `int P_s Q_p dt` and where it
+//!   goes (load-sensing margin, leakage, pistons; [`PowerFlows`]), integrated over the
+//!   integrator's accepted steps (thesis 6.2, energy as a cost).
 //! - [`FirstOrderModel`]: eqs 3.24-3.26 as continuous (A_c, B_c) with the area scheduled on the
 //!   flow sign, and its exact hybrid solution.
 //!
@@ -70,6 +73,8 @@
 //! The modelling choices the thesis leaves open (P_LS rule, alpha_min, dead volumes, initial
 //! state, regularisations) are argued in `docs/hydraulics.md`.
 
+#[cfg(feature = "simulator")]
+pub mod energy;
 pub mod error;
 pub mod first_order;
 #[cfg(feature = "simulator")]
@@ -86,6 +91,8 @@ pub mod simulator;
 #[cfg(feature = "simulator")]
 pub mod smooth;
 
+#[cfg(feature = "simulator")]
+pub use energy::{Energies, EnergyMeter, PowerFlows};
 pub use error::{Error, Result};
 pub use first_order::{FirstOrderModel, FirstOrderState, write_block_diagonal};
 #[cfg(feature = "simulator")]

@@ -19,7 +19,7 @@
 use arm_control::{Measurement, OperatorCommand};
 use arm_dynamics::Dynamics;
 use arm_kinematics::Robot;
-use hydro_model::{Preload, PressureSensorOffsets, Simulator, ValveControl};
+use hydro_model::{Energies, EnergyMeter, Preload, PressureSensorOffsets, Simulator, ValveControl};
 use nalgebra::{Matrix3x4, Vector3, Vector4};
 
 use crate::error::Result;
@@ -78,6 +78,8 @@ pub struct SimulatedMachine {
     lengths: Vector4<f64>,
     forces: Vector4<f64>,
     solver_limits: Option<(Option<f64>, Option<u32>)>,
+    meter: EnergyMeter,
+    interval_energy: Energies,
 }
 
 impl SimulatedMachine {
@@ -134,6 +136,7 @@ impl SimulatedMachine {
             seed: scenario.sensors.seed ^ 0x5AFE_5AFE_5AFE_5AFE,
             ..scenario.sensors.clone()
         })?;
+        let meter = EnergyMeter::new(&plant);
         Ok(Self {
             plant,
             robot,
@@ -147,6 +150,8 @@ impl SimulatedMachine {
             lengths,
             forces,
             solver_limits: None,
+            meter,
+            interval_energy: Energies::default(),
         })
     }
 
@@ -294,12 +299,21 @@ impl SimulatedMachine {
         Ok(self.forces)
     }
 
-    /// Integrates the plant over `h` \[s\] with the inputs held.
+    /// Integrates the plant over `h` \[s\] with the inputs held, metering its hydraulic
+    /// energy over the integrator's accepted steps ([`EnergyMeter`]; the trajectory is that of
+    /// [`Simulator::advance`]).
     ///
     /// # Errors
     /// [`hydro_model::Error::Integration`] when the integrator fails.
     pub fn advance(&mut self, h: f64) -> Result<()> {
-        self.plant.advance(h)?;
+        self.interval_energy = Energies::default();
+        self.interval_energy = self.meter.advance(&mut self.plant, h)?;
         Ok(())
+    }
+
+    /// The hydraulic energies of the last interval [`Self::advance`] integrated \[J\] (zero
+    /// before the first, and after a failed integration).
+    pub fn interval_energy(&self) -> Energies {
+        self.interval_energy
     }
 }

@@ -6,7 +6,7 @@
 use arm_control::supervisor::{Event, EventKind, Mode};
 use serde::Serialize;
 
-use crate::closed_loop::{PressureSummary, Record, RunResult};
+use crate::closed_loop::{EnergySummary, PressureSummary, Record, RunResult};
 use crate::scenario::Setup;
 
 /// Number of cylinders of the arm.
@@ -74,6 +74,8 @@ pub struct FaultReport {
     /// The extremes of the chamber and supply pressures and the time at the relief setting or
     /// the cavitation floor (the run's [`PressureSummary`]).
     pub pressures: PressureSummary,
+    /// The hydraulic energy of the run (the run's [`EnergySummary`]).
+    pub energy: EnergySummary,
 }
 
 impl FaultReport {
@@ -233,6 +235,7 @@ impl FaultReport {
             events: log.events.iter().take(LISTED).cloned().collect(),
             events_left_out: log.events.len().saturating_sub(LISTED),
             pressures: result.summary.pressures,
+            energy: result.summary.energy,
         }
     }
 }
@@ -252,5 +255,28 @@ pub fn pressure_table_row(case: &str, p: &PressureSummary) -> String {
         p.max_supply_pa * BAR,
         p.time_at_relief_s,
         p.time_at_cavitation_floor_s,
+    )
+}
+
+/// Head of the markdown table of [`energy_table_row`] (kJ and m: a report's units).
+pub const ENERGY_TABLE_HEAD: &str = "| case | pump delivered [kJ] | load-sensing margin loss [kJ] (% of delivered) | leakage loss [kJ] | work on the pistons [kJ] | tool path [m] | delivered per metre of path [kJ/m] |\n|---|---|---|---|---|---|---|";
+
+/// One row of the energy table of a report: `case` and the figures of `e` in kJ and metres.
+pub fn energy_table_row(case: &str, e: &EnergySummary) -> String {
+    const KJ: f64 = 1e-3;
+    let share = if e.pump_energy_j > 0.0 {
+        format!("{:.0} %", 100.0 * e.margin_loss_j / e.pump_energy_j)
+    } else {
+        "-".to_owned()
+    };
+    format!(
+        "| {case} | {:.2} | {:.2} ({share}) | {:.4} | {:.2} | {:.2} | {} |",
+        e.pump_energy_j * KJ,
+        e.margin_loss_j * KJ,
+        e.leakage_loss_j * KJ,
+        e.piston_work_j * KJ,
+        e.tool_path_m,
+        e.pump_energy_per_metre_j_m
+            .map_or_else(|| "-".to_owned(), |v| format!("{:.2}", v * KJ)),
     )
 }

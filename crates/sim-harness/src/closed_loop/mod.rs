@@ -18,7 +18,9 @@ pub use record::{
     CSV_COLUMNS, Record, SupervisionLog, SupervisionRecord, csv_header, supervision_csv_header,
     write_csv, write_supervision_csv,
 };
-pub use summary::{PressureSummary, SafeStopRecord, Safety, Summary, Timing, TimingBreakdown, Xz};
+pub use summary::{
+    EnergySummary, PressureSummary, SafeStopRecord, Safety, Summary, Timing, TimingBreakdown, Xz,
+};
 
 use std::time::Instant;
 
@@ -224,6 +226,11 @@ impl Stepper {
         let plant_start = Instant::now();
         let advanced = machine.advance(h);
         record.plant_us = plant_start.elapsed().as_secs_f64() * 1e6;
+        let energy = machine.interval_energy();
+        record.pump_energy_j = energy.pump;
+        record.margin_loss_j = energy.margin_loss;
+        record.leakage_loss_j = energy.pump_leakage + energy.cylinder_leakage;
+        record.piston_work_j = energy.piston;
         self.k += 1;
 
         let stop_reason = if let Err(e) = advanced {
@@ -345,6 +352,10 @@ impl Record {
             plant_us: 0.0,
             relieving: truth.relieving,
             cavitating: truth.cavitating,
+            pump_energy_j: 0.0,
+            margin_loss_j: 0.0,
+            leakage_loss_j: 0.0,
+            piston_work_j: 0.0,
         }
     }
 }

@@ -77,6 +77,15 @@ pub struct Record {
     pub relieving: bool,
     /// Whether a chamber was at the cavitation floor at the start of the interval.
     pub cavitating: bool,
+    /// Hydraulic energy the pump delivered over the interval, `int P_s Q_p dt` \[J\]
+    /// (hydro-model's `EnergyMeter`, over the integrator's steps; not in `trajectory.csv`).
+    pub pump_energy_j: f64,
+    /// Energy lost over the load-sensing margin, `int (P_s - P_LS) Q_sys dt` \[J\].
+    pub margin_loss_j: f64,
+    /// Energy lost to leakage, pump and cross-piston, `int (c_s P_s^2 + sum c_l dP^2) dt` \[J\].
+    pub leakage_loss_j: f64,
+    /// Work the oil did on the pistons, `int sum (P_C1 A_C1 - P_C2 A_C2) v dt` \[J\].
+    pub piston_work_j: f64,
 }
 
 /// The supervisor's view of one control step.
@@ -388,6 +397,10 @@ mod tests {
             plant_us: 3.5,
             relieving: false,
             cavitating: false,
+            pump_energy_j: 400.0,
+            margin_loss_j: 401.0,
+            leakage_loss_j: 402.0,
+            piston_work_j: 403.0,
         }
     }
 

@@ -106,6 +106,49 @@ pub struct Summary {
     /// `summary.json`; see [`Safety`]).
     #[serde(flatten)]
     pub safety: Safety,
+    /// The hydraulic energy of the run (thesis 6.2: energy as a cost): what the pump
+    /// delivered, the losses over the load-sensing margin and to leakage, per metre of tool
+    /// path.
+    pub energy: EnergySummary,
+}
+
+/// The hydraulic energy of a run (part of [`Summary`]), integrated by the plant over its own
+/// steps (hydro-model's `EnergyMeter`) and summed over the control intervals (SI: J, m).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+pub struct EnergySummary {
+    /// Delivered by the pump, `int P_s Q_p dt` \[J\].
+    pub pump_energy_j: f64,
+    /// Lost over the load-sensing margin, `int (P_s - P_LS) Q_sys dt` \[J\].
+    pub margin_loss_j: f64,
+    /// Lost to leakage (the pump's `c_s P_s^2` and the pistons' `c_l dP^2`) \[J\].
+    pub leakage_loss_j: f64,
+    /// Done by the oil on the pistons, `int sum (P_C1 A_C1 - P_C2 A_C2) v dt` \[J\] (net:
+    /// lowering a load gives some back).
+    pub piston_work_j: f64,
+    /// Length of the tool's true path in the x/z plane (sampled at the control interval) \[m\].
+    pub tool_path_m: f64,
+    /// `pump_energy_j / tool_path_m` \[J/m\]; `None` when the tool moved less than 1 mm.
+    pub pump_energy_per_metre_j_m: Option<f64>,
+}
+
+impl EnergySummary {
+    /// The energy figures of `records`.
+    pub fn of(records: &[Record]) -> Self {
+        let mut s = Self::default();
+        for r in records {
+            s.pump_energy_j += r.pump_energy_j;
+            s.margin_loss_j += r.margin_loss_j;
+            s.leakage_loss_j += r.leakage_loss_j;
+            s.piston_work_j += r.piston_work_j;
+        }
+        s.tool_path_m = records
+            .windows(2)
+            .map(|w| (w[1].pose[0] - w[0].pose[0]).hypot(w[1].pose[1] - w[0].pose[1]))
+            .sum();
+        s.pump_energy_per_metre_j_m =
+            (s.tool_path_m >= 1e-3).then(|| s.pump_energy_j / s.tool_path_m);
+        s
+    }
 }
 
 /// One safe stop of a run.
@@ -344,5 +387,6 @@ pub(super) fn summarise(
         },
         pressures: PressureSummary::of(records, h),
         safety: Safety::default(),
+        energy: EnergySummary::of(records),
     }
 }
