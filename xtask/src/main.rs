@@ -9,6 +9,7 @@
 
 mod args;
 mod cases;
+mod estimators;
 mod faults;
 mod limits;
 mod morris;
@@ -64,6 +65,9 @@ enum Command {
     /// Every test of the project (the README's test command, what `.ci/run` calls): the Rust
     /// tests of the workspace and every further stage, each installing what it needs.
     Test(test_all::Args),
+    /// Finite differences against the Kalman filter on the noisy square, over a sweep of the
+    /// MPC's rate penalty S (thesis 6.2): table, CSV and plot.
+    Estimators(estimators::Args),
 }
 
 /// Parses the command line; every argument that takes a value accepts negative numbers, so that
@@ -90,6 +94,7 @@ fn main() -> std::process::ExitCode {
         Command::MpcQps(args) => mpc_qps::run(args),
         Command::Operator(args) => operator::run(args),
         Command::Test(args) => test_all::run(args),
+        Command::Estimators(args) => estimators::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
@@ -213,6 +218,7 @@ mod tests {
             &["faults"],
             &["test"],
             &["test", "--stage", "rust"],
+            &["estimators", "--rate-weight", "1e4"],
         ] {
             let mut full = vec!["xtask"];
             full.extend_from_slice(argv);

@@ -1,0 +1,230 @@
+//! `cargo xtask estimators [--rate-weight S ...] [--out DIR]`: the thesis's finite differences
+//! against the controller's Kalman filter on the noisy square (thesis 6.2, "filtering or
+//! estimation methods"), each over a sweep of the MPC's rate penalty S (the thesis argues that S
+//! works as a low-pass filter on the flow references: does the filter allow a smaller S?).
+//!
+//! The two scenarios (`scenarios/square/noise.ron` and `noise_kalman.ron` by default) differ
+//! only in their estimator. For each estimator and each S the closed loop runs the square; the
+//! figures are the largest and RMS |operator path - tool|, the total variation of the flow
+//! references, the RMS error of the flow estimate the MPC starts from (Q_hat against the true
+//! valve flow), and the pump energy per metre. Writes `estimators.csv` (SI units),
+//! `estimators.md` (the table, mm and L/min) and `estimators.png` (the figures against S).
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use clap::Parser;
+use sim_harness::closed_loop::{self, Record};
+use sim_harness::scenario::Setup;
+
+use crate::output::{self, OutputDir};
+use crate::plot::{Panel, Series, save_png};
+use crate::{progress, text};
+
+/// Arguments of `cargo xtask estimators`.
+#[derive(Debug, Parser)]
+pub struct Args {
+    /// The noisy square with the thesis's finite differences.
+    #[arg(long, default_value = "scenarios/square/noise.ron")]
+    finite_difference: PathBuf,
+    /// The same square with the Kalman filter.
+    #[arg(long, default_value = "scenarios/square/noise_kalman.ron")]
+    kalman: PathBuf,
+    /// Rate penalties S of the sweep (repeatable) [1]. Default: 1e7, 1e6 (the scenarios'), 1e5,
+    /// 1e4, 1e3, 0.
+    #[arg(long = "rate-weight", value_parser = crate::args::non_negative)]
+    rate_weights: Vec<f64>,
+    /// Output folder.
+    #[arg(long, default_value = "target/estimators")]
+    out: PathBuf,
+}
+
+/// Largest number of runs of one sweep (two estimators times the rate penalties).
+const MAX_RUNS: usize = 40;
+const MM: f64 = 1e3;
+const L_MIN: f64 = 60_000.0;
+
+/// The figures of one run of the sweep.
+#[derive(Debug, Clone)]
+struct Row {
+    estimator: &'static str,
+    rate_weight: f64,
+    completed: bool,
+    max_error_m: f64,
+    rms_error_m: f64,
+    total_variation_m3_s: f64,
+    flow_estimate_rms_m3_s: f64,
+    energy_per_metre_j_m: Option<f64>,
+}
+
+/// RMS over the run of |Q_hat - Q| over the four valves \[m^3/s\].
+fn flow_estimate_rms(records: &[Record]) -> f64 {
+    let n = (records.len() * 4).max(1) as f64;
+    let sum: f64 = records
+        .iter()
+        .flat_map(|r| (0..4).map(move |i| (r.estimated_flows[i] - r.valve_flows[i]).powi(2)))
+        .sum();
+    (sum / n).sqrt()
+}
+
+fn run_one(setup: &Setup, estimator: &'static str, rate_weight: f64) -> Result<Row> {
+    let mut setup = setup.clone();
+    setup.scenario.mpc.rate_weight = rate_weight;
+    setup
+        .scenario
+        .validate()
+        .with_context(|| format!("S = {rate_weight}"))?;
+    let bar = progress::bar(
+        1000,
+        &text::name(&format!("{estimator}, S = {rate_weight:e}")),
+    );
+    let result = closed_loop::run(&setup, &mut |f| bar.set_position((f * 1000.0) as u64))?;
+    bar.finish_and_clear();
+    let records = &result.records;
+    let n = records.len().max(1) as f64;
+    let (mut max_error, mut sum_sq) = (0.0f64, 0.0);
+    for r in records {
+        let e = (r.reference[0] - r.pose[0]).hypot(r.reference[1] - r.pose[1]);
+        max_error = max_error.max(e);
+        sum_sq += e * e;
+    }
+    let s = &result.summary;
+    Ok(Row {
+        estimator,
+        rate_weight,
+        completed: s.completed,
+        max_error_m: max_error,
+        rms_error_m: (sum_sq / n).sqrt(),
+        total_variation_m3_s: s.flow_reference_total_variation_m3_s,
+        flow_estimate_rms_m3_s: flow_estimate_rms(records),
+        energy_per_metre_j_m: s.energy.pump_energy_per_metre_j_m,
+    })
+}
+
+/// The plotted abscissa: log10 S, with S = 0 drawn one decade below the smallest positive S.
+fn abscissa(s: f64, floor: f64) -> f64 {
+    if s > 0.0 { s.log10() } else { floor }
+}
+
+/// Entry point.
+pub fn run(args: Args) -> Result<()> {
+    let weights = if args.rate_weights.is_empty() {
+        vec![1e7, 1e6, 1e5, 1e4, 1e3, 0.0]
+    } else {
+        args.rate_weights.clone()
+    };
+    if 2 * weights.len() > MAX_RUNS {
+        bail!(
+            "{} rate weights make {} runs, more than the {MAX_RUNS} a sweep may run",
+            weights.len(),
+            2 * weights.len()
+        );
+    }
+    let out = OutputDir::lock(&args.out)?;
+    let files = ["estimators.csv", "estimators.md", "estimators.png"];
+    let paths: Vec<PathBuf> = files.iter().map(|f| out.path(f)).collect();
+    output::remove_stale(&paths.iter().map(PathBuf::as_path).collect::<Vec<_>>())?;
+    let load =
+        |path: &PathBuf| Setup::load(path).with_context(|| format!("loading {}", path.display()));
+    let fd = load(&args.finite_difference)?;
+    let kalman = load(&args.kalman)?;
+    if fd.scenario.estimator == kalman.scenario.estimator {
+        bail!(
+            "{} and {} use the same estimator",
+            args.finite_difference.display(),
+            args.kalman.display()
+        );
+    }
+    let mut rows = Vec::with_capacity(2 * weights.len());
+    for (setup, name) in [(&fd, "finite differences"), (&kalman, "Kalman")] {
+        for &s in &weights {
+            rows.push(run_one(setup, name, s)?);
+        }
+    }
+
+    let mut csv = String::from(
+        "estimator,rate_weight,completed,max_error_m,rms_error_m,flow_reference_total_variation_m3_s,flow_estimate_rms_m3_s,pump_energy_per_metre_j_m\n",
+    );
+    let mut md = String::from(
+        "# Finite differences against the Kalman filter on the noisy square\n\nWritten by `cargo xtask estimators`. Error: |operator path - tool| in the x/z plane. Flow estimate: RMS of Q_hat (the MPC's initial state) - true valve flow over the four valves.\n\n| estimator | S | completed | max error [mm] | RMS error [mm] | flow reference total variation [L/min] | flow estimate RMS error [L/min] | pump energy per metre [kJ/m] |\n|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in &rows {
+        let _ = writeln!(
+            csv,
+            "{},{},{},{},{},{},{},{}",
+            r.estimator,
+            r.rate_weight,
+            u8::from(r.completed),
+            r.max_error_m,
+            r.rms_error_m,
+            r.total_variation_m3_s,
+            r.flow_estimate_rms_m3_s,
+            r.energy_per_metre_j_m
+                .map_or(String::new(), |v| v.to_string()),
+        );
+        let _ = writeln!(
+            md,
+            "| {} | {:e} | {} | {:.2} | {:.2} | {:.1} | {:.3} | {} |",
+            r.estimator,
+            r.rate_weight,
+            if r.completed { "yes" } else { "no" },
+            r.max_error_m * MM,
+            r.rms_error_m * MM,
+            r.total_variation_m3_s * L_MIN,
+            r.flow_estimate_rms_m3_s * L_MIN,
+            r.energy_per_metre_j_m
+                .map_or_else(|| "-".to_owned(), |v| format!("{:.2}", v * 1e-3)),
+        );
+    }
+    let smallest = weights
+        .iter()
+        .filter(|s| **s > 0.0)
+        .fold(f64::INFINITY, |a, s| a.min(s.log10()));
+    let floor = if smallest.is_finite() {
+        smallest - 1.0
+    } else {
+        0.0
+    };
+    let panel = |title: &str, unit: &str, f: &dyn Fn(&Row) -> f64| {
+        let mut p = Panel::new(
+            title,
+            "log10 S (S = 0 drawn one decade below the rest)",
+            unit,
+        );
+        for (k, name) in ["finite differences", "Kalman"].iter().enumerate() {
+            let mut pts: Vec<(f64, f64)> = rows
+                .iter()
+                .filter(|r| r.estimator == *name)
+                .map(|r| (abscissa(r.rate_weight, floor), f(r)))
+                .collect();
+            pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+            p = p.with(Series::line(*name, pts).with_color(k));
+        }
+        p
+    };
+    let panels = [
+        panel("max |path - tool|", "max error [mm]", &|r| {
+            r.max_error_m * MM
+        }),
+        panel("RMS |path - tool|", "RMS error [mm]", &|r| {
+            r.rms_error_m * MM
+        }),
+        panel(
+            "flow reference total variation",
+            "total variation [L/min]",
+            &|r| r.total_variation_m3_s * L_MIN,
+        ),
+        panel("flow estimate Q_hat - Q, RMS", "RMS error [L/min]", &|r| {
+            r.flow_estimate_rms_m3_s * L_MIN
+        }),
+    ];
+    output::write_atomically(&paths[0], &csv)?;
+    output::write_atomically(&paths[1], &md)?;
+    output::with_partial(&paths[2], |partial| {
+        save_png(partial, &panels, 2, (640, 400))
+    })?;
+    print!("{md}");
+    println!("\nwritten: {}", out.dir().display());
+    Ok(())
+}
