@@ -23,6 +23,7 @@ mod square;
 mod step;
 mod test_all;
 mod text;
+mod tipping;
 mod workspace;
 
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
@@ -68,6 +69,9 @@ enum Command {
     /// Finite differences against the Kalman filter on the noisy square, over a sweep of the
     /// MPC's rate penalty S (thesis 6.2): table, CSV and plot.
     Estimators(estimators::Args),
+    /// The tipping margin under three null-space objectives (centre of mass, the thesis's W,
+    /// none) on the square and a far reach with a heavy tool (thesis 6.2): table, CSV, plot.
+    Tipping(tipping::Args),
 }
 
 /// Parses the command line; every argument that takes a value accepts negative numbers, so that
@@ -95,6 +99,7 @@ fn main() -> std::process::ExitCode {
         Command::Operator(args) => operator::run(args),
         Command::Test(args) => test_all::run(args),
         Command::Estimators(args) => estimators::run(args),
+        Command::Tipping(args) => tipping::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
@@ -219,6 +224,7 @@ mod tests {
             &["test"],
             &["test", "--stage", "rust"],
             &["estimators", "--rate-weight", "1e4"],
+            &["tipping"],
         ] {
             let mut full = vec!["xtask"];
             full.extend_from_slice(argv);

@@ -42,6 +42,79 @@ pub struct RobotDescription {
     /// A comfortable configuration in front of the machine, cylinder lengths 1 to 4 \[m\]: the suggested
     /// start of a task (for example the lower-left corner of the square trajectory). Inside the box.
     pub home_lengths: Vec<f64>,
+    /// The machine under the arm (tracks, outriggers, power pack): its mass and the polygon it
+    /// stands on, for the tipping margin. Default [`Chassis::default`] (files written before it
+    /// existed load unchanged).
+    #[serde(default)]
+    pub chassis: Chassis,
+}
+
+/// The machine under the arm, for its balance ([`crate::balance`]): not in the thesis (section
+/// 6.2 names the centre of mass as a null-space objective). World frame: x forward from the
+/// swing axis, y to the left, z up, origin at the ground point of the swing axis.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Chassis {
+    /// Mass without the arm and the tool \[kg\], >= 0.
+    pub mass: f64,
+    /// Its centre of mass (x, y, z) \[m\].
+    pub center_of_mass: [f64; 3],
+    /// The support polygon on the ground (x, y) \[m\]: the convex hull of the tracks' and
+    /// outriggers' contact, corners in order (either sense), at least three.
+    pub support_polygon: Vec<[f64; 2]>,
+}
+
+impl Default for Chassis {
+    /// CHOICE (no number in the thesis): a DXR-class carrier of 1200 kg with its centre of mass
+    /// 0.3 m behind the swing axis and 0.5 m up, on outriggers spanning 1.9 m fore and aft
+    /// (x from -1.0 to 0.9 m) and 1.6 m across (docs/robot.md, "Balance").
+    fn default() -> Self {
+        Self {
+            mass: 1200.0,
+            center_of_mass: [-0.3, 0.0, 0.5],
+            support_polygon: vec![[-1.0, -0.8], [0.9, -0.8], [0.9, 0.8], [-1.0, 0.8]],
+        }
+    }
+}
+
+impl Chassis {
+    fn validate(&self) -> Result<(), Error> {
+        non_negative("chassis.mass", self.mass)?;
+        for (i, c) in self.center_of_mass.iter().enumerate() {
+            finite(&format!("chassis.center_of_mass[{i}]"), *c)?;
+        }
+        let n = self.support_polygon.len();
+        if !(3..=64).contains(&n) {
+            return Err(Error::invalid(
+                "chassis.support_polygon",
+                n,
+                "needs 3 to 64 corners",
+            ));
+        }
+        for (i, p) in self.support_polygon.iter().enumerate() {
+            finite(&format!("chassis.support_polygon[{i}][0]"), p[0])?;
+            finite(&format!("chassis.support_polygon[{i}][1]"), p[1])?;
+        }
+        // Convex with a positive area: every turn has the sign of the first non-zero one.
+        let mut sense = 0.0f64;
+        for i in 0..n {
+            let (a, b, c) = (
+                self.support_polygon[i],
+                self.support_polygon[(i + 1) % n],
+                self.support_polygon[(i + 2) % n],
+            );
+            let turn = (b[0] - a[0]) * (c[1] - b[1]) - (b[1] - a[1]) * (c[0] - b[0]);
+            if turn.abs() <= 1e-12 || (sense != 0.0 && turn.signum() != sense) {
+                return Err(Error::invalid(
+                    format!("chassis.support_polygon[{}]", (i + 1) % n),
+                    format!("({}, {})", b[0], b[1]),
+                    "the polygon must be convex, its corners in order, none repeated or on a straight line",
+                ));
+            }
+            sense = turn.signum();
+        }
+        Ok(())
+    }
 }
 
 /// The fixed transformation of the disabled swing link (row 1 of Table 2.1 with q_1 = 0).
@@ -399,6 +472,7 @@ impl RobotDescription {
         non_negative("tool.mass", self.tool.mass)?;
         non_negative("tool.inertia", self.tool.inertia)?;
         center_of_mass("tool", &self.tool.center_of_mass)?;
+        self.chassis.validate()?;
         self.linkages.joint1.validate("linkages.joint1")?;
         match &self.linkages.joint2 {
             Joint2Linkage::OnBoom(linkage) => linkage.validate("linkages.joint2")?,

@@ -15,7 +15,10 @@
 //! Main types: [`Robot`] (validated description and all maps; [`Robot::default_machine`] is the
 //! bundled `scenarios/robot/dxr.ron`), [`ArmState`] (everything at one configuration, from
 //! [`Robot::evaluate`]), [`RobotDescription`] (the file format), [`Error`]. The [`workspace`] module
-//! samples the reachable set and solves position-level inverse kinematics.
+//! samples the reachable set and solves position-level inverse kinematics. The [`balance`] module
+//! gives the whole machine's centre of mass (arm, tool, payload and the [`Chassis`] of the
+//! description), its derivative in L and the tipping margin over the support polygon
+//! ([`Robot::balance`]; thesis 6.2).
 //!
 //! Conventions: SI units (m, rad, kg). x forward from the swing axis, z up, joint axes along +y, so
 //! a positive joint angle turns its link clockwise in a picture with x to the right and z up
@@ -29,6 +32,7 @@
 //! assert!(state.pose.x > 1.0);
 //! ```
 
+pub mod balance;
 mod description;
 mod error;
 mod linkage;
@@ -40,9 +44,10 @@ pub mod workspace;
 /// name the same version.
 pub use nalgebra;
 
+pub use balance::Balance;
 pub use description::{
-    Base, Body, CenterOfMass, CoupledLinkage, DEFAULT_GRAVITY, Joint2Linkage, Link, Linkages,
-    RobotDescription, RotationSense, ToolLinkage, TriangleLinkage,
+    Base, Body, CenterOfMass, Chassis, CoupledLinkage, DEFAULT_GRAVITY, Joint2Linkage, Link,
+    Linkages, RobotDescription, RotationSense, ToolLinkage, TriangleLinkage,
 };
 pub use error::Error;
 pub use robot::{

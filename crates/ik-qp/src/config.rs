@@ -134,6 +134,29 @@ pub struct NullSpaceConfig {
     /// Gain k [1/s] of the null-space pull `P L_dot = -k (L - L_desired)`. Default 1, which is
     /// what eq 3.31 implies (its `L_dot_* = 2 W (L - L_desired)` carries no gain).
     pub gain: f64,
+    /// What the pull descends. Default [`NullSpaceObjective::DesiredLengths`] (eq 3.31).
+    pub objective: NullSpaceObjective,
+}
+
+/// The secondary objective the null-space term descends: `e_L` of the cost
+/// `(P L_dot + k e_L)^T W (P L_dot + k e_L)`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub enum NullSpaceObjective {
+    /// The thesis's eq 3.31: `e_L = L - L_desired`, the cylinders pulled towards fixed lengths.
+    #[default]
+    DesiredLengths,
+    /// The machine's balance (thesis 6.2, beyond its model): `e_L` is the gradient in L of
+    /// `f = (x_com - x_c)^2 / 2`, `(x_com - x_c) d x_com / dL` \[m\], with x_com the centre of
+    /// mass of chassis, arm, tool and payload and x_c the middle of the support polygon's chord
+    /// through it (`arm_kinematics::balance`). The null space then moves the centre of mass
+    /// towards the middle of the polygon, away from the edge it would tip over; the task
+    /// velocity is untouched (`P` projects the pull into the null space of the selected rows).
+    /// `null_space.desired_lengths` is unused.
+    CentreOfMass {
+        /// Payload the controller assumes at the tool's centre of mass \[kg\], >= 0.
+        payload_kg: f64,
+    },
 }
 
 impl Default for NullSpaceConfig {
@@ -143,6 +166,7 @@ impl Default for NullSpaceConfig {
             weights: [100.0, 100.0, 1.0, 1.0],
             desired_lengths: None,
             gain: 1.0,
+            objective: NullSpaceObjective::DesiredLengths,
         }
     }
 }
@@ -366,6 +390,15 @@ impl IkConfig {
             check_positive("null_space.desired_lengths", desired)?;
         }
         check_non_negative("null_space.gain", &[self.null_space.gain])?;
+        if let NullSpaceObjective::CentreOfMass { payload_kg } = self.null_space.objective
+            && !(payload_kg.is_finite() && payload_kg >= 0.0)
+        {
+            return Err(invalid(
+                "null_space.objective.CentreOfMass.payload_kg".into(),
+                payload_kg,
+                "must be non-negative and finite",
+            ));
+        }
         match self.damping {
             Damping::Off => {}
             Damping::Constant { lambda } => check_non_negative("damping.lambda", &[lambda])?,

@@ -5,7 +5,7 @@ use nalgebra::{Matrix3x4, Vector3, Vector4};
 
 use crate::Error;
 use crate::clik::{Clik, task_error};
-use crate::config::IkConfig;
+use crate::config::{IkConfig, NullSpaceObjective};
 use crate::formulation::{ConstraintReport, IkInput, IkQp, IkSolution, check_finite, unrealised};
 use crate::mode::{ControlMode, HorizonMode};
 
@@ -25,6 +25,25 @@ pub trait CylinderKinematics {
         &self,
         lengths: &Vector4<f64>,
     ) -> Result<(Vector3<f64>, Matrix3x4<f64>), Error>;
+
+    /// The gradient in L of the balance objective `(x_com - x_c)^2 / 2` at `lengths` \[m\]
+    /// with `payload` \[kg\] at the tool, `(x_com - x_c) d x_com / dL` \[m\]
+    /// ([`crate::NullSpaceObjective::CentreOfMass`]). The default: this kinematics knows no
+    /// masses, an error.
+    ///
+    /// # Errors
+    /// [`Error::Kinematics`] where the kinematics is not defined or has no mass model.
+    fn balance_gradient(
+        &self,
+        lengths: &Vector4<f64>,
+        payload: f64,
+    ) -> Result<Vector4<f64>, Error> {
+        let _ = payload;
+        Err(Error::Kinematics {
+            lengths: [lengths[0], lengths[1], lengths[2], lengths[3]],
+            message: "this kinematics has no mass model for the centre-of-mass objective".into(),
+        })
+    }
 }
 
 /// Piston areas per cylinder, supplied by the caller (the only hydraulic numbers this crate
@@ -565,6 +584,22 @@ impl IkController {
         }
     }
 
+    /// The `L_desired` the QP's null-space term sees at `lengths`: the configured one (eq 3.31),
+    /// or for the centre-of-mass objective `L - e_L` with `e_L` the balance gradient, so that
+    /// the QP's `L - L_desired` is that gradient.
+    fn null_space_target<K: CylinderKinematics>(
+        &self,
+        kinematics: &K,
+        lengths: &Vector4<f64>,
+    ) -> Result<Vector4<f64>, Error> {
+        match self.config.null_space.objective {
+            NullSpaceObjective::DesiredLengths => Ok(self.desired_lengths),
+            NullSpaceObjective::CentreOfMass { payload_kg } => {
+                Ok(lengths - kinematics.balance_gradient(lengths, payload_kg)?)
+            }
+        }
+    }
+
     fn solve_step<K: CylinderKinematics>(
         &mut self,
         kinematics: &K,
@@ -583,7 +618,7 @@ impl IkController {
             cylinder_min: self.command_min,
             cylinder_max: self.command_max,
             task_velocity: command,
-            desired_lengths: self.desired_lengths,
+            desired_lengths: self.null_space_target(kinematics, measured_lengths)?,
         };
         let mut solution = *self.qp.solve(&input)?;
         self.fit_flow_budget(&mut solution, &command);
@@ -621,6 +656,7 @@ impl IkController {
                     pose: predicted_pose,
                     lengths: previous,
                     task_velocity: predicted_command,
+                    desired_lengths: self.null_space_target(kinematics, &previous)?,
                     ..input
                 };
                 let mut predicted_solution = *self.qp.solve(&predicted)?;

@@ -26,4 +26,19 @@ impl CylinderKinematics for Robot {
         })?;
         Ok((state.pose, state.cylinder_jacobian))
     }
+
+    /// `(x_com - x_c) d x_com / dL` from [`Robot::balance`] (chassis, arm, tool, `payload`).
+    fn balance_gradient(
+        &self,
+        lengths: &Vector4<f64>,
+        payload: f64,
+    ) -> Result<Vector4<f64>, Error> {
+        let balance = self
+            .balance(lengths, payload)
+            .map_err(|error| Error::Kinematics {
+                lengths: [lengths[0], lengths[1], lengths[2], lengths[3]],
+                message: error.to_string(),
+            })?;
+        Ok(balance.gradient * (balance.centre_of_mass[0] - balance.central_x))
+    }
 }

@@ -42,7 +42,8 @@ mod qp;
 
 pub use clik::{Clik, task_error, wrap_angle};
 pub use config::{
-    ClikConfig, Damping, IkConfig, Limits, NullSpaceConfig, ReferenceConfig, SlackConfig,
+    ClikConfig, Damping, IkConfig, Limits, NullSpaceConfig, NullSpaceObjective, ReferenceConfig,
+    SlackConfig,
 };
 pub use controller::{CylinderAreas, CylinderKinematics, IkController, IkStep, TaskReference};
 pub use error::Error;

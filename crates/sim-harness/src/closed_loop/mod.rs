@@ -19,7 +19,8 @@ pub use record::{
     write_csv, write_supervision_csv,
 };
 pub use summary::{
-    EnergySummary, PressureSummary, SafeStopRecord, Safety, Summary, Timing, TimingBreakdown, Xz,
+    EnergySummary, PressureSummary, SafeStopRecord, Safety, Summary, Timing, TimingBreakdown,
+    TippingSummary, Xz,
 };
 
 use std::time::Instant;

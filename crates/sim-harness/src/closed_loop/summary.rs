@@ -110,6 +110,45 @@ pub struct Summary {
     /// delivered, the losses over the load-sensing margin and to leakage, per metre of tool
     /// path.
     pub energy: EnergySummary,
+    /// The machine's balance over the run (arm-kinematics' `Robot::balance` at the true
+    /// lengths, chassis and tool of the robot file, no payload).
+    pub tipping: TippingSummary,
+}
+
+/// The tipping margin over a run (part of [`Summary`]): the distance of the ground projection
+/// of the whole machine's centre of mass from the nearest edge of its support polygon,
+/// positive inside, sampled at every control interval \[m\].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+pub struct TippingSummary {
+    /// Smallest margin \[m\] (`None` when a configuration left the linkage domain).
+    pub min_margin_m: Option<f64>,
+    /// Mean margin \[m\] (`None` as above).
+    pub mean_margin_m: Option<f64>,
+}
+
+impl TippingSummary {
+    /// The margins of `records` on `robot` (`None` without records, or where the kinematics
+    /// fails).
+    pub fn of(robot: &arm_kinematics::Robot, records: &[Record]) -> Self {
+        let mut min = f64::INFINITY;
+        let mut sum = 0.0;
+        for r in records {
+            match robot.balance(&Vector4::from(r.lengths), 0.0) {
+                Ok(b) => {
+                    min = min.min(b.margin);
+                    sum += b.margin;
+                }
+                Err(_) => return Self::default(),
+            }
+        }
+        if records.is_empty() {
+            return Self::default();
+        }
+        Self {
+            min_margin_m: Some(min),
+            mean_margin_m: Some(sum / records.len() as f64),
+        }
+    }
 }
 
 /// The hydraulic energy of a run (part of [`Summary`]), integrated by the plant over its own
@@ -388,5 +427,6 @@ pub(super) fn summarise(
         pressures: PressureSummary::of(records, h),
         safety: Safety::default(),
         energy: EnergySummary::of(records),
+        tipping: TippingSummary::of(&setup.robot, records),
     }
 }
