@@ -107,6 +107,15 @@ impl StepReport {
             mpc_us: 0.0,
         }
     }
+
+    /// The report of an interval in which the controller did not run (not started): zero flow.
+    pub(crate) fn stopped(time_s: f64, operator_command: [f64; 3]) -> Self {
+        Self {
+            time_s,
+            operator_command,
+            ..Self::new()
+        }
+    }
 }
 
 /// A controller of the arm: what a simulation loop or a machine's control task calls once per

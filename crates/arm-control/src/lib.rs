@@ -47,12 +47,14 @@ pub mod machine;
 pub mod measurement;
 pub mod mpc_setup;
 pub mod supervisor;
+pub mod unified;
 
 pub use config::{ControllerConfig, MAX_HORIZON, MpcSettings};
 pub use controller::{CartesianController, Controller, StepReport};
 pub use error::{Error, Result};
 pub use machine::{MachineModel, valve_capacity};
 pub use measurement::{Measurement, OperatorCommand, SensorSpec, ValveCommand};
+pub use unified::{ControllerKind, UnifiedController, UnifiedSettings};
 
 pub use arm_kinematics;
 pub use hydro_model;

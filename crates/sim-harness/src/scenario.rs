@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 
 use arm_control::estimator::EstimatorKind;
 use arm_control::supervisor::SupervisorConfig;
-use arm_control::{ControllerConfig, MpcSettings, SensorSpec};
+use arm_control::{ControllerConfig, ControllerKind, MpcSettings, SensorSpec};
 use arm_kinematics::Robot;
 use hydro_model::HydraulicParameters;
 use ik_qp::IkConfig;
@@ -142,6 +142,11 @@ pub struct Scenario {
     /// The controller's fault detection and safe stop. Default: [`SupervisorConfig::default`].
     #[serde(default)]
     pub supervisor: SupervisorConfig,
+    /// Which controller runs the case: the CLIK-QP + MPC cascade (the default, every case
+    /// without the field) or the unified task-space MPC with its settings
+    /// (`controller: Unified((task_weight: (1e6, 1e6, 1e5)))`, issue 16).
+    #[serde(default)]
+    pub controller: ControllerKind,
 }
 
 fn check_positive(field: &str, value: f64) -> Result<()> {
@@ -212,6 +217,9 @@ impl Scenario {
         })?;
         for (i, fault) in self.faults.iter().enumerate() {
             fault.validate(&format!("faults[{i}]"))?;
+        }
+        if let ControllerKind::Unified(settings) = &self.controller {
+            settings.validate()?;
         }
         // The length of the script is checked where the work is sized: by the command line
         // against its `--max-steps`, and by `closed_loop::run` against [`MAX_STEPS`].

@@ -25,7 +25,7 @@ pub use summary::{
 
 use std::time::Instant;
 
-use arm_control::{CartesianController, Controller};
+use arm_control::{CartesianController, Controller, ControllerKind, UnifiedController};
 use nalgebra::Vector4;
 
 use crate::error::Result;
@@ -61,15 +61,39 @@ pub fn controller(setup: &Setup, machine: &mut SimulatedMachine) -> Result<Carte
     Ok(controller)
 }
 
-/// Runs the scenario to its end (or until a stop criterion) with its cartesian controller,
+/// The controller the scenario selects (`Scenario::controller`: the cascade by default, or the
+/// unified task-space MPC), started as [`controller`] starts the cascade.
+///
+/// # Errors
+/// Settings or a start state the controller rejects.
+pub fn selected_controller(
+    setup: &Setup,
+    machine: &mut SimulatedMachine,
+) -> Result<Box<dyn Controller>> {
+    match &setup.scenario.controller {
+        ControllerKind::Cascade => Ok(Box::new(controller(setup, machine)?)),
+        ControllerKind::Unified(settings) => {
+            let mut unified = UnifiedController::new(
+                setup.scenario.controller_config(),
+                settings.clone(),
+                &setup.robot,
+                &setup.nominal_hydraulics,
+            )?;
+            unified.reset_at(&machine.first_measurement(), &setup.initial_lengths)?;
+            Ok(Box::new(unified))
+        }
+    }
+}
+
+/// Runs the scenario to its end (or until a stop criterion) with the controller it selects,
 /// calling `progress` with the fraction done after every step.
 ///
 /// # Errors
 /// A scenario the plant or the controller rejects, or kinematics outside the linkage domain.
 pub fn run(setup: &Setup, progress: &mut dyn FnMut(f64)) -> Result<RunResult> {
     let mut machine = SimulatedMachine::new(setup)?;
-    let mut controller = controller(setup, &mut machine)?;
-    run_with(setup, &mut machine, &mut controller, progress)
+    let mut controller = selected_controller(setup, &mut machine)?;
+    run_with(setup, &mut machine, controller.as_mut(), progress)
 }
 
 /// Runs the scenario's operator script on `machine` with `controller` (started), calling

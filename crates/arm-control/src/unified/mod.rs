@@ -1,0 +1,720 @@
+//! The unified task-space MPC (issue 16): reference generation and reference tracking solved
+//! by one MPC, the thesis's open question of section 5 ("Can the reference tracking and
+//! reference generation problems be combined and solved by one MPC?").
+//!
+//! [`UnifiedController`] replaces the CLIK-QP (eqs 3.27-3.32) and the cylinder MPC
+//! (eqs 3.57-3.77) of [`crate::CartesianController`] by one QP per control step over the
+//! cylinder states of the first-order model (eq 3.26, area scheduled on the flow direction,
+//! eq 3.24), whose cost is the tool's task-space tracking error over the horizon:
+//!
+//! ```text
+//! min  sum_{k=1}^{N} (y_k - r_k)' W_task (y_k - r_k) + (L_k - L_d)' W_sec (L_k - L_d) + w_q |Q_k|^2
+//!    + sum_{k=0}^{N-1} u_k' R u_k + (u_k - u_{k-1})' S (u_k - u_{k-1}) + slack penalties
+//! s.t. the cylinder model, y_k = FK(L_bar_k) + J_bar(L_bar_k) (L_k - L_bar_k)   (eq 3.48)
+//!      L_min + margin <= L_k <= L_max - margin,  flow and cylinder-velocity box on Q_k (soft)
+//!      cartesian box on y_k (soft),  valve box on u_k,  sum_i |u_k,i| <= Q_p,max   (hard)
+//! ```
+//!
+//! with `r_k = x_ref + k h x_dot_cmd` (the operator's command integrated over the horizon, the
+//! reference kept in the cartesian box and on the IK's leash of the measured pose). The forward
+//! kinematics is nonlinear in the lengths, so the QP is a real-time iteration (one QP per step,
+//! no SQP loop): every stage's kinematics is linearised around the previous step's prediction,
+//! shifted by one stage and moved by the difference between the estimate and what was
+//! predicted for now; the flow pattern of each stage's cylinder model comes from the same
+//! prediction. `mpc-core` solves it unchanged: the linearised pose and a constant state are
+//! states of the augmented model ([`model`]), so the time-varying stage structure it already
+//! has carries the output cost, its affine offset and the cartesian box.
+//!
+//! Integral action is a disturbance model: each cylinder's velocity is `(Q + w) / A_c` with a
+//! constant flow offset `w` (gravity-driven leakage, a valve's bias, model error), estimated from
+//! the one-step prediction error of the lengths and used in the prediction, so the MPC plans the
+//! flow that cancels it and a constant bias leaves no steady error.
+//!
+//! The safety is the cascade's: the same [`Supervisor`] screens every sample (bridging, safe
+//! stop, restart), the MPC's fallback (zero flow) goes out when a solve fails, and the flow
+//! guard ([`Supervisor::guard_flows`]) makes every command finite and admissible.
+
+pub mod config;
+pub mod model;
+
+use std::time::Instant;
+
+use arm_kinematics::Robot;
+use hydro_model::HydraulicParameters;
+use ik_qp::{Binding, ConstraintReport, ControlMode, CylinderKinematics, LimitKind};
+use mpc_core::nalgebra::DMatrix;
+use mpc_core::{INFINITE_BOUND, Limits, Mpc, MpcConfig, SlackPenalty, Weight};
+use nalgebra::{Vector3, Vector4};
+
+pub use config::{ControllerKind, UnifiedSettings};
+pub use model::{Linearisation, NX, ONE, POSE, TaskModel};
+
+use crate::config::ControllerConfig;
+use crate::controller::{Controller, StepReport};
+use crate::error::{Error, Result};
+use crate::estimator::{BuiltinEstimator, Estimate, Estimator};
+use crate::machine::{MachineModel, N};
+use crate::measurement::{Measurement, OperatorCommand, ValveCommand};
+use crate::supervisor::{
+    ChamberPressures, Event, MachineLimits, StepOutcome, StopReason, Supervisor,
+};
+
+/// Distance from an end stop within which a cylinder's flow-disturbance estimate is frozen
+/// \[m\]: against the stop the model's prediction error is the stop's force, not a bias.
+const STOP_ZONE: f64 = 0.003;
+
+/// The `mpc-core` configuration of the unified MPC (the state layout of [`model`]).
+pub fn mpc_config(
+    config: &ControllerConfig,
+    settings: &UnifiedSettings,
+    machine: &MachineModel,
+) -> MpcConfig {
+    let mpc = &config.mpc;
+    let limits = &config.ik.limits;
+    let margin = limits.stroke_margin;
+    let mut lower = vec![-INFINITE_BOUND; NX];
+    let mut upper = vec![INFINITE_BOUND; NX];
+    let mut weight = vec![0.0; NX];
+    let null_space = &config.ik.null_space;
+    for i in 0..N {
+        lower[i] = machine.stroke_min[i] + margin;
+        upper[i] = machine.stroke_max[i] - margin;
+        let v = limits.cylinder_velocity_max[i];
+        let model = &machine.models[i];
+        lower[N + i] = machine.flow_lower[i].max(-model.cap_area * model.area_ratio * v);
+        upper[N + i] = machine.flow_upper[i].min(model.cap_area * v);
+        if null_space.enabled {
+            weight[i] = settings.secondary_weight * null_space.weights[i];
+        }
+        weight[N + i] = settings.flow_weight;
+    }
+    for j in 0..3 {
+        lower[POSE + j] = limits.cartesian_min[j];
+        upper[POSE + j] = limits.cartesian_max[j];
+        weight[POSE + j] = settings.task_weight[j];
+    }
+    let mut scale = vec![1.0; NX];
+    for i in 0..ONE {
+        scale[i] = lower[i].abs().max(upper[i].abs());
+    }
+    MpcConfig {
+        horizon: mpc.horizon,
+        state_weight: Weight::Diagonal(weight),
+        terminal_weight: None,
+        input_weight: Weight::Scalar(mpc.input_weight),
+        input_rate_weight: Weight::Scalar(mpc.rate_weight),
+        state_limits: Some(Limits::new(lower, upper)),
+        input_limits: Some(Limits::new(
+            machine.flow_lower.to_vec(),
+            machine.flow_upper.to_vec(),
+        )),
+        total_input_limit: Some(mpc.pump_flow_limit),
+        state_slack: SlackPenalty {
+            quadratic: Some(Weight::Scalar(mpc.slack_weight)),
+            ..SlackPenalty::default()
+        },
+        state_scale: Some(scale),
+        ..MpcConfig::new(NX, N)
+    }
+}
+
+/// The unified task-space MPC controller (see the module docs), over any kinematics `K` (the
+/// arm's [`Robot`] on a machine; a stand-in in tests). Built once ([`UnifiedController::new`]),
+/// started at the measured state ([`Controller::reset`]), then one [`Controller::step`] per
+/// interval; a step allocates nothing.
+#[derive(Debug)]
+pub struct UnifiedController<K: CylinderKinematics = Robot> {
+    config: ControllerConfig,
+    settings: UnifiedSettings,
+    kinematics: K,
+    machine: MachineModel,
+    limits: MachineLimits,
+    model: TaskModel,
+    mpc: Mpc,
+    estimator: BuiltinEstimator,
+    estimate: Estimate,
+    supervisor: Supervisor,
+    started: bool,
+    applied: [f64; N],
+    next_input: [f64; N],
+    output: ValveCommand,
+    report: StepReport,
+    constraint_report: ConstraintReport,
+    /// The integrated task reference x_ref \[m, m, rad\].
+    reference: Vector3<f64>,
+    desired: Vector4<f64>,
+    /// The estimated flow offset w of each cylinder \[m^3/s\].
+    disturbance: Vector4<f64>,
+    /// The lengths the model predicted for the next sample, if it did.
+    predicted: Option<Vector4<f64>>,
+    /// Whether the MPC's last plan is the previous step's (to shift).
+    plan_valid: bool,
+    /// The model's valve flows now \[m^3/s\] (the Q of the start state).
+    valve_flows: Vector4<f64>,
+    stage_a: DMatrix<f64>,
+    stage_b: DMatrix<f64>,
+    targets: Vec<f64>,
+    x0: Vec<f64>,
+    bar_lengths: Vec<Vector4<f64>>,
+    bar_flows: Vec<Vector4<f64>>,
+}
+
+impl UnifiedController<Robot> {
+    /// The unified controller of `config` and `settings` for the arm `robot` with the
+    /// hydraulics `hydraulics` (nominal: the first-order models and valve limits come from them).
+    ///
+    /// # Errors
+    /// Settings outside their domain (the error names the field), or a robot and hydraulics
+    /// that do not describe one machine.
+    pub fn new(
+        config: ControllerConfig,
+        settings: UnifiedSettings,
+        robot: &Robot,
+        hydraulics: &HydraulicParameters,
+    ) -> Result<Self> {
+        config.validate()?;
+        let machine = MachineModel::new(robot, hydraulics, &config.mpc)?;
+        Self::with_kinematics(config, settings, machine, robot.clone())
+    }
+}
+
+impl<K: CylinderKinematics> UnifiedController<K> {
+    /// The unified controller over the kinematics `kinematics` and the machine model
+    /// `machine` (whose strokes must be the kinematics'), at the kinematics' home: the lengths
+    /// halfway along every stroke until [`Controller::reset`].
+    ///
+    /// # Errors
+    /// As [`UnifiedController::new`].
+    pub fn with_kinematics(
+        config: ControllerConfig,
+        settings: UnifiedSettings,
+        machine: MachineModel,
+        kinematics: K,
+    ) -> Result<Self> {
+        config.validate()?;
+        settings.validate()?;
+        let h = config.control_interval_s;
+        let horizon = config.mpc.horizon;
+        let (kmin, kmax) = (kinematics.cylinder_min(), kinematics.cylinder_max());
+        for i in 0..N {
+            if (kmin[i] - machine.stroke_min[i]).abs() > 1e-9
+                || (kmax[i] - machine.stroke_max[i]).abs() > 1e-9
+            {
+                return Err(Error::Machine(format!(
+                    "cylinder {}: the kinematics' stroke [{}, {}] m is not the machine's [{}, {}] m",
+                    i + 1,
+                    kmin[i],
+                    kmax[i],
+                    machine.stroke_min[i],
+                    machine.stroke_max[i]
+                )));
+            }
+        }
+        let mpc = Mpc::new(
+            mpc_config(&config, &settings, &machine),
+            config.mpc.solver.clone(),
+        )?;
+        let model = TaskModel::new(&machine, h)?;
+        let limits = MachineLimits {
+            cylinder_min: machine.stroke_min,
+            cylinder_max: machine.stroke_max,
+            stroke_tolerance: config.ik.stroke_tolerance,
+            models: machine.models,
+            flow_lower: machine.flow_lower,
+            flow_upper: machine.flow_upper,
+            pump_flow_limit: config.mpc.pump_flow_limit,
+            cartesian_velocity_max: config.ik.limits.cartesian_velocity_max,
+            margin_pressure: machine.margin_pressure,
+            sensors: config.sensors,
+        };
+        let supervisor = Supervisor::new(&config.supervisor, limits.clone(), h)?;
+        let estimator = config.estimator.build()?;
+        let middle = (machine.stroke_min + machine.stroke_max) * 0.5;
+        Ok(Self {
+            settings,
+            kinematics,
+            limits,
+            model,
+            mpc,
+            estimator,
+            estimate: Estimate {
+                lengths: middle,
+                velocities: Vector4::zeros(),
+            },
+            supervisor,
+            started: false,
+            applied: [0.0; N],
+            next_input: [0.0; N],
+            output: ValveCommand::default(),
+            report: StepReport::stopped(0.0, [0.0; 3]),
+            constraint_report: ConstraintReport::default(),
+            reference: Vector3::zeros(),
+            desired: middle,
+            disturbance: Vector4::zeros(),
+            predicted: None,
+            plan_valid: false,
+            valve_flows: Vector4::zeros(),
+            stage_a: DMatrix::zeros(NX, NX),
+            stage_b: DMatrix::zeros(NX, N),
+            targets: vec![0.0; NX * horizon],
+            x0: vec![0.0; NX],
+            bar_lengths: vec![middle; horizon + 1],
+            bar_flows: vec![Vector4::zeros(); horizon + 1],
+            machine,
+            config,
+        })
+    }
+
+    /// The settings of the parts the cascade shares.
+    pub fn config(&self) -> &ControllerConfig {
+        &self.config
+    }
+
+    /// The unified controller's own settings.
+    pub fn settings(&self) -> &UnifiedSettings {
+        &self.settings
+    }
+
+    /// The controller's model of the machine.
+    pub fn machine(&self) -> &MachineModel {
+        &self.machine
+    }
+
+    /// The supervisor (mode, status, thresholds).
+    pub fn supervisor(&self) -> &Supervisor {
+        &self.supervisor
+    }
+
+    /// The MPC (its last plan: [`Mpc::last_solution`], states in the layout of [`model`]).
+    pub fn mpc(&self) -> &Mpc {
+        &self.mpc
+    }
+
+    /// The estimated flow offset of each cylinder \[m^3/s\] (the integral action).
+    pub fn disturbance(&self) -> &Vector4<f64> {
+        &self.disturbance
+    }
+
+    /// The integrated task reference x_ref for the next step \[m, m, rad\].
+    pub fn reference(&self) -> &Vector3<f64> {
+        &self.reference
+    }
+
+    /// Starts at `measurement`, with the task reference and the null-space target (unless
+    /// configured) taken at `reference_lengths` \[m\] instead of the measured lengths (as
+    /// [`crate::CartesianController::reset_at`]).
+    ///
+    /// # Errors
+    /// As [`Controller::reset`].
+    pub fn reset_at(
+        &mut self,
+        measurement: &Measurement,
+        reference_lengths: &Vector4<f64>,
+    ) -> Result<()> {
+        self.started = false;
+        self.output = ValveCommand::default();
+        self.applied = [0.0; N];
+        self.report = StepReport::stopped(0.0, [0.0; 3]);
+        let measured = Vector4::from(measurement.lengths);
+        for (i, l) in measured.iter().chain(reference_lengths.iter()).enumerate() {
+            if !l.is_finite() {
+                let field = if i < N {
+                    format!("measurement.lengths[{i}]")
+                } else {
+                    format!("reference_lengths[{}]", i - N)
+                };
+                return Err(Error::invalid(field, *l, "a finite length to start from"));
+            }
+        }
+        let (pose, _) = self.kinematics.pose_and_jacobian(reference_lengths)?;
+        self.reference = pose;
+        self.desired = match self.config.ik.null_space.desired_lengths {
+            Some(desired) => Vector4::from(desired),
+            None => *reference_lengths,
+        };
+        self.mpc = Mpc::new(
+            mpc_config(&self.config, &self.settings, &self.machine),
+            self.config.mpc.solver.clone(),
+        )?;
+        self.supervisor = Supervisor::new(
+            &self.config.supervisor,
+            self.limits.clone(),
+            self.config.control_interval_s,
+        )?;
+        self.estimator.reset(&measured);
+        self.estimate = Estimate {
+            lengths: measured,
+            velocities: Vector4::zeros(),
+        };
+        self.disturbance = Vector4::zeros();
+        self.predicted = None;
+        self.plan_valid = false;
+        self.valve_flows = Vector4::zeros();
+        self.started = true;
+        Ok(())
+    }
+
+    /// The start state: the estimated lengths projected onto the stroke, and the valve flows of
+    /// the model's own valve (the flows are not measured: the model's valve lag driven by the
+    /// commands sent carries them without the noise of a differentiated length, and the
+    /// disturbance w takes up what it misses), a flow into an end stop set to zero there.
+    fn start_state(&self) -> (Vector4<f64>, Vector4<f64>) {
+        let mut flows = self.valve_flows;
+        let mut lengths = self.estimate.lengths;
+        for i in 0..N {
+            let (min, max) = (self.machine.stroke_min[i], self.machine.stroke_max[i]);
+            lengths[i] = lengths[i].clamp(min, max);
+            if (lengths[i] <= min && flows[i] < 0.0) || (lengths[i] >= max && flows[i] > 0.0) {
+                flows[i] = 0.0;
+            }
+        }
+        (lengths, flows)
+    }
+
+    /// The integral action: the flow offset moves by a fraction of the one-step prediction
+    /// error (frozen near an end stop and bounded).
+    fn update_disturbance(&mut self, lengths: &Vector4<f64>) {
+        let Some(predicted) = self.predicted else {
+            return;
+        };
+        let h = self.config.control_interval_s;
+        let gain = self.settings.disturbance_gain;
+        for i in 0..N {
+            let (min, max) = (self.machine.stroke_min[i], self.machine.stroke_max[i]);
+            if lengths[i] < min + STOP_ZONE || lengths[i] > max - STOP_ZONE {
+                continue;
+            }
+            let error = lengths[i] - predicted[i];
+            let model = &self.machine.models[i];
+            let area = if error >= 0.0 {
+                model.cap_area
+            } else {
+                model.cap_area * model.area_ratio
+            };
+            let bound = self.settings.disturbance_limit * self.machine.flow_upper[i];
+            self.disturbance[i] =
+                (self.disturbance[i] + gain * area * error / h).clamp(-bound, bound);
+        }
+    }
+
+    /// The linearisation trajectory: the last plan shifted by one stage and moved by the
+    /// difference between the start state and what the plan predicted for now; the start state
+    /// held over the horizon when there is no plan.
+    fn linearisation_trajectory(&mut self, lengths: &Vector4<f64>, flows: &Vector4<f64>) {
+        let horizon = self.config.mpc.horizon;
+        self.bar_lengths[0] = *lengths;
+        self.bar_flows[0] = *flows;
+        if self.plan_valid {
+            let plan = self.mpc.last_solution();
+            let predicted_now = Vector4::from_fn(|i, _| plan.state(1)[i]);
+            let shift = lengths - predicted_now;
+            for k in 1..=horizon {
+                let state = plan.state((k + 1).min(horizon));
+                self.bar_lengths[k] = Vector4::from_fn(|i, _| state[i]) + shift;
+                self.bar_flows[k] = Vector4::from_fn(|i, _| state[N + i]);
+            }
+        } else {
+            for k in 1..=horizon {
+                self.bar_lengths[k] = *lengths;
+                self.bar_flows[k] = *flows;
+            }
+        }
+        for bar in &mut self.bar_lengths {
+            for i in 0..N {
+                bar[i] = bar[i].clamp(self.machine.stroke_min[i], self.machine.stroke_max[i]);
+            }
+        }
+    }
+
+    /// Models, references and start state of one QP. Returns the pattern of the first stage.
+    fn set_data(
+        &mut self,
+        start: &Linearisation,
+        flows: &Vector4<f64>,
+        position: &Vector3<f64>,
+        velocity: &Vector3<f64>,
+    ) -> Result<usize, mpc_core::Error> {
+        let horizon = self.config.mpc.horizon;
+        let h = self.config.control_interval_s;
+        let limits = &self.config.ik.limits;
+        let pitch_free = self.config.ik.mode == ControlMode::LinearPitchFree;
+        let mut first_pattern = 0;
+        for k in 0..horizon {
+            let at =
+                Linearisation::at(&self.kinematics, &self.bar_lengths[k + 1]).unwrap_or(*start);
+            let pattern = TaskModel::pattern(&self.bar_flows[k + 1]);
+            if k == 0 {
+                first_pattern = pattern;
+            }
+            self.model.write_stage(
+                pattern,
+                &self.disturbance,
+                &at,
+                &mut self.stage_a,
+                &mut self.stage_b,
+            );
+            self.mpc.set_stage_model(k, &self.stage_a, &self.stage_b)?;
+            let row = &mut self.targets[k * NX..(k + 1) * NX];
+            row[..N].copy_from_slice(self.desired.as_slice());
+            row[N..POSE].fill(0.0);
+            for j in 0..3 {
+                let target = position[j] + (k + 1) as f64 * h * velocity[j];
+                row[POSE + j] = target.clamp(limits.cartesian_min[j], limits.cartesian_max[j]);
+            }
+            if pitch_free {
+                row[POSE + 2] = at.pose[2];
+            }
+            row[ONE] = 1.0;
+        }
+        self.mpc.set_reference_trajectory(&self.targets)?;
+        self.x0[..N].copy_from_slice(start.lengths.as_slice());
+        self.x0[N..POSE].copy_from_slice(flows.as_slice());
+        self.x0[POSE..ONE].copy_from_slice(start.pose.as_slice());
+        self.x0[ONE] = 1.0;
+        Ok(first_pattern)
+    }
+
+    /// Which limits the plan holds the first stage at, in the IK's terms (for the supervisor's
+    /// limit events).
+    fn plan_report(&mut self) {
+        let plan = self.mpc.last_solution();
+        let state = plan.state(1);
+        let limits = &self.config.ik.limits;
+        let tolerance = 1e-4;
+        let mut report = ConstraintReport::default();
+        for j in 0..3 {
+            let y = state[POSE + j];
+            report.task[j] = if y >= limits.cartesian_max[j] - tolerance {
+                Binding::Upper(LimitKind::Position)
+            } else if y <= limits.cartesian_min[j] + tolerance {
+                Binding::Lower(LimitKind::Position)
+            } else {
+                Binding::Free
+            };
+        }
+        let margin = limits.stroke_margin;
+        for i in 0..N {
+            let l = state[i];
+            report.cylinders[i] = if l >= self.machine.stroke_max[i] - margin - tolerance {
+                Binding::Upper(LimitKind::Position)
+            } else if l <= self.machine.stroke_min[i] + margin + tolerance {
+                Binding::Lower(LimitKind::Position)
+            } else {
+                Binding::Free
+            };
+        }
+        self.constraint_report = report;
+    }
+
+    fn stopped_output(&mut self, t: f64, command: &OperatorCommand) -> &ValveCommand {
+        self.output = ValveCommand::default();
+        self.report = StepReport::stopped(t, command.velocity);
+        &self.output
+    }
+}
+
+impl<K: CylinderKinematics> Controller for UnifiedController<K> {
+    fn reset(&mut self, measurement: &Measurement) -> Result<()> {
+        let lengths = Vector4::from(measurement.lengths);
+        self.reset_at(measurement, &lengths)
+    }
+
+    fn step(
+        &mut self,
+        t: f64,
+        measurement: &Measurement,
+        command: &OperatorCommand,
+    ) -> &ValveCommand {
+        if !self.started {
+            return self.stopped_output(t, command);
+        }
+        let h = self.config.control_interval_s;
+        let measured = Vector4::from(measurement.lengths);
+        let raw_command = Vector3::from(command.velocity);
+
+        // 1-2. The supervisor's plausibility checks, a restart, and the estimator.
+        let pressures = ChamberPressures {
+            cap: measurement.cap_pressures,
+            rod: measurement.rod_pressures,
+        };
+        let screened = self.supervisor.screen_with_pressures(
+            t,
+            &measured,
+            &pressures,
+            &self.estimate,
+            &raw_command,
+        );
+        let mut resumed = screened.resumed;
+        if resumed {
+            // Restart after a safe stop: estimator, reference and prediction at the measured state.
+            self.estimator.reset(&measured);
+            self.plan_valid = false;
+            self.predicted = None;
+            match self.kinematics.pose_and_jacobian(&measured) {
+                Ok((pose, _)) => self.reference = pose,
+                Err(_) => {
+                    self.supervisor.enter_stop(t, StopReason::RestartFailed);
+                    resumed = false;
+                }
+            }
+        }
+        self.estimate = self.estimator.update(&screened.lengths, h).0;
+        let accepted = self.supervisor.accept_command(t, &raw_command);
+        let stopped = self.supervisor.is_stopped();
+
+        // 3. The task reference and the linearisation along the shifted prediction.
+        let lin_start = Instant::now();
+        let (lengths, _) = self.start_state();
+        if stopped {
+            self.predicted = None;
+            self.plan_valid = false;
+        } else {
+            self.update_disturbance(&lengths);
+        }
+        let (lengths, flows) = self.start_state();
+        let start = Linearisation::at(&self.kinematics, &lengths);
+        let limits = &self.config.ik.limits;
+        let leash = &self.config.ik.reference.leash;
+        let mut position = self.reference;
+        let mut velocity = Vector3::zeros();
+        if let Ok(start) = &start {
+            if self.config.ik.mode == ControlMode::LinearPitchFree {
+                position[2] = start.pose[2];
+            }
+            for j in 0..3 {
+                if self.config.ik.reference.clamp_to_box {
+                    position[j] =
+                        position[j].clamp(limits.cartesian_min[j], limits.cartesian_max[j]);
+                }
+                position[j] = position[j].clamp(start.pose[j] - leash[j], start.pose[j] + leash[j]);
+            }
+            velocity = self.config.ik.mode.command_to_base(&accepted, position[2]);
+        }
+        let kinematics_ok = start.is_ok();
+        let lin_us = lin_start.elapsed().as_secs_f64() * 1e6;
+
+        // 4. The QP.
+        let mpc_start = Instant::now();
+        let mut first_pattern = 0;
+        let (mpc_solved, mpc_slack) = match (&start, stopped) {
+            (_, true) => (true, 0.0),
+            (Ok(start), false) => {
+                self.linearisation_trajectory(&start.lengths, &flows);
+                match self.set_data(start, &flows, &position, &velocity) {
+                    Ok(pattern) => {
+                        first_pattern = pattern;
+                        let info =
+                            self.mpc
+                                .solve_into(&self.x0, &self.applied, &mut self.next_input);
+                        self.applied = self.next_input;
+                        (info.error.is_none(), info.max_slack)
+                    }
+                    Err(_) => {
+                        let fallback = self.mpc.fallback_input(&self.applied);
+                        self.applied.copy_from_slice(fallback);
+                        (false, 0.0)
+                    }
+                }
+            }
+            (Err(_), false) => {
+                let fallback = self.mpc.fallback_input(&self.applied);
+                self.applied.copy_from_slice(fallback);
+                (false, 0.0)
+            }
+        };
+        self.plan_valid = mpc_solved && !stopped;
+        if self.plan_valid {
+            self.plan_report();
+        } else {
+            self.constraint_report = ConstraintReport::default();
+        }
+        // 5. Last line of defence: nothing non-finite or out of limits reaches a valve.
+        self.supervisor.guard_flows(t, &mut self.applied);
+        let mpc_us = mpc_start.elapsed().as_secs_f64() * 1e6;
+        self.predicted = (!stopped && kinematics_ok).then(|| {
+            self.model.predict_lengths(
+                first_pattern,
+                &lengths,
+                &flows,
+                &self.applied,
+                &self.disturbance,
+            )
+        });
+        self.valve_flows = self.model.predict_flows(&flows, &self.applied);
+        let (velocity_reference, flow_target) = if self.plan_valid {
+            let state = self.mpc.last_solution().state(1);
+            (
+                Vector4::from_fn(|i, _| (state[i] - lengths[i]) / h),
+                Vector4::from_fn(|i, _| state[N + i]),
+            )
+        } else {
+            (Vector4::zeros(), Vector4::zeros())
+        };
+        self.supervisor.finish_step(
+            &StepOutcome {
+                time: t,
+                ik_reference: position,
+                ik_solved: stopped || kinematics_ok,
+                mpc_solved,
+                report: (!stopped).then_some(&self.constraint_report),
+                supply_pressure: measurement.supply_pressure,
+                load_sense_pressure: measurement.load_sense_pressure,
+            },
+            &self.applied,
+        );
+        if !stopped {
+            self.reference = position + velocity * h;
+        }
+        let e = &self.estimate;
+        self.report = StepReport {
+            time_s: t,
+            resumed,
+            estimated_lengths: e.lengths.into(),
+            estimated_velocities: e.velocities.into(),
+            estimated_flows: self.machine.areas.flow(&e.velocities).into(),
+            operator_command: command.velocity,
+            accepted_command: accepted.into(),
+            velocity_reference: velocity_reference.into(),
+            flow_targets: flow_target.into(),
+            flow_references: self.applied,
+            ik_solved: stopped || kinematics_ok,
+            ik_relaxed: !stopped && mpc_slack > 0.0,
+            mpc_solved,
+            mpc_slack,
+            supervisor: *self.supervisor.status(),
+            ik_us: lin_us,
+            mpc_us,
+        };
+        self.output = ValveCommand {
+            flows: self.applied,
+        };
+        &self.output
+    }
+
+    fn report(&self) -> &StepReport {
+        &self.report
+    }
+
+    fn events(&self) -> &[Event] {
+        self.supervisor.events()
+    }
+
+    fn desired_lengths(&self) -> [f64; N] {
+        self.desired.into()
+    }
+
+    fn set_solver_limits(
+        &mut self,
+        time_limit_s: Option<f64>,
+        max_iterations: Option<u32>,
+    ) -> Result<()> {
+        let settings = &self.config.mpc.solver;
+        self.mpc
+            .set_time_limit(time_limit_s.or(settings.time_limit))?;
+        self.mpc
+            .set_max_iterations(max_iterations.unwrap_or(settings.max_iterations))?;
+        self.mpc.forget_previous_solution();
+        self.plan_valid = false;
+        Ok(())
+    }
+}
