@@ -144,7 +144,7 @@ pub struct Scenario {
     pub supervisor: SupervisorConfig,
     /// Which controller runs the case: the CLIK-QP + MPC cascade (the default, every case
     /// without the field) or the unified task-space MPC with its settings
-    /// (`controller: Unified((task_weight: (1e6, 1e6, 1e5)))`, issue 16).
+    /// (`controller: Unified((task_weight: (3000.0, 3000.0, 300.0)))`, issue 16).
     #[serde(default)]
     pub controller: ControllerKind,
 }

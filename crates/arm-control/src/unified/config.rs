@@ -33,8 +33,9 @@ pub enum ControllerKind {
 #[serde(deny_unknown_fields, default)]
 pub struct UnifiedSettings {
     /// `W_task`: weight of the tool's tracking error (x, z, pitch) \[1/m^2, 1/m^2, 1/rad^2\].
-    /// Default (1e6, 1e6, 1e5): 1 mm of tool error costs as much as a 1 L/min step of one flow
-    /// reference under the thesis's move suppression S = 1e6.
+    /// Default (3000, 3000, 300), tuned on the nominal square against the thesis's move
+    /// suppression S = 1e6: ten times more makes the plan chatter against the pump limit, three
+    /// times less tracks no better (docs/unified-mpc.md).
     pub task_weight: [f64; 3],
     /// Scale of the secondary (null-space) cost on the cylinder lengths \[1/m^2\] per unit of
     /// `ik.null_space.weights`. Default 0.1 (with the thesis's weights 100, 100, 1, 1: 10 on the
@@ -56,7 +57,7 @@ pub struct UnifiedSettings {
 impl Default for UnifiedSettings {
     fn default() -> Self {
         Self {
-            task_weight: [1.0e6, 1.0e6, 1.0e5],
+            task_weight: [3000.0, 3000.0, 300.0],
             secondary_weight: 0.1,
             flow_weight: 0.0,
             disturbance_gain: 0.05,

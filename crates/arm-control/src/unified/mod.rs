@@ -88,11 +88,9 @@ pub fn mpc_config(
         }
         weight[N + i] = settings.flow_weight;
     }
-    for j in 0..3 {
-        lower[POSE + j] = limits.cartesian_min[j];
-        upper[POSE + j] = limits.cartesian_max[j];
-        weight[POSE + j] = settings.task_weight[j];
-    }
+    lower[POSE..ONE].copy_from_slice(&limits.cartesian_min);
+    upper[POSE..ONE].copy_from_slice(&limits.cartesian_max);
+    weight[POSE..ONE].copy_from_slice(&settings.task_weight);
     let mut scale = vec![1.0; NX];
     for i in 0..ONE {
         scale[i] = lower[i].abs().max(upper[i].abs());

@@ -78,3 +78,13 @@ pub fn admissible(controller: &CartesianController, flows: &[f64; 4]) -> bool {
         && (0..4).all(|i| flows[i] >= m.flow_lower[i] && flows[i] <= m.flow_upper[i])
         && total <= controller.config().mpc.pump_flow_limit * (1.0 + 1e-9)
 }
+
+/// Whether `flows` are finite, inside each valve's limits and inside the pump limit, for any
+/// controller of `machine` and `config`.
+pub fn admissible_flows(controller: &arm_control::UnifiedController, flows: &[f64; 4]) -> bool {
+    let m = controller.machine();
+    let total: f64 = flows.iter().map(|u| u.abs()).sum();
+    flows.iter().all(|u| u.is_finite())
+        && (0..4).all(|i| flows[i] >= m.flow_lower[i] && flows[i] <= m.flow_upper[i])
+        && total <= controller.config().mpc.pump_flow_limit * (1.0 + 1e-9)
+}
