@@ -16,7 +16,12 @@
 //!   null-space objective, integrating the operator's command, and its targets over the horizon;
 //! - the **MPC** (`mpc-core`, eqs 3.57-3.77) on the first-order model of eq 3.26 (area scheduled
 //!   on the flow direction, eq 3.24; discretised by eq 2.65), with the stroke projection of the
-//!   start state and the fallback ([`mpc_setup`]).
+//!   start state and the fallback ([`mpc_setup`]);
+//! - the **unified task-space MPC** ([`unified`], issue 16): the IK and the MPC replaced by one
+//!   QP per step over the cylinder states of eq 3.26 whose cost is the tool's tracking error,
+//!   the forward kinematics (eq 3.48) linearised stage by stage by real-time iteration, with a
+//!   flow-disturbance model as its integral action, behind the same supervisor and flow guard
+//!   ([`UnifiedController`]; a scenario selects it with [`ControllerKind`]).
 //!
 //! It depends on nothing that simulates: `ik-qp`, `mpc-core`, `arm-kinematics`, and
 //! `hydro-model` without its `simulator` feature (the parameters and the first-order model
@@ -29,6 +34,7 @@
 //!   [`Controller::reset`] at the measured state, [`Controller::step`] once per interval.
 //! - [`Controller`]: the trait a simulation loop or a machine's control task runs; other
 //!   controllers plug in through it.
+//! - [`UnifiedController`] ([`UnifiedSettings`]): the unified task-space MPC, the same API.
 //! - [`Measurement`] (cylinder lengths; chamber, supply and load-sense pressures where fitted),
 //!   [`OperatorCommand`], [`ValveCommand`].
 //! - [`ControllerConfig`] ([`MpcSettings`], [`SensorSpec`], `ik_qp::IkConfig`,

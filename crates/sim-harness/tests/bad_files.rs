@@ -301,6 +301,29 @@ fn scenario_files() {
         )),
         &["nominal.ron", "supervisor.recovery_s", "-1"],
     );
+    check(
+        "bad unified controller",
+        setup_error(&changed(
+            &good,
+            "    external_force: Gravity,",
+            "    external_force: Gravity,\n    controller: Unified((disturbance_gain: 1.5)),",
+        )),
+        &[
+            "nominal.ron",
+            "controller.disturbance_gain",
+            "1.5",
+            "[0, 1]",
+        ],
+    );
+    check(
+        "unknown unified setting",
+        setup_error(&changed(
+            &good,
+            "    external_force: Gravity,",
+            "    external_force: Gravity,\n    controller: Unified((task_weights: (1.0, 1.0, 1.0))),",
+        )),
+        &["nominal.ron", "task_weights", "task_weight"],
+    );
 }
 
 #[test]
