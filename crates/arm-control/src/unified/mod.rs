@@ -63,6 +63,9 @@ use crate::supervisor::{
 /// \[m\]: against the stop the model's prediction error is the stop's force, not a bias.
 const STOP_ZONE: f64 = 0.003;
 
+/// Slack of the plan above which the step reports a soft limit as given (state units).
+const RELAXED_SLACK: f64 = 1e-9;
+
 /// The `mpc-core` configuration of the unified MPC (the state layout of [`model`]).
 pub fn mpc_config(
     config: &ControllerConfig,
@@ -676,7 +679,9 @@ impl<K: CylinderKinematics> Controller for UnifiedController<K> {
             flow_targets: flow_target.into(),
             flow_references: self.applied,
             ik_solved: stopped || kinematics_ok,
-            ik_relaxed: !stopped && mpc_slack > 0.0,
+            // A soft limit of the plan (stroke, flow, cartesian box) gave: the unified
+            // counterpart of a relaxed IK row. Rounding-sized slacks do not count.
+            ik_relaxed: !stopped && mpc_slack > RELAXED_SLACK,
             mpc_solved,
             mpc_slack,
             supervisor: *self.supervisor.status(),
