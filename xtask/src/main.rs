@@ -19,6 +19,7 @@ mod operator;
 mod output;
 mod plot;
 mod progress;
+mod robustness;
 mod square;
 mod step;
 mod test_all;
@@ -72,6 +73,9 @@ enum Command {
     /// The tipping margin under three null-space objectives (centre of mass, the thesis's W,
     /// none) on the square and a far reach with a heavy tool (thesis 6.2): table, CSV, plot.
     Tipping(tipping::Args),
+    /// Whole-machine robustness of the closed loop (issue 19): Morris screening and Monte Carlo
+    /// over every actuator, the pump, the tool and the sensors; shards for batch jobs.
+    Robustness(robustness::Args),
 }
 
 /// Parses the command line; every argument that takes a value accepts negative numbers, so that
@@ -100,6 +104,7 @@ fn main() -> std::process::ExitCode {
         Command::Test(args) => test_all::run(args),
         Command::Estimators(args) => estimators::run(args),
         Command::Tipping(args) => tipping::run(args),
+        Command::Robustness(args) => robustness::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

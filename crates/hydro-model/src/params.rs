@@ -692,6 +692,33 @@ impl HydraulicParameters {
         Ok(())
     }
 
+    /// Sets a per-actuator Table 3.1 parameter (`tau_v`, `c_v`, `f_c`, `c_l`, `m_p`) on
+    /// actuator `index` (0-based) only, as the whole-machine robustness study varies each
+    /// cylinder on its own. The value is checked as [`Self::set_table_3_1`] checks it; a
+    /// system-wide name (`tau_ls`, `c_s`, `dp_ls`, `beta`) or an index past the last actuator
+    /// is [`Error::InvalidStructure`], an unknown name [`Error::UnknownParameter`].
+    pub fn set_table_3_1_actuator(&mut self, index: usize, name: &str, value: f64) -> Result<()> {
+        let entry = table_3_1_entry(name).ok_or_else(|| unknown_table_3_1(name))?;
+        let Table31Slot::Actuator { set, .. } = entry.slot else {
+            return Err(Error::InvalidStructure(format!(
+                "`{name}` ({}) is one value for the whole system, not per actuator",
+                entry.field
+            )));
+        };
+        let count = self.actuators.len();
+        let actuator = self.actuators.get_mut(index).ok_or_else(|| {
+            Error::InvalidStructure(format!(
+                "actuator {index} of `{name}`: the system has {count} actuators (0-based)"
+            ))
+        })?;
+        (entry.check)(
+            &format!("{name} ({})", entry.field.replace('*', &index.to_string())),
+            value,
+        )?;
+        set(actuator, value);
+        Ok(())
+    }
+
     /// Reads one of the nine Table 3.1 plant parameters by its study name
     /// ([`TABLE_3_1_PARAMETERS`], SI units). A per-actuator parameter is returned if every
     /// actuator has the same value; if they differ it is [`Error::ParameterDiffers`] (naming
@@ -946,6 +973,39 @@ mod tests {
         let d = HydraulicParameters::default();
         assert_eq!(d.get_table_3_1("m_p").expect("m_p"), 10.0);
         assert_eq!(d.get_table_3_1("dp_ls").expect("dp_ls"), 20e5);
+    }
+
+    #[test]
+    fn per_actuator_table_3_1_parameters_reach_one_actuator() {
+        let mut p = four_actuators();
+        p.set_table_3_1_actuator(2, "tau_v", 0.07)
+            .expect("known name, valid value");
+        p.set_table_3_1_actuator(1, "c_l", 1e-12).expect("valid");
+        let d = ActuatorParameters::default();
+        assert_eq!(p.actuators[2].valve.time_constant, 0.07);
+        assert_eq!(p.actuators[1].cylinder.leakage, 1e-12);
+        assert_eq!(p.actuators[0], d);
+        assert_eq!(p.actuators[3], d);
+        assert_eq!(p.actuators[1].valve.time_constant, d.valve.time_constant);
+        let before = p.clone();
+        let e = p
+            .set_table_3_1_actuator(3, "m_p", -1.0)
+            .expect_err("negative mass");
+        assert!(
+            e.to_string().contains("actuators[3].cylinder.piston_mass"),
+            "{e}"
+        );
+        for (index, name) in [(4, "tau_v"), (0, "beta")] {
+            let e = p
+                .set_table_3_1_actuator(index, name, 0.1)
+                .expect_err("no such actuator parameter");
+            assert!(matches!(e, Error::InvalidStructure(_)), "{e}");
+        }
+        assert!(matches!(
+            p.set_table_3_1_actuator(0, "f_ext", 1.0),
+            Err(Error::UnknownParameter { .. })
+        ));
+        assert_eq!(p, before, "rejected values change nothing");
     }
 
     #[test]

@@ -28,6 +28,10 @@
 //!   that must detect them lives in `arm-control`, which never sees a fault flag.
 //! - [`report`]: the per-fault report of `cargo xtask faults` (`scenarios/faults/`,
 //!   `docs/faults.md`).
+//! - [`robustness`]: the closed loop's robustness over the whole machine (issue 19): Morris
+//!   screening and Monte Carlo over every actuator's Table 3.1 parameters, the pump, the tool's
+//!   mass and the sensor noise, each run a closed-loop scenario, as used by
+//!   `cargo xtask robustness`.
 //!
 //! Main types: [`scenario::Scenario`], [`scenario::Setup`], [`plant::SimulatedMachine`],
 //! [`closed_loop::run`] and [`closed_loop::run_with`] -> [`closed_loop::RunResult`]
@@ -54,6 +58,7 @@ pub mod fault;
 pub mod operator;
 pub mod plant;
 pub mod report;
+pub mod robustness;
 pub mod scenario;
 pub mod sensors;
 pub mod step;

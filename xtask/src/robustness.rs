@@ -1,0 +1,668 @@
+//! `cargo xtask robustness`: the closed loop's robustness over the whole machine (issue 19): a
+//! Morris screening and a Monte Carlo run over the uncertain parameters of the four actuators,
+//! the pump, the fluid, the tool and the sensors (`scenarios/robustness/machine.ron`), each run
+//! a closed-loop scenario (the noisy square), on the rayon pool or as shards of a batch job.
+//!
+//! - `robustness [--problem FILE] [--r 50] [--samples 200] [--seed S] [--out DIR]` runs every
+//!   run with a progress bar and writes into `DIR` (default `target/robustness`): `design.csv`
+//!   (the Morris design's rows, then the Monte Carlo samples), `outputs.csv` (max_error and
+//!   rms_error \[m\], completed, safe_stops per run), `monte_carlo.csv` (the samples with their
+//!   outputs), the Morris files of `cargo xtask morris` (`elementary_effects.csv`,
+//!   `convergence.csv`, the mu*-sigma plane and the mu* convergence of every metric, PNG), the
+//!   Monte Carlo histograms of the errors (`histogram_<metric>.png`), the max error against the
+//!   most influential parameters (`error_vs_parameters.png`), and `robustness.json` last: mu*,
+//!   sigma and the confidence of mu* per metric and parameter, the ranking by mu*, the Monte
+//!   Carlo quantiles, the probability of completing with its 95 % Wilson interval, and
+//!   `timing` (wall time, runs per second, threads).
+//! - `--shard I/N` evaluates only the runs `floor(I n / N) .. floor((I + 1) n / N)` and writes
+//!   their labelled `outputs.csv` and `shard.json` into `DIR` (default
+//!   `target/robustness/shard_I_of_N`), for the tasks of a Slurm array
+//!   (`scenarios/robustness/slurm/`).
+//! - `--merge DIR...` reads the shards' outputs (refused if one is missing, given twice, or of
+//!   another design: the same `--problem`, `--r`, `--samples` and `--seed` draw the same design)
+//!   and writes what one process writes, the same numbers bit for bit; only `timing` differs.
+//!
+//! Errors and sizes: the problem file is read through config-io (bounded, one line naming the
+//! field), its scenario's length checked against `--max-steps`, the number of runs against
+//! `--max-runs` and the files against `--max-output-mb`, before anything runs.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use sensitivity::files::ShardLabel;
+use sensitivity::morris::{
+    AnalysisSettings, DEFAULT_MAX_RUNS, DEFAULT_SEED, MetricAnalysis, MorrisAnalysis,
+    MorrisSettings, THESIS_LEVELS,
+};
+use sensitivity::{ParameterSpace, Scale, Shard, Table, files};
+use serde_json::json;
+use sim_harness::robustness::{
+    METRIC_NAMES, MachineStudy, RobustnessAnalysis, StudyDesign, analyse, metric_unit,
+};
+
+use crate::limits::{FIGURE_BYTES, OutputLimit, csv_bytes};
+use crate::output::{self, AtomicFile, OutputDir};
+use crate::plot::{Panel, Series, save_png};
+use crate::{args, morris, progress};
+
+/// Whole-machine robustness: Morris screening and Monte Carlo of the closed loop.
+#[derive(Debug, Clone, clap::Args)]
+pub struct Args {
+    /// Problem file (RON): the scenario and the uncertain parameters [default:
+    /// scenarios/robustness/machine.ron, the noisy square over 27 parameters].
+    #[arg(long)]
+    pub problem: Option<PathBuf>,
+    /// Morris trajectories r (r (k + 1) closed-loop runs).
+    #[arg(long, default_value_t = 50, value_parser = args::count::<1>)]
+    pub r: usize,
+    /// Monte Carlo samples (closed-loop runs at points drawn uniformly in the unit cube).
+    #[arg(long, default_value_t = 200, value_parser = args::count::<1>)]
+    pub samples: usize,
+    /// Seed of the Morris design and of the bootstrap; the Monte Carlo samples use seed + 1.
+    #[arg(long, default_value_t = DEFAULT_SEED, value_parser = args::seed)]
+    pub seed: u64,
+    /// Evaluate only shard I/N of the runs (I from 0, as SLURM_ARRAY_TASK_ID) and write its
+    /// outputs; merge the shards with --merge.
+    #[arg(long, conflicts_with = "merge")]
+    pub shard: Option<Shard>,
+    /// Analyse the outputs of these shard folders (written by --shard) instead of running.
+    #[arg(long, num_args = 1..)]
+    pub merge: Vec<PathBuf>,
+    /// Output folder [default: target/robustness; with --shard: target/robustness/shard_I_of_N].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Largest number of control intervals of the scenario, checked before anything runs.
+    #[arg(long, default_value_t = sim_harness::operator::DEFAULT_MAX_STEPS, value_parser = args::count::<1>)]
+    pub max_steps: usize,
+    /// Largest number of runs (Morris and Monte Carlo together), checked before anything is
+    /// drawn or run.
+    #[arg(long, default_value_t = DEFAULT_MAX_RUNS, value_parser = args::count::<1>)]
+    pub max_runs: usize,
+    /// Largest outputs file of a shard read by --merge \[MB\].
+    #[arg(long, default_value_t = 1024, value_parser = args::count::<1>)]
+    pub max_input_mb: usize,
+    #[command(flatten)]
+    pub output: OutputLimit,
+}
+
+fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .map_or_else(|| PathBuf::from("."), Path::to_path_buf)
+}
+
+/// The files a whole study writes (the Morris figures and data by their patterns).
+const STUDY_FILES: [&str; 7] = [
+    "design.csv",
+    "outputs.csv",
+    "monte_carlo.csv",
+    "error_vs_parameters.png",
+    "elementary_effects.csv",
+    "convergence.csv",
+    "robustness.json",
+];
+
+/// Runs `cargo xtask robustness ...`.
+pub fn run(args: Args) -> Result<()> {
+    let started = Instant::now();
+    let problem = args
+        .problem
+        .clone()
+        .unwrap_or_else(|| workspace_root().join("scenarios/robustness/machine.ron"));
+    let study = MachineStudy::load(&problem)?;
+    let scenario = &study.setup().scenario;
+    scenario
+        .operator
+        .steps(scenario.control_interval_s, args.max_steps)
+        .context("the scenario (the limit is raised with --max-steps)")?;
+    let k = study.space().len();
+    let settings =
+        MorrisSettings::new(args.r, THESIS_LEVELS, None, args.seed).with_max_runs(args.max_runs);
+    settings.validate()?;
+    let morris_runs = settings
+        .runs(k)
+        .context("the Morris design (the limit is raised with --max-runs)")?;
+    let runs = morris_runs.saturating_add(args.samples);
+    if runs > args.max_runs {
+        bail!(
+            "{runs} runs (Morris {morris_runs} + Monte Carlo {}) are above the limit of {} (raise it with --max-runs)",
+            args.samples,
+            args.max_runs
+        );
+    }
+    let m = METRIC_NAMES.len();
+    let (r128, k128, n128) = (args.r as u128, k as u128, runs as u128);
+    args.output.check(
+        &[
+            ("design.csv", csv_bytes(n128, k)),
+            ("outputs.csv", csv_bytes(n128, m)),
+            ("monte_carlo.csv", csv_bytes(args.samples as u128, k + m)),
+            (
+                "elementary_effects.csv",
+                csv_bytes(r128 * k128 * m as u128, 4),
+            ),
+            ("convergence.csv", csv_bytes(r128 * m as u128, k + 2)),
+            ("the figures", (3 * m as u128 + 1) * FIGURE_BYTES),
+        ],
+        &format!("{runs} runs"),
+    )?;
+    let design = StudyDesign::generate(
+        study.space(),
+        settings,
+        args.samples,
+        args.seed.wrapping_add(1),
+    )?;
+    if let Some(shard) = args.shard {
+        return run_shard(&args, &study, &design, shard, started);
+    }
+    let out = OutputDir::lock(
+        &args
+            .out
+            .clone()
+            .unwrap_or_else(|| workspace_root().join("target/robustness")),
+    )?;
+    remove_stale(&out)?;
+    let (outputs, timing) = if args.merge.is_empty() {
+        let bar = progress::bar(runs as u64, "robustness");
+        let eval_start = Instant::now();
+        let evaluation = study.evaluate_rows(&design.inputs, 0..runs, |done, _| {
+            bar.set_position(done as u64);
+        })?;
+        bar.finish_and_clear();
+        let wall = eval_start.elapsed().as_secs_f64();
+        for failure in evaluation.failures.iter().take(5) {
+            eprintln!("run {} failed: {}", failure.run, failure.reason);
+        }
+        let timing = json!({
+            "evaluation_wall_time_s": wall,
+            "runs_per_s": runs as f64 / wall,
+            "threads": sim_harness::robustness::worker_threads(),
+        });
+        (evaluation.outputs, timing)
+    } else {
+        let paths: Vec<PathBuf> = args.merge.iter().map(|d| d.join("outputs.csv")).collect();
+        let bytes = (args.max_input_mb as u64).saturating_mul(1 << 20);
+        let outputs =
+            files::read_outputs_for(&paths, &design.inputs, bytes).context("merging the shards")?;
+        (outputs, json!({ "merged_shards": paths.len() }))
+    };
+    let settings = AnalysisSettings {
+        seed: args.seed,
+        ..AnalysisSettings::default()
+    };
+    let analysis = analyse(&design, &outputs, &settings)?;
+    write_study(
+        &out,
+        &problem,
+        &args,
+        study.space(),
+        &design,
+        &outputs,
+        &analysis,
+        timing,
+        started,
+    )
+}
+
+/// `--shard I/N`: evaluates the shard's runs and writes its labelled outputs.
+fn run_shard(
+    args: &Args,
+    study: &MachineStudy,
+    design: &StudyDesign,
+    shard: Shard,
+    started: Instant,
+) -> Result<()> {
+    let dir = args.out.clone().unwrap_or_else(|| {
+        workspace_root().join(format!(
+            "target/robustness/shard_{}_of_{}",
+            shard.index, shard.count
+        ))
+    });
+    let out = OutputDir::lock(&dir)?;
+    output::remove_stale(&[&out.path("outputs.csv"), &out.path("shard.json")])?;
+    let rows = shard.rows(design.inputs.rows());
+    let bar = progress::bar(rows.len() as u64, "shard");
+    let evaluation = study.evaluate_rows(&design.inputs, rows.clone(), |done, _| {
+        bar.set_position(done as u64);
+    })?;
+    bar.finish_and_clear();
+    let label = ShardLabel::new(shard, &design.inputs);
+    let mut file = AtomicFile::create(&out.path("outputs.csv"))?;
+    files::write_outputs(&mut file, &evaluation.outputs, Some(&label))?;
+    file.commit()?;
+    let wall = started.elapsed().as_secs_f64();
+    let failures: Vec<_> = evaluation
+        .failures
+        .iter()
+        .map(|f| json!({"run": f.run, "reason": f.reason}))
+        .collect();
+    let summary = json!({
+        "shard": shard.to_string(),
+        "rows": [rows.start, rows.end],
+        "design_rows": design.inputs.rows(),
+        "failed_runs": failures.len(),
+        "failures": failures,
+        "timing": {
+            "wall_time_s": wall,
+            "runs_per_s": rows.len() as f64 / wall,
+            "threads": sim_harness::robustness::worker_threads(),
+        },
+    });
+    output::write_atomically(
+        &out.path("shard.json"),
+        format!("{}\n", serde_json::to_string_pretty(&summary)?),
+    )?;
+    println!(
+        "shard {shard}: runs {}..{} of {} in {wall:.1} s ({} failed) -> {}",
+        rows.start,
+        rows.end,
+        design.inputs.rows(),
+        evaluation.failures.len(),
+        out.dir().display()
+    );
+    Ok(())
+}
+
+fn remove_stale(out: &OutputDir) -> Result<()> {
+    for name in STUDY_FILES {
+        output::remove_stale(&[&out.path(name)])?;
+    }
+    for (prefix, suffix) in [
+        ("mu_star_sigma_", ".png"),
+        ("convergence_", ".png"),
+        ("histogram_", ".png"),
+    ] {
+        output::remove_stale_matching(out.dir(), prefix, suffix)?;
+    }
+    Ok(())
+}
+
+/// The unit of a metric in figures: the errors in mm.
+fn plot_unit(metric: &str) -> &'static str {
+    match metric {
+        "max_error" | "rms_error" => "mm",
+        other => metric_unit(other),
+    }
+}
+
+/// The factor from SI to the figures' unit.
+fn plot_scale(metric: &str) -> f64 {
+    if plot_unit(metric) == "mm" { 1e3 } else { 1.0 }
+}
+
+/// A copy of `analysis` with the errors in mm.
+fn in_plot_units(analysis: &MorrisAnalysis) -> MorrisAnalysis {
+    let mut scaled = analysis.clone();
+    for metric in &mut scaled.metrics {
+        let s = plot_scale(&metric.metric);
+        metric.effects.iter_mut().for_each(|e| *e *= s);
+        for i in &mut metric.indices {
+            i.mu *= s;
+            i.mu_star *= s;
+            i.sigma *= s;
+            i.mu_star_conf *= s;
+        }
+        for curve in &mut metric.convergence.mu_star {
+            curve.iter_mut().for_each(|v| *v *= s);
+        }
+    }
+    scaled
+}
+
+/// The parameters of `metric` ordered by mu*, largest first (NaN last).
+fn ranking(metric: &MetricAnalysis) -> Vec<(String, f64)> {
+    let mut ranked: Vec<(String, f64)> = metric
+        .indices
+        .iter()
+        .map(|i| (i.name.clone(), i.mu_star))
+        .collect();
+    ranked.sort_by(|a, b| match (a.1.is_nan(), b.1.is_nan()) {
+        (false, false) => b.1.total_cmp(&a.1),
+        (x, y) => x.cmp(&y),
+    });
+    ranked
+}
+
+fn write_table(path: &Path, table: &Table, label: Option<&ShardLabel>) -> Result<()> {
+    let mut file = AtomicFile::create(path)?;
+    files::write_outputs(&mut file, table, label)
+        .with_context(|| format!("writing {}", path.display()))?;
+    file.commit()
+}
+
+fn write_study(
+    out: &OutputDir,
+    problem: &Path,
+    args: &Args,
+    study_space: &ParameterSpace,
+    design: &StudyDesign,
+    outputs: &Table,
+    analysis: &RobustnessAnalysis,
+    timing: serde_json::Value,
+    started: Instant,
+) -> Result<()> {
+    write_table(&out.path("design.csv"), &design.inputs, None)?;
+    let label = ShardLabel::new(Shard::new(0, 1)?, &design.inputs);
+    write_table(&out.path("outputs.csv"), outputs, Some(&label))?;
+    let mc_inputs = design.inputs.slice_rows(design.monte_carlo_rows())?;
+    let mut names = mc_inputs.names().to_vec();
+    names.extend(analysis.monte_carlo_outputs.names().iter().cloned());
+    let mut joined = Table::with_columns(names)?;
+    for (x, y) in mc_inputs
+        .iter_rows()
+        .zip(analysis.monte_carlo_outputs.iter_rows())
+    {
+        let row: Vec<f64> = x.iter().chain(y).copied().collect();
+        joined.push_row(&row)?;
+    }
+    write_table(&out.path("monte_carlo.csv"), &joined, None)?;
+    morris::write_data(out.dir(), &analysis.morris)?;
+    let mut figures = morris::write_figures(out.dir(), &in_plot_units(&analysis.morris), |m| {
+        format!("{} per unit range", plot_unit(m))
+    })?;
+    for metric in ["max_error", "rms_error"] {
+        let path = out.path(&format!("histogram_{metric}.png"));
+        plot_histogram(&path, metric, &analysis.monte_carlo_outputs)?;
+        figures.push(path);
+    }
+    let influential = analysis
+        .morris
+        .metric("max_error")
+        .map(ranking)
+        .unwrap_or_default();
+    let top: Vec<String> = influential.iter().take(3).map(|(n, _)| n.clone()).collect();
+    let scatter = out.path("error_vs_parameters.png");
+    plot_error_vs_parameters(&scatter, &top, &joined, study_space)?;
+    figures.push(scatter);
+
+    let rankings: serde_json::Map<String, serde_json::Value> = analysis
+        .morris
+        .metrics
+        .iter()
+        .map(|m| {
+            let names: Vec<String> = ranking(m).into_iter().map(|(n, _)| n).collect();
+            (m.metric.clone(), json!(names))
+        })
+        .collect();
+    let mut timing = timing;
+    timing["wall_time_s"] = json!(started.elapsed().as_secs_f64());
+    let report = json!({
+        "problem": problem.display().to_string(),
+        "scenario": design_scenario_name(problem),
+        "parameters": analysis.morris.parameters,
+        "r": args.r,
+        "samples": args.samples,
+        "seed": args.seed,
+        "monte_carlo_seed": args.seed.wrapping_add(1),
+        "runs": design.inputs.rows(),
+        "morris_runs": design.morris_rows().len(),
+        "morris": analysis.morris.report(args.seed),
+        "ranking_by_mu_star": rankings,
+        "monte_carlo": analysis.monte_carlo,
+        "energy": "not measured: the summary has no pump energy yet (branch com-energy)",
+        "timing": timing,
+    });
+    output::write_atomically(
+        &out.path("robustness.json"),
+        format!("{}\n", serde_json::to_string_pretty(&report)?),
+    )?;
+    print_summary(out.dir(), analysis, &report, &figures);
+    Ok(())
+}
+
+/// The scenario's file name as the problem names it (for the report).
+fn design_scenario_name(problem: &Path) -> String {
+    sim_harness::robustness::RobustnessProblem::load(problem)
+        .map(|p| p.scenario.display().to_string())
+        .unwrap_or_default()
+}
+
+fn print_summary(
+    out: &Path,
+    analysis: &RobustnessAnalysis,
+    report: &serde_json::Value,
+    figures: &[PathBuf],
+) {
+    let mc = &analysis.monte_carlo;
+    println!(
+        "robustness: {} runs ({} Morris, {} Monte Carlo), {} Morris runs failed, {} Monte Carlo runs failed",
+        report["runs"],
+        report["morris_runs"],
+        mc.samples,
+        analysis.morris.failed_runs,
+        mc.failed_runs
+    );
+    for metric in &analysis.morris.metrics {
+        let top: Vec<String> = ranking(metric)
+            .iter()
+            .take(5)
+            .map(|(n, v)| format!("{n} {:.3}", v * plot_scale(&metric.metric)))
+            .collect();
+        println!(
+            "  mu* of {} [{} per unit range]: {}",
+            metric.metric,
+            plot_unit(&metric.metric),
+            top.join(", ")
+        );
+    }
+    println!(
+        "  P(complete) = {:.3} (95 % {:.3}..{:.3}, {} of {})",
+        mc.p_complete,
+        mc.p_complete_interval[0],
+        mc.p_complete_interval[1],
+        mc.completed,
+        mc.samples - mc.failed_runs
+    );
+    for d in mc.metrics.iter().filter(|d| plot_unit(&d.metric) == "mm") {
+        println!(
+            "  {} [mm]: median {:.2}, 5-95 % {:.2}..{:.2}, max {:.2}",
+            d.metric,
+            d.p50 * 1e3,
+            d.p05 * 1e3,
+            d.p95 * 1e3,
+            d.max * 1e3
+        );
+    }
+    let t = &report["timing"];
+    if let Some(rate) = t["runs_per_s"].as_f64() {
+        println!(
+            "  {:.2} runs/s on {} threads; wall time {:.1} s",
+            rate,
+            t["threads"],
+            t["wall_time_s"].as_f64().unwrap_or(f64::NAN)
+        );
+    }
+    println!(
+        "  -> {} (robustness.json, {} figures)",
+        out.display(),
+        figures.len()
+    );
+}
+
+/// The Monte Carlo histogram of one error metric (mm), as steps over 20 equal bins.
+fn plot_histogram(path: &Path, metric: &str, outputs: &Table) -> Result<()> {
+    let scale = plot_scale(metric);
+    let values: Vec<f64> = outputs
+        .column_index(metric)
+        .map(|c| {
+            (0..outputs.rows())
+                .map(|r| outputs.value(r, c) * scale)
+                .filter(|v| v.is_finite())
+                .collect()
+        })
+        .unwrap_or_default();
+    let mut panel = Panel::new(
+        format!("Monte Carlo: {metric} ({} runs)", values.len()),
+        format!("{metric} [{}]", plot_unit(metric)),
+        "runs [-]",
+    );
+    if let (Some(lo), Some(hi)) = (
+        values.iter().copied().reduce(f64::min),
+        values.iter().copied().reduce(f64::max),
+    ) {
+        let bins = 20;
+        let width = if hi > lo {
+            (hi - lo) / bins as f64
+        } else {
+            1.0
+        };
+        let mut counts = vec![0usize; bins];
+        for v in &values {
+            let b = (((v - lo) / width) as usize).min(bins - 1);
+            counts[b] += 1;
+        }
+        let mut steps = vec![(lo, 0.0)];
+        for (b, &c) in counts.iter().enumerate() {
+            let x0 = lo + b as f64 * width;
+            steps.push((x0, c as f64));
+            steps.push((x0 + width, c as f64));
+        }
+        steps.push((lo + bins as f64 * width, 0.0));
+        panel = panel.with(Series::line("runs per bin", steps).with_color(0));
+    }
+    save_png(path, &[panel], 1, (720, 480))
+}
+
+/// The Monte Carlo max error (mm) against each of the most influential parameters (a log-scale
+/// parameter on a log10 axis).
+fn plot_error_vs_parameters(
+    path: &Path,
+    top: &[String],
+    joined: &Table,
+    space: &ParameterSpace,
+) -> Result<()> {
+    let Some(error) = joined.column_index("max_error") else {
+        bail!("no max_error column in the Monte Carlo outputs");
+    };
+    let mut panels = Vec::new();
+    for name in top {
+        let Some(c) = joined.column_index(name) else {
+            continue;
+        };
+        let log = space
+            .index_of(name)
+            .is_some_and(|i| space.parameters()[i].scale == Scale::Log);
+        let x = |v: f64| if log { v.log10() } else { v };
+        let points: Vec<(f64, f64)> = (0..joined.rows())
+            .map(|r| (x(joined.value(r, c)), joined.value(r, error) * 1e3))
+            .filter(|(x, y)| x.is_finite() && y.is_finite())
+            .collect();
+        let top_error = points.iter().map(|p| p.1).fold(0.0_f64, f64::max);
+        let range = space.index_of(name).map(|i| {
+            let p = &space.parameters()[i];
+            (x(p.min), x(p.max))
+        });
+        let mut panel = Panel::new(
+            format!("max error against {name}"),
+            if log {
+                format!("log10 {name} [SI]")
+            } else {
+                format!("{name} [SI]")
+            },
+            "max error [mm]",
+        )
+        .with(Series::points("", points).with_color(0));
+        if let Some((lo, hi)) = range {
+            let pad = 0.03 * (hi - lo);
+            panel.x_range = Some((lo - pad, hi + pad));
+        }
+        panel.y_range = Some((
+            0.0,
+            if top_error > 0.0 {
+                1.08 * top_error
+            } else {
+                1.0
+            },
+        ));
+        panels.push(panel);
+    }
+    if panels.is_empty() {
+        panels.push(Panel::new(
+            "max error: no Morris ranking (every run failed)",
+            "-",
+            "max error [mm]",
+        ));
+    }
+    let columns = panels.len();
+    save_png(path, &panels, columns, (520, 420))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(shard: Option<Shard>, merge: Vec<PathBuf>, out: PathBuf) -> Args {
+        Args {
+            problem: Some(workspace_root().join("scenarios/robustness/small.ron")),
+            r: 2,
+            samples: 3,
+            seed: 11,
+            shard,
+            merge,
+            out: Some(out),
+            max_steps: 100_000,
+            max_runs: 1000,
+            max_input_mb: 1,
+            output: OutputLimit::new(100),
+        }
+    }
+
+    fn without_timing(path: &Path) -> Result<serde_json::Value> {
+        let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(path)?)?;
+        v.as_object_mut().map(|o| o.remove("timing"));
+        Ok(v)
+    }
+
+    #[test]
+    fn shards_merge_to_the_single_process_study() -> Result<()> {
+        let dir = std::env::temp_dir().join(format!("xtask-robustness-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        run(args(None, vec![], dir.join("whole")))?;
+        let shards: Vec<PathBuf> = (0..3).map(|i| dir.join(format!("shard{i}"))).collect();
+        for (i, d) in shards.iter().enumerate() {
+            run(args(Some(Shard::new(i, 3)?), vec![], d.clone()))?;
+        }
+        // In any order.
+        let reversed: Vec<PathBuf> = shards.iter().rev().cloned().collect();
+        run(args(None, reversed, dir.join("merged")))?;
+        let read = |d: &str, f: &str| std::fs::read(dir.join(d).join(f));
+        for file in [
+            "outputs.csv",
+            "design.csv",
+            "monte_carlo.csv",
+            "elementary_effects.csv",
+        ] {
+            assert_eq!(read("whole", file)?, read("merged", file)?, "{file}");
+        }
+        let whole = without_timing(&dir.join("whole/robustness.json"))?;
+        assert_eq!(whole, without_timing(&dir.join("merged/robustness.json"))?);
+        assert_eq!(whole["runs"], 13);
+        assert_eq!(whole["monte_carlo"]["samples"], 3);
+        assert_eq!(
+            whole["ranking_by_mu_star"]["max_error"]
+                .as_array()
+                .map(Vec::len),
+            Some(4)
+        );
+        for name in [
+            "mu_star_sigma_max_error.png",
+            "histogram_max_error.png",
+            "histogram_rms_error.png",
+            "error_vs_parameters.png",
+        ] {
+            assert!(
+                std::fs::metadata(dir.join("whole").join(name))?.len() > 1000,
+                "{name}"
+            );
+        }
+        // A missing shard is refused, naming it.
+        let e = run(args(None, shards[..2].to_vec(), dir.join("bad")))
+            .expect_err("a shard missing")
+            .to_string();
+        let chain = format!("{e:#}");
+        assert!(chain.contains("shard") || e.contains("shard"), "{chain}");
+        std::fs::remove_dir_all(&dir)?;
+        Ok(())
+    }
+}
