@@ -14,6 +14,12 @@
 //!   missing; its own browser is never downloaded), against the operator server of this very
 //!   binary.
 //!
+//! - `slurm`: the robustness study as a Slurm job array for real ([`slurm`]): a single-node
+//!   Slurm on localhost (`scenarios/robustness/slurm/local-cluster.sh`: Debian's slurm-wlm and
+//!   munge installed with apt-get when missing, configured and started), the small study
+//!   submitted by `submit.sh` as an array of 3 shards and a dependent merge job, and the merged
+//!   result compared with the same study run in one process.
+//!
 //! Each stage prints its name before it starts and its wall time when it ends; a stage that has
 //! to install something (a virtual environment, an npm package, a Debian package) does it itself,
 //! so that a fresh clone needs nothing but the machine's Rust toolchain. `--stage NAME` (repeated)
@@ -34,11 +40,13 @@ pub(crate) enum Stage {
     Python,
     /// The operator station's page in headless chromium (node's test runner, playwright-core).
     Browser,
+    /// The robustness study as a Slurm job array on a single-node Slurm started here.
+    Slurm,
 }
 
 impl Stage {
     /// Every stage, in the order they run.
-    const ALL: [Stage; 3] = [Stage::Rust, Stage::Python, Stage::Browser];
+    const ALL: [Stage; 4] = [Stage::Rust, Stage::Python, Stage::Browser, Stage::Slurm];
 
     /// The stage's name as `--stage` takes it.
     fn name(self) -> &'static str {
@@ -46,6 +54,7 @@ impl Stage {
             Stage::Rust => "rust",
             Stage::Python => "python",
             Stage::Browser => "browser",
+            Stage::Slurm => "slurm",
         }
     }
 }
@@ -73,6 +82,7 @@ pub(crate) fn run(args: Args) -> Result<()> {
             Stage::Rust => rust(&root),
             Stage::Python => python(&root),
             Stage::Browser => browser(&root),
+            Stage::Slurm => slurm(&root),
         };
         result.with_context(|| format!("test stage `{}` failed", stage.name()))?;
         eprintln!(
@@ -281,6 +291,98 @@ fn playwright_installed(dir: &Path) -> Result<bool> {
     Ok(installed.is_file() && read(&installed)?["version"] == pinned)
 }
 
+/// The small robustness study of the `slurm` stage: the problem, r, samples, seed, shards.
+const SLURM_STUDY: (&str, &str, &str, &str, &str) =
+    ("scenarios/robustness/small.ron", "2", "4", "42", "3");
+
+/// The Slurm stage: starts a single-node Slurm (`local-cluster.sh`, as root: it installs and
+/// starts daemons; idempotent), submits the small robustness study with `submit.sh` (an array
+/// of shards of this very binary and a dependent merge job; `WAIT=1`, at most 15 minutes), runs
+/// the same study in one process, and compares: `outputs.csv`, `design.csv` and
+/// `monte_carlo.csv` byte for byte, `robustness.json` but for `timing`.
+fn slurm(root: &Path) -> Result<()> {
+    let mut id = Command::new("id");
+    id.arg("-u");
+    let uid = quiet(id, root, "id -u")?;
+    if uid.trim() != "0" {
+        bail!("the slurm stage installs and starts Slurm's daemons: run it as root");
+    }
+    let mut setup = Command::new("bash");
+    setup.arg("scenarios/robustness/slurm/local-cluster.sh");
+    status(setup, root).context("starting the single-node Slurm (local-cluster.sh)")?;
+    let work = root.join("target/slurm-test");
+    if work.exists() {
+        std::fs::remove_dir_all(&work).with_context(|| format!("removing {}", work.display()))?;
+    }
+    let xtask = std::env::current_exe().context("the path of the running xtask")?;
+    let (problem, r, samples, seed, shards) = SLURM_STUDY;
+    let mut submit = Command::new("timeout");
+    submit
+        .args(["900", "bash", "scenarios/robustness/slurm/submit.sh"])
+        .env("PROBLEM", problem)
+        .env("R", r)
+        .env("SAMPLES", samples)
+        .env("SEED", seed)
+        .env("SHARDS", shards)
+        .env("WORK", "target/slurm-test")
+        .env("XTASK", &xtask)
+        .env("WAIT", "1");
+    let t = Instant::now();
+    status(submit, root).context("the job array and its merge (submit.sh)")?;
+    eprintln!(
+        "slurm: array of {shards} shards and merge in {:.1} s",
+        t.elapsed().as_secs_f64()
+    );
+    let mut single = Command::new(&xtask);
+    single
+        .args([
+            "robustness",
+            "--problem",
+            problem,
+            "--r",
+            r,
+            "--samples",
+            samples,
+        ])
+        .args(["--seed", seed, "--out", "target/slurm-test/single"]);
+    status(single, root).context("the same study in one process")?;
+    compare_studies(&work.join("results"), &work.join("single"))?;
+    eprintln!("slurm: the merged shards equal the single-process study");
+    Ok(())
+}
+
+/// Compares two robustness result folders: the data files byte for byte, `robustness.json`
+/// without its `timing`; an error names the first file that differs.
+fn compare_studies(merged: &Path, single: &Path) -> Result<()> {
+    let read = |dir: &Path, name: &str| {
+        std::fs::read(dir.join(name))
+            .with_context(|| format!("reading {}", dir.join(name).display()))
+    };
+    for name in [
+        "outputs.csv",
+        "design.csv",
+        "monte_carlo.csv",
+        "elementary_effects.csv",
+    ] {
+        if read(merged, name)? != read(single, name)? {
+            bail!("{name} of the merged shards differs from the single-process run's");
+        }
+    }
+    let json = |dir: &Path| -> Result<serde_json::Value> {
+        let mut v: serde_json::Value = serde_json::from_slice(&read(dir, "robustness.json")?)?;
+        if let Some(o) = v.as_object_mut() {
+            o.remove("timing");
+        }
+        Ok(v)
+    };
+    if json(merged)? != json(single)? {
+        bail!(
+            "robustness.json of the merged shards differs from the single-process run's (timing aside)"
+        );
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -308,5 +410,38 @@ mod tests {
             quiet(ok, &root, "pip freeze").expect("runs"),
             "pinned==1.0\n"
         );
+    }
+
+    #[test]
+    fn studies_compare_equal_but_for_timing_and_name_the_file_that_differs() -> Result<()> {
+        let dir = std::env::temp_dir().join(format!("xtask-compare-{}", std::process::id()));
+        let (a, b) = (dir.join("a"), dir.join("b"));
+        for (d, wall) in [(&a, 1.0), (&b, 2.0)] {
+            std::fs::create_dir_all(d)?;
+            for name in [
+                "outputs.csv",
+                "design.csv",
+                "monte_carlo.csv",
+                "elementary_effects.csv",
+            ] {
+                std::fs::write(d.join(name), format!("{name}\n1,2\n"))?;
+            }
+            let json = serde_json::json!({"runs": 3, "timing": {"wall_time_s": wall}});
+            std::fs::write(d.join("robustness.json"), json.to_string())?;
+        }
+        compare_studies(&a, &b)?;
+        std::fs::write(b.join("monte_carlo.csv"), "monte_carlo.csv\n1,3\n")?;
+        let e = compare_studies(&a, &b)
+            .expect_err("a cell differs")
+            .to_string();
+        assert!(e.starts_with("monte_carlo.csv"), "{e}");
+        std::fs::write(b.join("monte_carlo.csv"), "monte_carlo.csv\n1,2\n")?;
+        std::fs::write(b.join("robustness.json"), r#"{"runs": 4, "timing": {}}"#)?;
+        let e = compare_studies(&a, &b)
+            .expect_err("runs differ")
+            .to_string();
+        assert!(e.starts_with("robustness.json"), "{e}");
+        std::fs::remove_dir_all(&dir)?;
+        Ok(())
     }
 }
