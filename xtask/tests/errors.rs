@@ -899,3 +899,55 @@ fn control_characters_in_names_are_escaped_in_messages() {
     );
     assert!(!line.chars().any(char::is_control), "{line:?}");
 }
+
+#[test]
+fn bad_robustness_problems_and_sizes_are_one_line() {
+    let dir = temp_dir("robustness");
+    let small = std::fs::read_to_string(root().join("scenarios/robustness/small.ron"))
+        .expect("small.ron")
+        .replace(
+            "\"short_square.ron\"",
+            &format!(
+                "\"{}/scenarios/robustness/short_square.ron\"",
+                root().display()
+            ),
+        );
+    let write = |name: &str, text: String| {
+        let path = dir.join(name);
+        std::fs::write(&path, text).expect("write");
+        path.display().to_string()
+    };
+    let out = dir.join("out").display().to_string();
+    let unknown = write("unknown.ron", small.replace("\"c_l.2\"", "\"c_l.7\""));
+    assert_one_line_error(
+        &["robustness", "--problem", &unknown, "--out", &out],
+        &["unknown.ron", "c_l.7", "tool_mass"],
+    );
+    let negative = write(
+        "negative.ron",
+        small.replace("min: 50.0, max: 150.0", "min: -50.0, max: 150.0"),
+    );
+    assert_one_line_error(
+        &["robustness", "--problem", &negative, "--out", &out],
+        &["tool_mass", "-50"],
+    );
+    let good = write("good.ron", small);
+    assert_one_line_error(
+        &[
+            "robustness",
+            "--problem",
+            &good,
+            "--r",
+            "10",
+            "--samples",
+            "20",
+            "--max-runs",
+            "60",
+            "--out",
+            &out,
+        ],
+        &["70 runs", "--max-runs"],
+    );
+    assert!(!dir.join("out").join("robustness.json").exists());
+    std::fs::remove_dir_all(&dir).expect("clean up");
+}

@@ -187,12 +187,9 @@ impl MachineStudy {
         })?;
         let base = problem.parent().unwrap_or_else(|| Path::new("."));
         let setup = Setup::load(&base.join(&file.scenario))?;
-        Self::new(setup, space).map_err(|e| match e {
-            Error::Parse { .. } | Error::File(_) => e,
-            other => Error::Parse {
-                source_name: source,
-                message: other.to_string(),
-            },
+        Self::new(setup, space).map_err(|e| Error::Parse {
+            source_name: source,
+            message: e.to_string(),
         })
     }
 
