@@ -359,7 +359,7 @@ fn table_row(s: &Summary) -> String {
         |(x, z, _)| format!("{:.1} / {:.1}", x * MM, z * MM),
     );
     format!(
-        "| {} | {} | {:.2} / {:.2} | {} | {:.2} / {:.2} | {:.3} / {:.3} | {:.0} / {:.0} / {:.0} / {:.0} | {:.2} | {:.2} | {} | {:.0} / {:.0} / {:.0} | {:.1} |",
+        "| {} | {} | {:.2} / {:.2} | {} | {:.2} / {:.2} | {:.3} / {:.3} | {:.0} / {:.0} / {:.0} / {:.0} | {:.2} | {:.2} | {} | {:.0} / {:.0} / {:.0} | {:.1} | {:.2} / {:.2} | {:.0} |",
         s.case,
         if s.completed {
             "yes".to_owned()
@@ -384,10 +384,13 @@ fn table_row(s: &Summary) -> String {
         s.timing_us.mpc.p50,
         s.timing_us.plant.p50,
         s.real_time_factor,
+        s.max_contour_error_m * MM,
+        s.rms_contour_error_m * MM,
+        s.added_delay_s * 1e3,
     )
 }
 
-const TABLE_HEAD: &str = "| case | completed | max error x / z [mm] | thesis x / z [mm] | RMS error x / z [mm] | max velocity error x / z [m/s] | max deviation from L_desired 1/2/3/4 [mm] | max sum of flows [L/min] | flow reference total variation [L/min] | MPC failures | median time IK / MPC / plant [us] | real-time factor |\n|---|---|---|---|---|---|---|---|---|---|---|---|";
+const TABLE_HEAD: &str = "| case | completed | max error x / z [mm] | thesis x / z [mm] | RMS error x / z [mm] | max velocity error x / z [m/s] | max deviation from L_desired 1/2/3/4 [mm] | max sum of flows [L/min] | flow reference total variation [L/min] | MPC failures | median time IK / MPC / plant [us] | real-time factor | contour error max / RMS [mm] | added delay [ms] |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|";
 
 /// Entry point.
 pub fn run(args: Args) -> Result<()> {
@@ -472,7 +475,7 @@ pub fn run(args: Args) -> Result<()> {
     }
     if args.all {
         let mut text = String::from(
-            "# Square trajectory: every case\n\nWritten by `cargo xtask square --all`. Errors are the largest |operator reference - tool| over the run; the thesis's numbers are from its section 4.2.\n\n",
+            "# Square trajectory: every case\n\nWritten by `cargo xtask square --all`. Errors are the largest |operator reference - tool| over the run; the thesis's numbers are from its section 4.2. The contour error is the distance from the tool to the path the operator commanded, whatever the timing along it; the added delay is what a command shaping costs in responsiveness.\n\n",
         );
         if !earlier.is_empty() {
             text.push_str(&earlier);

@@ -65,6 +65,20 @@ fn tracks_a_short_path_within_the_limits() {
         assert!(r.flow_references.iter().all(|u| u.is_finite()));
         assert!(r.pose.iter().chain(&r.lengths).all(|v| v.is_finite()));
     }
+    // The contour error is the distance to the commanded path, on which the time-indexed
+    // reference lies: never more than the time-indexed error, and not zero on a path that turns.
+    let largest_time_indexed = result
+        .records
+        .iter()
+        .map(|r| (r.reference[0] - r.pose[0]).hypot(r.reference[1] - r.pose[1]))
+        .fold(0.0, f64::max);
+    assert!(
+        s.max_contour_error_m <= largest_time_indexed && s.max_contour_error_m > 1e-5,
+        "{} {largest_time_indexed}",
+        s.max_contour_error_m
+    );
+    assert!(s.rms_contour_error_m <= s.max_contour_error_m && s.rms_contour_error_m > 0.0);
+    assert_eq!(s.added_delay_s, 0.0);
 }
 
 #[test]

@@ -11,6 +11,7 @@
 //! figures of merit. The loop allocates nothing per step beyond its records (reserved up front)
 //! and the supervisor's events.
 
+pub mod contour;
 mod record;
 mod summary;
 

@@ -102,6 +102,16 @@ pub struct Summary {
     pub real_time_factor: f64,
     /// The extremes of the plant's pressures and the time spent at its physical limits.
     pub pressures: PressureSummary,
+    // Contour error (issue 20, look-ahead and predefined paths).
+    /// Largest contour error, the distance in x/z from the tool to the path the operator
+    /// commanded (the geometry of the unshaped reference; [`super::contour`]) \[m\].
+    pub max_contour_error_m: f64,
+    /// RMS of the contour error over the run \[m\].
+    pub rms_contour_error_m: f64,
+    /// The delay the controller's command shaping adds to the operator's command (its group
+    /// delay; zero without shaping and on a predefined path) \[s\]: what the contour error costs in
+    /// responsiveness.
+    pub added_delay_s: f64,
     /// What the supervisor did: safe stops, event counts, the path travelled (flattened into
     /// `summary.json`; see [`Safety`]).
     #[serde(flatten)]
@@ -340,6 +350,11 @@ impl PressureSummary {
     }
 }
 
+/// The delay the scenario's command shaping adds to the operator's command \[s\].
+fn added_delay_s(_setup: &Setup) -> f64 {
+    0.0
+}
+
 pub(super) fn summarise(
     setup: &Setup,
     records: &[Record],
@@ -386,6 +401,17 @@ pub(super) fn summarise(
     let mut mpc_t: Vec<f64> = records.iter().map(|r| r.mpc_us).collect();
     let mut plant_t: Vec<f64> = records.iter().map(|r| r.plant_us).collect();
     let sim_time = records.len() as f64 * h;
+    let added_delay = added_delay_s(setup);
+    let xz = |p: &[f64; 3]| [p[0], p[1]];
+    let path: Vec<[f64; 2]> = records.iter().map(|r| xz(&r.reference)).collect();
+    let tool: Vec<[f64; 2]> = records.iter().map(|r| xz(&r.pose)).collect();
+    let window = |seconds: f64| (seconds / h).ceil() as usize;
+    let (contour_max, contour_rms) = super::contour::max_and_rms(&super::contour::contour_errors(
+        &path,
+        &tool,
+        window(super::contour::CONTOUR_WINDOW_S + added_delay),
+        window(super::contour::CONTOUR_WINDOW_S),
+    ));
     Summary {
         case: scenario.name.clone(),
         completed: stop_reason.is_none() && records.len() == planned_steps,
@@ -425,6 +451,9 @@ pub(super) fn summarise(
             f64::INFINITY
         },
         pressures: PressureSummary::of(records, h),
+        max_contour_error_m: contour_max,
+        rms_contour_error_m: contour_rms,
+        added_delay_s: added_delay,
         safety: Safety::default(),
         energy: EnergySummary::of(records),
         tipping: TippingSummary::of(&setup.robot, records),
