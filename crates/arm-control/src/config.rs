@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result};
 use crate::estimator::EstimatorKind;
 pub use crate::measurement::SensorSpec;
+use crate::path::TaskPath;
 use crate::supervisor::SupervisorConfig;
 
 /// The MPC of section 3.4 in the thesis's terms; SI units, weights as in eqs 4.1-4.2.
@@ -106,6 +107,13 @@ pub struct ControllerConfig {
     /// The sensors' nominal noise. Default: none (exact sensors).
     #[serde(default)]
     pub sensors: SensorSpec,
+    // Issue 20: predefined paths.
+    /// A predefined path of the tool ([`crate::path`]): the controller follows it from the pose
+    /// it starts at, with the IK re-solved over the whole horizon at the path's future
+    /// references, and ignores the joystick's motion (the joystick still has to be neutral for a
+    /// restart after a safe stop). Default `None`: the operator's joystick drives the arm.
+    #[serde(default)]
+    pub path: Option<TaskPath>,
 }
 
 /// Most control steps the horizon may span (the IK and MPC buffers are sized by it).
@@ -132,6 +140,7 @@ impl ControllerConfig {
             supervisor: SupervisorConfig::default(),
             estimator: EstimatorKind::default(),
             sensors: SensorSpec::default(),
+            path: None,
         }
     }
 
@@ -179,6 +188,9 @@ impl ControllerConfig {
             ));
         }
         self.supervisor.validate()?;
+        if let Some(path) = &self.path {
+            path.validate("path")?;
+        }
         Ok(())
     }
 }

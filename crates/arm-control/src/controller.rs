@@ -21,7 +21,7 @@ use std::time::Instant;
 
 use arm_kinematics::Robot;
 use hydro_model::HydraulicParameters;
-use ik_qp::{ControlMode, IkConfig, IkController};
+use ik_qp::{ControlMode, HorizonMode, IkConfig, IkController, TaskReference};
 use nalgebra::{Vector3, Vector4};
 
 use crate::config::{ControllerConfig, MAX_HORIZON};
@@ -30,6 +30,7 @@ use crate::estimator::{BuiltinEstimator, Estimate, Estimator};
 use crate::machine::{MachineModel, N};
 use crate::measurement::{Measurement, OperatorCommand, ValveCommand};
 use crate::mpc_setup::CylinderMpc;
+use crate::path::PathPlan;
 use crate::supervisor::{
     ChamberPressures, Event, MachineLimits, Mode, StepOutcome, StopReason, Supervisor,
     SupervisorStatus,
@@ -182,6 +183,13 @@ pub struct CartesianController {
     applied: [f64; N],
     output: ValveCommand,
     report: StepReport,
+    // Issue 20: predefined paths.
+    /// The compiled path (`config.path` at the start pose) and the time along it \[s\] (it
+    /// advances only while the arm runs).
+    plan: Option<PathPlan>,
+    path_time: f64,
+    /// The horizon's references, N + 1 of them (allocated once).
+    references: Vec<TaskReference>,
 }
 
 /// The IK settings the controller runs: the configured ones, sharing the MPC's pump budget
@@ -193,6 +201,10 @@ fn ik_config(config: &ControllerConfig) -> IkConfig {
     let mut ik = config.ik.clone();
     if ik.limits.total_flow_max.is_none() {
         ik.limits.total_flow_max = Some(config.mpc.pump_flow_limit);
+    }
+    // A known future is only seen by the MPC if the IK is solved at every stage of the horizon.
+    if config.path.is_some() {
+        ik.horizon_mode = HorizonMode::Resolve;
     }
     ik
 }
@@ -248,6 +260,9 @@ impl CartesianController {
             applied: [0.0; N],
             output: ValveCommand::default(),
             report: StepReport::new(),
+            plan: None,
+            path_time: 0.0,
+            references: vec![TaskReference::default(); config.mpc.horizon + 1],
             config,
         })
     }
@@ -302,6 +317,13 @@ impl CartesianController {
             ik_lengths,
         )?;
         self.desired = *self.ik.desired_lengths();
+        // A predefined path starts at the pose the IK starts at.
+        self.plan = self
+            .config
+            .path
+            .as_ref()
+            .map(|path| PathPlan::new(path, self.ik.reference().position));
+        self.path_time = 0.0;
         for (i, l) in measured.iter().enumerate() {
             if !l.is_finite() {
                 return Err(Error::invalid(
@@ -387,14 +409,30 @@ impl Controller for CartesianController {
         let estimated_flows = self.machine.areas.flow(&self.estimate.velocities);
 
         // 3. IK (unless the supervisor holds the arm).
-        let accepted = self.supervisor.accept_command(t, &raw_command);
+        let mut accepted = self.supervisor.accept_command(t, &raw_command);
         let stopped = self.supervisor.is_stopped();
         let ik_start = Instant::now();
-        let ik_solved = stopped
-            || self
-                .ik
+        let ik_solved = if stopped {
+            true
+        } else if let Some(plan) = &self.plan {
+            // A predefined path: its true references over the horizon; what the operator's
+            // path is scored against is the path's motion over this interval.
+            for (k, reference) in self.references.iter_mut().enumerate() {
+                let (position, velocity) = plan.sample(self.path_time + k as f64 * h);
+                *reference = TaskReference { position, velocity };
+            }
+            let (now, _) = plan.sample(self.path_time);
+            let (next, _) = plan.sample(self.path_time + h);
+            accepted = (next - now) / h;
+            self.path_time += h;
+            self.ik
+                .step_tracking(&self.robot, &self.references, &self.estimate.lengths)
+                .is_ok()
+        } else {
+            self.ik
                 .step(&self.robot, &accepted, &self.estimate.lengths)
-                .is_ok();
+                .is_ok()
+        };
         let ik_us = ik_start.elapsed().as_secs_f64() * 1e6;
         let ik_out = self.ik.output();
         let (velocity_reference, flow_target) = if stopped {

@@ -40,6 +40,8 @@
 //! - [`ControllerConfig`] ([`MpcSettings`], [`SensorSpec`], `ik_qp::IkConfig`,
 //!   [`supervisor::SupervisorConfig`], [`estimator::EstimatorKind`]), serde/RON.
 //! - [`StepReport`] and [`supervisor::Event`]: what each step did.
+//! - [`path::TaskPath`] (waypoints with speeds, `ControllerConfig::path`) and its compiled
+//!   [`path::PathPlan`]: a predefined path instead of the joystick (thesis section 5.1.3).
 //! - [`Error`]: construction and configuration errors (a step never fails).
 //!
 //! `examples/embed.rs` runs the controller against a stand-in plant and shows the whole API a
@@ -52,6 +54,7 @@ pub mod estimator;
 pub mod machine;
 pub mod measurement;
 pub mod mpc_setup;
+pub mod path;
 pub mod supervisor;
 pub mod unified;
 

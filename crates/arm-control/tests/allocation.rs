@@ -7,6 +7,7 @@ mod common;
 
 use std::alloc::System;
 
+use arm_control::path::{TaskPath, Waypoint};
 use arm_control::{Controller, OperatorCommand};
 use stats_alloc::{INSTRUMENTED_SYSTEM, Region, StatsAlloc};
 
@@ -65,6 +66,46 @@ fn a_control_step_allocates_nothing_on_any_path() {
     assert!(
         stopped && resumed && failed,
         "the run went through a stop, a restart and a failed solve: {stopped} {resumed} {failed}"
+    );
+    assert_eq!(
+        (change.allocations, change.reallocations),
+        (0, 0),
+        "{change:?}"
+    );
+
+    // A predefined path: its references over the horizon go into buffers made at start.
+    let mut config = common::config();
+    config.path = Some(TaskPath {
+        hold_start_s: 0.1,
+        waypoints: vec![
+            Waypoint {
+                offset: [0.05, 0.03, 0.05],
+                speed_m_s: 0.1,
+                pitch_rate_rad_s: 0.2,
+                hold_s: 0.2,
+            };
+            2
+        ],
+        acceleration_m_s2: 0.5,
+        pitch_acceleration_rad_s2: 1.0,
+    });
+    let (mut controller, mut machine, _) = common::started_with(config);
+    let region = Region::new(GLOBAL);
+    let mut moved = 0.0f64;
+    for k in 0..150 {
+        let flows = *controller.step(
+            k as f64 * common::H,
+            &machine.measure(),
+            &OperatorCommand::NEUTRAL,
+        );
+        assert!(common::admissible(&controller, &flows.flows), "{flows:?}");
+        moved = moved.max(flows.flows.iter().map(|u| u.abs()).sum());
+        machine.run(&flows, common::H);
+    }
+    let change = region.change();
+    assert!(
+        moved > 0.0,
+        "the path moved the arm with the joystick neutral"
     );
     assert_eq!(
         (change.allocations, change.reallocations),

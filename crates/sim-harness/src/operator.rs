@@ -8,6 +8,8 @@
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
+use arm_control::path::{PathPlan, TaskPath};
+
 use crate::error::Error;
 
 /// The default limit on the number of control intervals of one run: 100 000, 33 minutes of
@@ -46,6 +48,13 @@ pub enum OperatorScript {
     },
     /// Any piecewise-constant profile, in order; the command is zero after the last segment.
     Segments(Vec<Segment>),
+    /// A predefined path (waypoints with speeds, `arm_control::path`) instead of joystick
+    /// commands: the controller follows it from its start pose, knowing its future (the
+    /// scenario's controller gets it as `ControllerConfig::path`); the command of each interval
+    /// is the path's motion over it, (p(t + h) - p(t)) / h, so that the operator's path the run
+    /// is scored against is the path itself at every step. The run lasts until its last hold
+    /// ends.
+    Path(TaskPath),
 }
 
 impl OperatorScript {
@@ -120,6 +129,7 @@ impl OperatorScript {
                 }
                 Ok(())
             }
+            Self::Path(path) => path.validate("operator.Path").map_err(Error::from),
         }?;
         let total = self.duration();
         if !total.is_finite() {
@@ -162,10 +172,12 @@ impl OperatorScript {
         Ok(steps as usize)
     }
 
-    /// The script as segments.
+    /// The script as segments (none for a predefined path, which is no piecewise-constant
+    /// profile).
     pub fn segments(&self) -> Vec<Segment> {
         match self {
             Self::Segments(s) => s.clone(),
+            Self::Path(_) => Vec::new(),
             Self::Square {
                 side_m,
                 speed_m_s,
@@ -204,7 +216,18 @@ impl OperatorScript {
 
     /// Total duration of the script \[s\] (finite for a validated script).
     pub fn duration(&self) -> f64 {
-        self.segments().iter().map(|s| s.duration_s).sum()
+        match self {
+            Self::Path(path) => PathPlan::new(path, Vector3::zeros()).duration(),
+            _ => self.segments().iter().map(|s| s.duration_s).sum(),
+        }
+    }
+
+    /// The predefined path, if the script is one.
+    pub fn path(&self) -> Option<&TaskPath> {
+        match self {
+            Self::Path(path) => Some(path),
+            _ => None,
+        }
     }
 }
 
@@ -215,6 +238,8 @@ pub struct Operator {
     ends: Vec<f64>,
     /// Segment commands.
     velocities: Vec<Vector3<f64>>,
+    /// A predefined path, compiled at the origin (only its motion matters here).
+    plan: Option<PathPlan>,
 }
 
 impl Operator {
@@ -229,18 +254,29 @@ impl Operator {
             ends.push(t);
             velocities.push(Vector3::from(s.velocity));
         }
-        Ok(Self { ends, velocities })
+        let plan = script.path().map(|p| PathPlan::new(p, Vector3::zeros()));
+        Ok(Self {
+            ends,
+            velocities,
+            plan,
+        })
     }
 
     /// Total duration \[s\].
     pub fn duration(&self) -> f64 {
-        self.ends.last().copied().unwrap_or(0.0)
+        match &self.plan {
+            Some(plan) => plan.duration(),
+            None => self.ends.last().copied().unwrap_or(0.0),
+        }
     }
 
-    /// The command held over the control interval that starts at `t` \[s\]: the segment containing
-    /// `t + h/2`, so that an interval straddling a segment boundary by rounding gets the segment that
+    /// The command held over the control interval that starts at `t` \[s\] (on a predefined path,
+    /// its motion over the interval divided by `h`): the segment containing `t + h/2`, so that an interval straddling a segment boundary by rounding gets the segment that
     /// covers most of it. Zero after the end.
     pub fn command(&self, t: f64, h: f64) -> Vector3<f64> {
+        if let Some(plan) = &self.plan {
+            return (plan.sample(t + h).0 - plan.sample(t).0) / h;
+        }
         let mid = t + 0.5 * h;
         let i = self.ends.partition_point(|&end| end <= mid);
         self.velocities

@@ -239,6 +239,7 @@ impl Scenario {
                 length_std_m: self.sensors.length_std_m,
                 pressure_std_pa: self.sensors.pressure_std_pa,
             },
+            path: self.operator.path().cloned(),
         }
     }
 

@@ -62,9 +62,14 @@ impl StandIn {
 
 /// A controller and a stand-in machine at the default machine's home pose, started.
 pub fn started() -> (CartesianController, StandIn, Robot) {
+    started_with(config())
+}
+
+/// As [`started`], with the settings `config`.
+pub fn started_with(config: ControllerConfig) -> (CartesianController, StandIn, Robot) {
     let robot = Robot::default_machine();
     let mut controller =
-        CartesianController::new(config(), &robot, &hydraulics()).expect("controller");
+        CartesianController::new(config, &robot, &hydraulics()).expect("controller");
     let machine = StandIn::at(robot.home_lengths().into());
     controller.reset(&machine.measure()).expect("starts");
     (controller, machine, robot)
