@@ -12,6 +12,7 @@ mod cases;
 mod estimators;
 mod faults;
 mod limits;
+mod lookahead;
 mod morris;
 mod mpc_qps;
 mod oat;
@@ -76,6 +77,10 @@ enum Command {
     /// Whole-machine robustness of the closed loop (issue 19): Morris screening and Monte Carlo
     /// over every actuator, the pump, the tool and the sensors; shards for batch jobs.
     Robustness(robustness::Args),
+    /// The operator look-ahead's trade-off (issue 20): max and RMS contour error against the
+    /// added delay of a command shaping (a delay, a moving average), on the square and on paths
+    /// with diagonals, quick reversals and pitch changes; CSV, JSON and a PNG plot.
+    Lookahead(lookahead::Args),
 }
 
 /// Parses the command line; every argument that takes a value accepts negative numbers, so that
@@ -105,6 +110,7 @@ fn main() -> std::process::ExitCode {
         Command::Estimators(args) => estimators::run(args),
         Command::Tipping(args) => tipping::run(args),
         Command::Robustness(args) => robustness::run(args),
+        Command::Lookahead(args) => lookahead::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
@@ -230,6 +236,7 @@ mod tests {
             &["test", "--stage", "rust"],
             &["estimators", "--rate-weight", "1e4"],
             &["tipping"],
+            &["lookahead", "--delay-ms", "40", "--delay-ms", "0"],
         ] {
             let mut full = vec!["xtask"];
             full.extend_from_slice(argv);

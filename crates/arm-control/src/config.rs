@@ -12,6 +12,7 @@ use crate::error::{Error, Result};
 use crate::estimator::EstimatorKind;
 pub use crate::measurement::SensorSpec;
 use crate::path::TaskPath;
+use crate::shaping::CommandShaping;
 use crate::supervisor::SupervisorConfig;
 
 /// The MPC of section 3.4 in the thesis's terms; SI units, weights as in eqs 4.1-4.2.
@@ -107,7 +108,12 @@ pub struct ControllerConfig {
     /// The sensors' nominal noise. Default: none (exact sensors).
     #[serde(default)]
     pub sensors: SensorSpec,
-    // Issue 20: predefined paths.
+    // Issue 20: operator look-ahead and predefined paths.
+    /// A shaping of the operator's command (a delay, moving averages; [`crate::shaping`]) whose
+    /// known future the IK is solved at over the whole horizon (ignored on a predefined path,
+    /// which is followed as it is). Default: none.
+    #[serde(default)]
+    pub shaping: CommandShaping,
     /// A predefined path of the tool ([`crate::path`]): the controller follows it from the pose
     /// it starts at, with the IK re-solved over the whole horizon at the path's future
     /// references, and ignores the joystick's motion (the joystick still has to be neutral for a
@@ -140,6 +146,7 @@ impl ControllerConfig {
             supervisor: SupervisorConfig::default(),
             estimator: EstimatorKind::default(),
             sensors: SensorSpec::default(),
+            shaping: CommandShaping::default(),
             path: None,
         }
     }
@@ -188,6 +195,7 @@ impl ControllerConfig {
             ));
         }
         self.supervisor.validate()?;
+        self.shaping.validate()?;
         if let Some(path) = &self.path {
             path.validate("path")?;
         }

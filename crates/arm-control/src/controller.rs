@@ -31,6 +31,7 @@ use crate::machine::{MachineModel, N};
 use crate::measurement::{Measurement, OperatorCommand, ValveCommand};
 use crate::mpc_setup::CylinderMpc;
 use crate::path::PathPlan;
+use crate::shaping::Shaper;
 use crate::supervisor::{
     ChamberPressures, Event, MachineLimits, Mode, StepOutcome, StopReason, Supervisor,
     SupervisorStatus,
@@ -190,6 +191,8 @@ pub struct CartesianController {
     path_time: f64,
     /// The horizon's references, N + 1 of them (allocated once).
     references: Vec<TaskReference>,
+    /// The operator look-ahead: the shaping of the accepted command (`None`: unshaped).
+    shaper: Option<Shaper>,
 }
 
 /// The IK settings the controller runs: the configured ones, sharing the MPC's pump budget
@@ -203,7 +206,7 @@ fn ik_config(config: &ControllerConfig) -> IkConfig {
         ik.limits.total_flow_max = Some(config.mpc.pump_flow_limit);
     }
     // A known future is only seen by the MPC if the IK is solved at every stage of the horizon.
-    if config.path.is_some() {
+    if config.path.is_some() || config.shaping.is_active(config.control_interval_s) {
         ik.horizon_mode = HorizonMode::Resolve;
     }
     ik
@@ -263,6 +266,10 @@ impl CartesianController {
             plan: None,
             path_time: 0.0,
             references: vec![TaskReference::default(); config.mpc.horizon + 1],
+            shaper: config
+                .shaping
+                .is_active(h)
+                .then(|| Shaper::new(&config.shaping, h, config.mpc.horizon)),
             config,
         })
     }
@@ -324,6 +331,9 @@ impl CartesianController {
             .as_ref()
             .map(|path| PathPlan::new(path, self.ik.reference().position));
         self.path_time = 0.0;
+        if let Some(shaper) = &mut self.shaper {
+            shaper.reset();
+        }
         for (i, l) in measured.iter().enumerate() {
             if !l.is_finite() {
                 return Err(Error::invalid(
@@ -404,6 +414,10 @@ impl Controller for CartesianController {
                 self.supervisor.enter_stop(t, StopReason::RestartFailed);
                 resumed = false;
             }
+            // The look-ahead restarts at rest too.
+            if let Some(shaper) = &mut self.shaper {
+                shaper.reset();
+            }
         }
         self.estimate = self.estimator.update(&screened.lengths, h).0;
         let estimated_flows = self.machine.areas.flow(&self.estimate.velocities);
@@ -427,6 +441,13 @@ impl Controller for CartesianController {
             self.path_time += h;
             self.ik
                 .step_tracking(&self.robot, &self.references, &self.estimate.lengths)
+                .is_ok()
+        } else if let Some(shaper) = &mut self.shaper {
+            // The operator look-ahead: the shaped command now and its future over the horizon
+            // (the accepted, unshaped command stays what the run is scored against).
+            shaper.push(&accepted);
+            self.ik
+                .step_with_future(&self.robot, shaper.horizon(), &self.estimate.lengths)
                 .is_ok()
         } else {
             self.ik

@@ -42,6 +42,9 @@
 //! - [`StepReport`] and [`supervisor::Event`]: what each step did.
 //! - [`path::TaskPath`] (waypoints with speeds, `ControllerConfig::path`) and its compiled
 //!   [`path::PathPlan`]: a predefined path instead of the joystick (thesis section 5.1.3).
+//! - [`shaping::CommandShaping`] (`ControllerConfig::shaping`: a delay and moving averages of
+//!   the operator's command) and its [`shaping::Shaper`]: the operator look-ahead of thesis
+//!   sections 5.1.3 and 6.2, the shaped command's future handed to the IK over the horizon.
 //! - [`Error`]: construction and configuration errors (a step never fails).
 //!
 //! `examples/embed.rs` runs the controller against a stand-in plant and shows the whole API a
@@ -55,6 +58,7 @@ pub mod machine;
 pub mod measurement;
 pub mod mpc_setup;
 pub mod path;
+pub mod shaping;
 pub mod supervisor;
 pub mod unified;
 

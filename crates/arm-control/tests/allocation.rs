@@ -8,6 +8,7 @@ mod common;
 use std::alloc::System;
 
 use arm_control::path::{TaskPath, Waypoint};
+use arm_control::shaping::CommandShaping;
 use arm_control::{Controller, OperatorCommand};
 use stats_alloc::{INSTRUMENTED_SYSTEM, Region, StatsAlloc};
 
@@ -107,6 +108,31 @@ fn a_control_step_allocates_nothing_on_any_path() {
         moved > 0.0,
         "the path moved the arm with the joystick neutral"
     );
+    assert_eq!(
+        (change.allocations, change.reallocations),
+        (0, 0),
+        "{change:?}"
+    );
+
+    // The operator look-ahead: the shaper's history and horizon are made at start too.
+    let mut config = common::config();
+    config.shaping = CommandShaping {
+        delay_s: 0.06,
+        smoothing_windows_s: vec![0.1, 0.04],
+    };
+    let (mut controller, mut machine, _) = common::started_with(config);
+    let region = Region::new(GLOBAL);
+    for k in 0..150 {
+        let command = if k < 100 {
+            push
+        } else {
+            OperatorCommand::NEUTRAL
+        };
+        let flows = *controller.step(k as f64 * common::H, &machine.measure(), &command);
+        assert!(common::admissible(&controller, &flows.flows), "{flows:?}");
+        machine.run(&flows, common::H);
+    }
+    let change = region.change();
     assert_eq!(
         (change.allocations, change.reallocations),
         (0, 0),

@@ -183,6 +183,9 @@ pub struct IkController {
     command_max: Vector4<f64>,
     last_valid_lengths: Vector4<f64>,
     output: IkStep,
+    /// The horizon's references integrated from future commands
+    /// ([`IkController::step_with_future`]), N + 1 of them (allocated once).
+    future: Vec<TaskReference>,
 }
 
 impl IkController {
@@ -225,6 +228,7 @@ impl IkController {
             command_max: cylinder_max.add_scalar(-margin),
             last_valid_lengths: *initial_lengths,
             output: IkStep::new(config.horizon, *initial_lengths),
+            future: vec![TaskReference::default(); config.horizon + 1],
             config,
         };
         controller.reset(kinematics, initial_lengths)?;
@@ -355,7 +359,34 @@ impl IkController {
         command: &Vector3<f64>,
         measured_lengths: &Vector4<f64>,
     ) -> Result<&IkStep, Error> {
-        let result = self.try_operator_step(kinematics, command, measured_lengths);
+        let result = self.try_operator_step(kinematics, command, measured_lengths, &[]);
+        self.finish(result)
+    }
+
+    /// One control step driven by the operator whose future commands are known:
+    /// `commands[0]` is the command now (as in [`IkController::step`], which is this with one
+    /// command) and `commands[k]` the one k intervals ahead, in the mode's frame. The reference
+    /// now is integrated, boxed and leashed as in [`IkController::step`]; the reference k
+    /// intervals ahead is that reference plus the integral of `commands[0..k]` (each turned into
+    /// the base frame at the pitch reached), used by the horizon in [`HorizonMode::Resolve`]
+    /// (beyond the slice, the last command is held). A command shaper that delays the
+    /// operator's command knows its future exactly inside the delay.
+    ///
+    /// # Errors
+    /// As [`IkController::step`], plus [`Error::EmptyReference`] for no command.
+    pub fn step_with_future<K: CylinderKinematics>(
+        &mut self,
+        kinematics: &K,
+        commands: &[Vector3<f64>],
+        measured_lengths: &Vector4<f64>,
+    ) -> Result<&IkStep, Error> {
+        let result = match commands.first() {
+            None => Err(Error::EmptyReference),
+            Some(now) if commands.len() == 1 => {
+                self.try_operator_step(kinematics, now, measured_lengths, &[])
+            }
+            Some(now) => self.try_operator_step(kinematics, now, measured_lengths, &commands[1..]),
+        };
         self.finish(result)
     }
 
@@ -432,8 +463,12 @@ impl IkController {
         kinematics: &K,
         command: &Vector3<f64>,
         measured_lengths: &Vector4<f64>,
+        future: &[Vector3<f64>],
     ) -> Result<(), Error> {
         check_finite("command", command.as_slice())?;
+        for later in future {
+            check_finite("commands", later.as_slice())?;
+        }
         self.check_measurement(measured_lengths)?;
         let (pose, jacobian) = kinematics.pose_and_jacobian(measured_lengths)?;
 
@@ -458,13 +493,36 @@ impl IkController {
         let velocity = self.mode.command_to_base(command, position[2]);
         self.reference = TaskReference { position, velocity };
 
-        self.solve_step(
-            kinematics,
-            measured_lengths,
-            pose,
-            jacobian,
-            ReferenceSource::Integrated,
-        )?;
+        if future.is_empty() {
+            self.solve_step(
+                kinematics,
+                measured_lengths,
+                pose,
+                jacobian,
+                ReferenceSource::Integrated,
+            )?;
+        } else {
+            // The references ahead, integrated from the known future commands (into the buffer
+            // made at start; taken out for the solve and put back, so nothing is allocated).
+            let mut references = std::mem::take(&mut self.future);
+            let count = references.len().min(future.len() + 1);
+            references[0] = self.reference;
+            for k in 1..count {
+                let previous = references[k - 1];
+                let position = previous.position + previous.velocity * self.config.interval;
+                let velocity = self.mode.command_to_base(&future[k - 1], position[2]);
+                references[k] = TaskReference { position, velocity };
+            }
+            let solved = self.solve_step(
+                kinematics,
+                measured_lengths,
+                pose,
+                jacobian,
+                ReferenceSource::Trajectory(&references[..count]),
+            );
+            self.future = references;
+            solved?;
+        }
 
         // Advance the integrated reference.
         self.reference.position += velocity * self.config.interval;

@@ -673,6 +673,69 @@ fn resolving_the_horizon_follows_a_curved_trajectory_better_than_integrating() {
 }
 
 #[test]
+fn known_future_commands_reach_the_horizon_and_a_constant_future_is_the_plain_step() {
+    // A command known to turn from +x to +z four steps ahead (a delayed operator command): with
+    // the horizon re-solved, the last length target lands where the future commands lead
+    // (4 h of x, then 6 h of z), not where holding the present command leads (10 h of x),
+    // 6 h |x - z| away.
+    let arm = PlanarArm::demo();
+    let start = arm.middle();
+    let mut config = config();
+    config.horizon_mode = HorizonMode::Resolve;
+    let h = config.interval;
+    let x = Vector3::new(0.3, 0.0, 0.0);
+    let z = Vector3::new(0.0, 0.3, 0.0);
+    let apart = 6.0 * h * (x - z).norm();
+    let future: Vec<Vector3<f64>> = (0..=10).map(|k| if k < 4 { x } else { z }).collect();
+    let mut shaped = IkController::new(config.clone(), areas(), &arm, &start).expect("valid");
+    let pose = arm.pose(&start);
+    let step = shaped
+        .step_with_future(&arm, &future, &start)
+        .expect("valid")
+        .clone();
+    // The reference k steps ahead: the start pose plus h times the sum of commands[0..k].
+    let ahead = pose + (x * 4.0 + z * 6.0) * h;
+    let end = arm.pose(&step.length_targets[9]);
+    assert!((end - ahead).norm() < 0.1 * apart, "{end} {ahead}");
+    let mut plain = IkController::new(config.clone(), areas(), &arm, &start).expect("valid");
+    let held = plain.step(&arm, &x, &start).expect("valid").clone();
+    let held_end = arm.pose(&held.length_targets[9]);
+    assert!(
+        (held_end - (pose + x * 10.0 * h)).norm() < 0.1 * apart,
+        "{held_end}"
+    );
+    assert!(
+        (end - held_end).norm() > 0.8 * apart,
+        "the turn is seen: {end} {held_end}"
+    );
+    // The present is the same either way: same reference, same first solution.
+    assert_eq!(step.cylinder_velocity, held.cylinder_velocity);
+    // A future that holds the present command is exactly the plain step.
+    let mut constant = IkController::new(config, areas(), &arm, &start).expect("valid");
+    let same = constant
+        .step_with_future(&arm, &[x; 11], &start)
+        .expect("valid")
+        .clone();
+    // (To rounding: the references ahead are summed step by step instead of extrapolated.)
+    let largest = |a: &[Vector4<f64>], b: &[Vector4<f64>]| {
+        a.iter()
+            .zip(b)
+            .map(|(p, q)| (p - q).amax())
+            .fold(0.0, f64::max)
+    };
+    assert!(largest(&same.length_targets, &held.length_targets) < 1e-12);
+    assert!(largest(&same.flow_targets, &held.flow_targets) < 1e-12);
+    assert_eq!(constant.reference(), plain.reference());
+    assert!(matches!(
+        constant.step_with_future(&arm, &[], &start),
+        Err(Error::EmptyReference)
+    ));
+    let mut bad = future;
+    bad[5][1] = f64::NAN;
+    assert!(constant.step_with_future(&arm, &bad, &start).is_err());
+}
+
+#[test]
 fn bad_input_gives_an_error_and_the_safe_reference() {
     let arm = PlanarArm::demo();
     let start = arm.middle();

@@ -15,6 +15,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use arm_control::estimator::EstimatorKind;
+use arm_control::shaping::CommandShaping;
 use arm_control::supervisor::SupervisorConfig;
 use arm_control::{ControllerConfig, ControllerKind, MpcSettings, SensorSpec};
 use arm_kinematics::Robot;
@@ -147,6 +148,11 @@ pub struct Scenario {
     /// (`controller: Unified((task_weight: (3000.0, 3000.0, 300.0)))`, issue 16).
     #[serde(default)]
     pub controller: ControllerKind,
+    // Issue 20: operator look-ahead.
+    /// The controller's shaping of the operator's command (a delay, moving averages;
+    /// `arm_control::shaping`). Default: none.
+    #[serde(default)]
+    pub shaping: CommandShaping,
 }
 
 fn check_positive(field: &str, value: f64) -> Result<()> {
@@ -239,6 +245,7 @@ impl Scenario {
                 length_std_m: self.sensors.length_std_m,
                 pressure_std_pa: self.sensors.pressure_std_pa,
             },
+            shaping: self.shaping.clone(),
             path: self.operator.path().cloned(),
         }
     }

@@ -350,9 +350,15 @@ impl PressureSummary {
     }
 }
 
-/// The delay the scenario's command shaping adds to the operator's command \[s\].
-fn added_delay_s(_setup: &Setup) -> f64 {
-    0.0
+/// The delay the scenario's command shaping adds to the operator's command \[s\] (none on a
+/// predefined path, which the controller follows unshaped).
+fn added_delay_s(setup: &Setup) -> f64 {
+    let scenario = &setup.scenario;
+    if scenario.operator.path().is_some() {
+        0.0
+    } else {
+        scenario.shaping.added_delay_s(scenario.control_interval_s)
+    }
 }
 
 pub(super) fn summarise(
