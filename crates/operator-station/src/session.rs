@@ -76,11 +76,18 @@ pub struct Session {
 impl Session {
     /// The session of `setup` (a scenario loaded from the folder `base`, against which its robot
     /// and hydraulics paths are resolved when the session is saved), at the scenario's start,
-    /// neutral. The scenario's own operator script is not used; its faults are.
+    /// neutral. The scenario's own operator script is not used (a predefined path neither: the
+    /// sticks drive the arm); its faults are.
     ///
     /// # Errors
     /// A scenario the plant or the controller rejects.
-    pub fn new(setup: Setup, base: &Path) -> Result<Self> {
+    pub fn new(mut setup: Setup, base: &Path) -> Result<Self> {
+        if setup.scenario.operator.path().is_some() {
+            setup.scenario.operator = OperatorScript::Segments(vec![Segment {
+                duration_s: setup.scenario.control_interval_s,
+                velocity: [0.0; 3],
+            }]);
+        }
         let mut machine = SimulatedMachine::new(&setup)?;
         let controller = closed_loop::controller(&setup, &mut machine)?;
         let stepper = Stepper::new(&setup)?;

@@ -32,6 +32,21 @@ fn temp_dir(name: &str) -> PathBuf {
 }
 
 #[test]
+fn a_predefined_path_scenario_is_driven_by_the_sticks_not_by_its_path() {
+    // predefined_square's path would move the tool 0.8 m along +x; neutral sticks hold it.
+    let mut s = session("predefined_square");
+    let mut frames = Vec::new();
+    run(&mut s, 150, &mut frames);
+    let (first, last) = (frames[0].clone(), frames[frames.len() - 1].clone());
+    let moved = (last.pose[0] - first.pose[0]).hypot(last.pose[1] - first.pose[1]);
+    assert!(moved < 1e-3, "moved {moved} m with the sticks neutral");
+    s.input(1.0, 0.0, 0.0).expect("valid");
+    run(&mut s, 50, &mut frames);
+    let pushed = &frames[frames.len() - 1];
+    assert!(pushed.pose[0] - last.pose[0] > 0.5 * 50.0 * s.control_interval() * FULL_SPEED[0]);
+}
+
+#[test]
 fn the_sticks_move_the_tool_and_release_holds_it() {
     let mut s = session("nominal");
     let h = s.control_interval();
