@@ -364,11 +364,7 @@ impl CartesianController {
 
     fn stopped_output(&mut self, t: f64, command: &OperatorCommand) -> &ValveCommand {
         self.output = ValveCommand::default();
-        self.report = StepReport {
-            time_s: t,
-            operator_command: command.velocity,
-            ..StepReport::new()
-        };
+        self.report = StepReport::stopped(t, command.velocity);
         &self.output
     }
 }
@@ -393,14 +389,10 @@ impl Controller for CartesianController {
         let raw_command = Vector3::from(command.velocity);
 
         // 1-2. The supervisor's plausibility checks, a restart, and the estimator.
-        let pressures = ChamberPressures {
-            cap: measurement.cap_pressures,
-            rod: measurement.rod_pressures,
-        };
         let screened = self.supervisor.screen_with_pressures(
             t,
             &measured,
-            &pressures,
+            &ChamberPressures::of(measurement),
             &self.estimate,
             &raw_command,
         );

@@ -56,6 +56,14 @@ pub struct ChamberPressures {
 }
 
 impl ChamberPressures {
+    /// The chamber pressures `measurement` carries (`None` where no sensor is fitted).
+    pub fn of(measurement: &crate::Measurement) -> Self {
+        Self {
+            cap: measurement.cap_pressures,
+            rod: measurement.rod_pressures,
+        }
+    }
+
     /// No pressure sensors.
     pub const NONE: Self = Self {
         cap: [None; N],

@@ -534,14 +534,10 @@ impl<K: CylinderKinematics> Controller for UnifiedController<K> {
         let raw_command = Vector3::from(command.velocity);
 
         // 1-2. The supervisor's plausibility checks, a restart, and the estimator.
-        let pressures = ChamberPressures {
-            cap: measurement.cap_pressures,
-            rod: measurement.rod_pressures,
-        };
         let screened = self.supervisor.screen_with_pressures(
             t,
             &measured,
-            &pressures,
+            &ChamberPressures::of(measurement),
             &self.estimate,
             &raw_command,
         );
