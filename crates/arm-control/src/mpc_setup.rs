@@ -14,14 +14,18 @@ use crate::machine::{MachineModel, N};
 
 /// The discrete first-order models of the four cylinders for every pattern of flow signs
 /// (bit i set: cylinder i retracts, area A_C2), discretised once (eqs 2.63-2.65).
+/// Shared by the cascade's MPC set-up and the unified MPC's task model.
 #[derive(Debug, Clone)]
-struct ScheduledModels {
-    a: Vec<DMatrix<f64>>,
-    b: Vec<DMatrix<f64>>,
+pub(crate) struct ScheduledModels {
+    /// A of each pattern.
+    pub(crate) a: Vec<DMatrix<f64>>,
+    /// B of each pattern.
+    pub(crate) b: Vec<DMatrix<f64>>,
 }
 
 impl ScheduledModels {
-    fn new(machine: &MachineModel, h: f64) -> Result<Self> {
+    /// The 16 discretised models of `machine` at control interval `h` \[s\].
+    pub(crate) fn new(machine: &MachineModel, h: f64) -> Result<Self> {
         let mut a = Vec::with_capacity(1 << N);
         let mut b = Vec::with_capacity(1 << N);
         let mut a_c = DMatrix::zeros(2 * N, 2 * N);
@@ -37,7 +41,8 @@ impl ScheduledModels {
         Ok(Self { a, b })
     }
 
-    fn pattern(flows: &Vector4<f64>) -> usize {
+    /// The pattern of flow signs (bit i set: cylinder i retracts).
+    pub(crate) fn pattern(flows: &Vector4<f64>) -> usize {
         (0..N)
             .filter(|&i| flows[i] < 0.0)
             .fold(0, |p, i| p | (1 << i))

@@ -23,6 +23,7 @@ use nalgebra::{Matrix3x4, Vector3, Vector4};
 
 use crate::error::Result;
 use crate::machine::{MachineModel, N};
+use crate::mpc_setup::ScheduledModels;
 
 /// Number of states of the unified model.
 pub const NX: usize = 2 * N + 4;
@@ -60,8 +61,7 @@ impl Linearisation {
 /// The discrete cylinder models for every pattern of flow signs and the stage builder.
 #[derive(Debug, Clone)]
 pub struct TaskModel {
-    a: Vec<DMatrix<f64>>,
-    b: Vec<DMatrix<f64>>,
+    models: ScheduledModels,
     /// A_c for each pattern and cylinder \[m^2\].
     area: Vec<Vector4<f64>>,
     h: f64,
@@ -73,35 +73,25 @@ impl TaskModel {
     /// # Errors
     /// A model that cannot be discretised.
     pub fn new(machine: &MachineModel, h: f64) -> Result<Self> {
-        let mut a = Vec::with_capacity(1 << N);
-        let mut b = Vec::with_capacity(1 << N);
-        let mut area = Vec::with_capacity(1 << N);
-        let mut a_c = DMatrix::zeros(2 * N, 2 * N);
-        let mut b_c = DMatrix::zeros(2 * N, N);
-        for pattern in 0..(1usize << N) {
-            let flows: [f64; N] =
-                std::array::from_fn(|i| if pattern & (1 << i) != 0 { -1.0 } else { 1.0 });
-            hydro_model::write_block_diagonal(&machine.models, &flows, &mut a_c, &mut b_c)?;
-            let (ad, bd) = mpc_core::discretize_zoh(&a_c, &b_c, h)?;
-            a.push(ad);
-            b.push(bd);
-            area.push(Vector4::from_fn(|i, _| {
-                let m = &machine.models[i];
-                if flows[i] < 0.0 {
-                    m.cap_area * m.area_ratio
-                } else {
-                    m.cap_area
-                }
-            }));
-        }
-        Ok(Self { a, b, area, h })
+        let models = ScheduledModels::new(machine, h)?;
+        let area = (0..(1usize << N))
+            .map(|pattern| {
+                Vector4::from_fn(|i, _| {
+                    let m = &machine.models[i];
+                    if pattern & (1 << i) != 0 {
+                        m.cap_area * m.area_ratio
+                    } else {
+                        m.cap_area
+                    }
+                })
+            })
+            .collect();
+        Ok(Self { models, area, h })
     }
 
     /// The pattern of flow signs (bit i set: cylinder i retracts).
     pub fn pattern(flows: &Vector4<f64>) -> usize {
-        (0..N)
-            .filter(|&i| flows[i] < 0.0)
-            .fold(0, |p, i| p | (1 << i))
+        ScheduledModels::pattern(flows)
     }
 
     /// The piston areas A_c of a pattern \[m^2\].
@@ -119,7 +109,11 @@ impl TaskModel {
         u: &[f64; N],
         w: &Vector4<f64>,
     ) -> Vector4<f64> {
-        let (a, b, area) = (&self.a[pattern], &self.b[pattern], &self.area[pattern]);
+        let (a, b, area) = (
+            &self.models.a[pattern],
+            &self.models.b[pattern],
+            &self.area[pattern],
+        );
         Vector4::from_fn(|i, _| {
             let mut next = self.h * w[i] / area[i];
             for j in 0..N {
@@ -132,7 +126,7 @@ impl TaskModel {
     /// The valve flows one interval after `flows` under the flow reference `u` (the valve's lag
     /// of eq 3.26, the same for every pattern) \[m^3/s\].
     pub fn predict_flows(&self, flows: &Vector4<f64>, u: &[f64; N]) -> Vector4<f64> {
-        let (a, b) = (&self.a[0], &self.b[0]);
+        let (a, b) = (&self.models.a[0], &self.models.b[0]);
         Vector4::from_fn(|i, _| {
             (0..N)
                 .map(|j| a[(N + i, N + j)] * flows[j] + b[(N + i, j)] * u[j])
@@ -151,7 +145,11 @@ impl TaskModel {
         a: &mut DMatrix<f64>,
         b: &mut DMatrix<f64>,
     ) {
-        let (ad, bd, area) = (&self.a[pattern], &self.b[pattern], &self.area[pattern]);
+        let (ad, bd, area) = (
+            &self.models.a[pattern],
+            &self.models.b[pattern],
+            &self.area[pattern],
+        );
         a.fill(0.0);
         b.fill(0.0);
         for r in 0..2 * N {
