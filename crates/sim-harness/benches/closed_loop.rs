@@ -7,6 +7,8 @@
 //!   (`active-set`: `Backend::ActiveSet`, what the default `Backend::Auto` runs here;
 //!   `riccati`: the interior point, the default before). Replaying the
 //!   recorded inputs makes every backend step through the same sequence.
+//! - `control_step/unified`: one step of the unified task-space MPC (issue 16), replayed from
+//!   its own closed loop of `scenarios/square/unified.ron`.
 //! - `closed_loop/nominal_square`: `closed_loop::run` of the whole nominal square (controller,
 //!   stiff plant, sensors, records), one iteration per run.
 //!
@@ -53,7 +55,7 @@ fn nominal() -> Setup {
 
 /// A controller that records what it is given and passes everything to the wrapped one.
 struct Recorder {
-    inner: CartesianController,
+    inner: Box<dyn Controller>,
     inputs: Vec<(f64, Measurement, OperatorCommand)>,
 }
 
@@ -101,17 +103,21 @@ struct Recording {
 }
 
 fn record() -> Recording {
-    let setup = nominal();
+    record_case(nominal())
+}
+
+/// The recorded inputs of `setup`'s closed loop with the controller it selects.
+fn record_case(setup: Setup) -> Recording {
     let mut machine = SimulatedMachine::new(&setup).expect("machine");
     let first = machine.first_measurement();
-    let inner = closed_loop::controller(&setup, &mut machine).expect("controller");
+    let inner = closed_loop::selected_controller(&setup, &mut machine).expect("controller");
     let mut recorder = Recorder {
         inner,
         inputs: Vec::new(),
     };
     let result =
         closed_loop::run_with(&setup, &mut machine, &mut recorder, &mut |_| {}).expect("run");
-    assert!(result.summary.completed, "the nominal square completes");
+    assert!(result.summary.completed, "{} completes", setup.scenario.name);
     Recording {
         setup,
         first,
@@ -137,6 +143,48 @@ fn controller(rec: &Recording, backend: Backend) -> CartesianController {
     c.reset_at(&rec.first, &rec.setup.initial_lengths)
         .expect("start");
     c
+}
+
+/// A fresh controller of the recording's scenario as it selects it (the unified MPC for
+/// `unified.ron`), started as the closed loop starts.
+fn selected(rec: &Recording) -> Box<dyn Controller> {
+    let mut machine = SimulatedMachine::new(&rec.setup).expect("machine");
+    closed_loop::selected_controller(&rec.setup, &mut machine).expect("controller")
+}
+
+/// The unified MPC's control step (issue 16: goal p99 <= 1 ms), replayed from its own closed
+/// loop of `scenarios/square/unified.ron`, interleaved step by step with the cascade's default
+/// on the nominal square's recording.
+fn report_unified(unified: &Recording, cascade: &Recording) {
+    let mut u = selected(unified);
+    let mut c = controller(cascade, Backend::ActiveSet);
+    let steps = unified.inputs.len().min(cascade.inputs.len());
+    let (mut tu, mut tc) = (Vec::with_capacity(steps), Vec::with_capacity(steps));
+    for k in 0..steps {
+        let (t, m, cmd) = &unified.inputs[k];
+        let start = Instant::now();
+        black_box(u.step(*t, m, cmd));
+        tu.push(start.elapsed().as_secs_f64() * 1e6);
+        let (t, m, cmd) = &cascade.inputs[k];
+        let start = Instant::now();
+        black_box(c.step(*t, m, cmd));
+        tc.push(start.elapsed().as_secs_f64() * 1e6);
+    }
+    tu.sort_by(f64::total_cmp);
+    tc.sort_by(f64::total_cmp);
+    println!("control step, unified MPC against the cascade ({steps} steps each, interleaved):");
+    println!("| controller | p50 [us] | p99 [us] | max [us] | p50 / cascade |");
+    println!("|---|---|---|---|---|");
+    for (id, t) in [("cascade (active set)", &tc), ("unified", &tu)] {
+        println!(
+            "| {id} | {:.1} | {:.1} | {:.1} | {:.2} |",
+            percentile(t, 0.5),
+            percentile(t, 0.99),
+            t[t.len() - 1],
+            percentile(t, 0.5) / percentile(&tc, 0.5)
+        );
+    }
+    println!();
 }
 
 fn percentile(sorted: &[f64], q: f64) -> f64 {
@@ -277,6 +325,8 @@ fn plant_report(setup: &Setup, case: &str) {
 fn benches(c: &mut Criterion) {
     let rec = record();
     report(&rec);
+    let unified = record_case(load("unified"));
+    report_unified(&unified, &rec);
     plant_report(&rec.setup, "nominal square");
     // The square without the rate penalty: bang-bang flow references excite the lightly damped
     // piston modes, the case most sensitive to the plant's integration.
@@ -305,6 +355,26 @@ fn benches(c: &mut Criterion) {
             });
         });
     }
+    group.bench_function("unified", |b| {
+        b.iter_custom(|iters| {
+            let mut ctrl = selected(&unified);
+            let mut k = 0;
+            let mut total = std::time::Duration::ZERO;
+            for _ in 0..iters {
+                if k == unified.inputs.len() {
+                    // Start the square again (not timed).
+                    ctrl = selected(&unified);
+                    k = 0;
+                }
+                let (t, m, cmd) = &unified.inputs[k];
+                let start = Instant::now();
+                black_box(ctrl.step(*t, m, cmd));
+                total += start.elapsed();
+                k += 1;
+            }
+            total
+        });
+    });
     group.finish();
 
     let mut group = c.benchmark_group("closed_loop");

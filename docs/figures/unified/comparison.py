@@ -9,7 +9,7 @@ pairs = [("nominal", "unified"), ("noise", "unified_noise"),
 fields = ["path", "controller", "case", "completed", "max_error_x_mm", "max_error_z_mm",
           "rms_error_x_mm", "rms_error_z_mm", "max_pitch_error_mrad", "max_x_beyond_limit_mm",
           "max_sum_flows_l_min", "flow_reference_total_variation_l_min",
-          "step_p50_us", "step_p99_us", "step_max_us", "failures", "safe_stops"]
+          "pump_energy_kj", "step_p50_us", "step_p99_us", "step_max_us", "failures", "safe_stops"]
 rows = []
 for cascade, unified in pairs:
     for case, ctl in ((cascade, "cascade"), (unified, "unified")):
@@ -32,12 +32,14 @@ for cascade, unified in pairs:
             "max_x_beyond_limit_mm": 1e3 * (maxx - 3.3) if cascade == "cartesian_limit" else None,
             "max_sum_flows_l_min": 6e4 * d["max_sum_abs_flow_m3_s"],
             "flow_reference_total_variation_l_min": 6e4 * d["flow_reference_total_variation_m3_s"],
+            "pump_energy_kj": 1e-3 * d["energy"]["pump_energy_j"],
             "step_p50_us": q(0.5), "step_p99_us": q(0.99), "step_max_us": xs[-1],
             "failures": d["solver_failures"] + d["ik_failures"],
             "safe_stops": d["safe_stops"],
         })
 # The CSV in SI (m, rad, m^3/s; step times in us as summary.json's timing_us).
-si = {"_mm": ("_m", 1e-3), "_mrad": ("_rad", 1e-3), "_l_min": ("_m3_s", 1.0 / 6e4)}
+si = {"_mm": ("_m", 1e-3), "_mrad": ("_rad", 1e-3), "_l_min": ("_m3_s", 1.0 / 6e4),
+      "_kj": ("_j", 1e3)}
 def si_name(k):
     for suffix, (new, _) in si.items():
         if k.endswith(suffix):
@@ -55,7 +57,7 @@ with open(out_csv, "w", newline="") as f:
         w.writerow({si_name(k): ("" if v is None else (f"{si_value(k, v):.6g}" if isinstance(v, float) else v)) for k, v in r.items()})
 def fmt(v, p=2):
     return "-" if v is None else f"{v:.{p}f}"
-print("| path | controller | completed | max error x / z [mm] | RMS error x / z [mm] | max pitch error [mrad] | max x beyond the 3.3 m limit [mm] | max sum of flows [L/min] | flow reference total variation [L/min] | time per step p50 / p99 [us] | failures | safe stops |")
-print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+print("| path | controller | completed | max error x / z [mm] | RMS error x / z [mm] | max pitch error [mrad] | max x beyond the 3.3 m limit [mm] | max sum of flows [L/min] | flow reference total variation [L/min] | pump energy [kJ] | time per step p50 / p99 [us] | failures | safe stops |")
+print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
 for r in rows:
-    print(f"| {r['path']} | {r['controller']} | {r['completed']} | {fmt(r['max_error_x_mm'])} / {fmt(r['max_error_z_mm'])} | {fmt(r['rms_error_x_mm'])} / {fmt(r['rms_error_z_mm'])} | {fmt(r['max_pitch_error_mrad'],1)} | {fmt(r['max_x_beyond_limit_mm'],1)} | {fmt(r['max_sum_flows_l_min'])} | {fmt(r['flow_reference_total_variation_l_min'],0)} | {r['step_p50_us']:.0f} / {r['step_p99_us']:.0f} | {r['failures']} | {r['safe_stops']} |")
+    print(f"| {r['path']} | {r['controller']} | {r['completed']} | {fmt(r['max_error_x_mm'])} / {fmt(r['max_error_z_mm'])} | {fmt(r['rms_error_x_mm'])} / {fmt(r['rms_error_z_mm'])} | {fmt(r['max_pitch_error_mrad'],1)} | {fmt(r['max_x_beyond_limit_mm'],1)} | {fmt(r['max_sum_flows_l_min'])} | {fmt(r['flow_reference_total_variation_l_min'],0)} | {fmt(r['pump_energy_kj'])} | {r['step_p50_us']:.0f} / {r['step_p99_us']:.0f} | {r['failures']} | {r['safe_stops']} |")
