@@ -117,7 +117,11 @@ fn record_case(setup: Setup) -> Recording {
     };
     let result =
         closed_loop::run_with(&setup, &mut machine, &mut recorder, &mut |_| {}).expect("run");
-    assert!(result.summary.completed, "{} completes", setup.scenario.name);
+    assert!(
+        result.summary.completed,
+        "{} completes",
+        setup.scenario.name
+    );
     Recording {
         setup,
         first,
