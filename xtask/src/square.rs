@@ -481,30 +481,33 @@ pub fn run(args: Args) -> Result<()> {
             text.push_str(&earlier);
             text.push('\n');
         }
-        text.push_str(TABLE_HEAD);
-        text.push('\n');
-        for row in &rows {
-            text.push_str(row);
-            text.push('\n');
-        }
+        push_table(&mut text, TABLE_HEAD, &rows);
         text.push_str("\nPlant pressures (true, sampled at every control interval):\n\n");
-        text.push_str(sim_harness::report::PRESSURE_TABLE_HEAD);
-        text.push('\n');
-        for row in &pressure_rows {
-            text.push_str(row);
-            text.push('\n');
-        }
+        push_table(
+            &mut text,
+            sim_harness::report::PRESSURE_TABLE_HEAD,
+            &pressure_rows,
+        );
         text.push_str("\nHydraulic energy (integrated by the plant over its own steps; `energy` in each summary.json):\n\n");
-        text.push_str(sim_harness::report::ENERGY_TABLE_HEAD);
-        text.push('\n');
-        for row in &energy_rows {
-            text.push_str(row);
-            text.push('\n');
-        }
+        push_table(
+            &mut text,
+            sim_harness::report::ENERGY_TABLE_HEAD,
+            &energy_rows,
+        );
         text.push_str(&report);
         let path = out.path("report.md");
         output::write_atomically(&path, text)?;
         println!("\nreport: {}", path.display());
     }
     Ok(())
+}
+
+/// Appends a markdown table: its head line, then one line per row.
+fn push_table(text: &mut String, head: &str, rows: &[String]) {
+    text.push_str(head);
+    text.push('\n');
+    for row in rows {
+        text.push_str(row);
+        text.push('\n');
+    }
 }
