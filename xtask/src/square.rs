@@ -431,6 +431,7 @@ pub fn run(args: Args) -> Result<()> {
     let mut rows = Vec::new();
     let mut pressure_rows = Vec::new();
     let mut energy_rows = Vec::new();
+    let mut mode_rows = Vec::new();
     let mut report = String::new();
     for (case, dir) in cases.iter().zip(&dirs) {
         let (result, files) = run_case(case, dir)?;
@@ -443,6 +444,7 @@ pub fn run(args: Args) -> Result<()> {
             &result.summary.case,
             &result.summary.energy,
         ));
+        mode_rows.push(sim_harness::report::mode_table_row(&result.summary));
         let _ = writeln!(
             report,
             "\n## {}\n\n{}\n",
@@ -494,6 +496,8 @@ pub fn run(args: Args) -> Result<()> {
             sim_harness::report::ENERGY_TABLE_HEAD,
             &energy_rows,
         );
+        text.push_str("\nControl modes (thesis section 3.5): the frame the errors above are scored in, the one the operator commands in; the true pitch and how close each cylinder came to its end stops:\n\n");
+        push_table(&mut text, sim_harness::report::MODE_TABLE_HEAD, &mode_rows);
         text.push_str(&report);
         let path = out.path("report.md");
         output::write_atomically(&path, text)?;

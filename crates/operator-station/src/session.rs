@@ -339,6 +339,8 @@ impl Session {
         if mode != self.controller.mode() {
             self.controller.set_mode(mode);
             self.config.ik.mode = mode;
+            // The operator's path is integrated in the new mode's frame from now on.
+            self.stepper.set_mode(mode);
             self.mark_changed();
         }
     }

@@ -280,3 +280,26 @@ pub fn energy_table_row(case: &str, e: &EnergySummary) -> String {
             .map_or_else(|| "-".to_owned(), |v| format!("{:.2}", v * KJ)),
     )
 }
+
+/// Head of the markdown table of [`mode_table_row`] (mm and degrees: a report's units).
+pub const MODE_TABLE_HEAD: &str = "| case | control mode | errors scored in | pitch min / max [deg] | closest to an end stop, cylinders 1/2/3/4 [mm] |\n|---|---|---|---|---|";
+
+/// One row of the control-mode table of a report (thesis section 3.5): the run's mode, the
+/// frame its errors are scored in (the one the operator commands in), the range of the true
+/// pitch and each cylinder's smallest distance from its end stops.
+pub fn mode_table_row(s: &crate::closed_loop::Summary) -> String {
+    const MM: f64 = 1e3;
+    let m = &s.min_stroke_margin_m;
+    format!(
+        "| {} | {:?} | {} frame | {:.1} / {:.1} | {:.1} / {:.1} / {:.1} / {:.1} |",
+        s.case,
+        s.control_mode,
+        s.error_frame,
+        s.pitch_range_rad[0].to_degrees(),
+        s.pitch_range_rad[1].to_degrees(),
+        m[0] * MM,
+        m[1] * MM,
+        m[2] * MM,
+        m[3] * MM,
+    )
+}

@@ -21,7 +21,7 @@ pub use record::{
 };
 pub use summary::{
     EnergySummary, PressureSummary, SafeStopRecord, Safety, Summary, Timing, TimingBreakdown,
-    TippingSummary, Xz,
+    TippingSummary, Xz, in_commanded_frame,
 };
 
 use std::time::Instant;
@@ -214,6 +214,12 @@ impl Stepper {
         self.scoring.restart_at(robot, lengths)
     }
 
+    /// The control mode whose frame the operator's commands are integrated in from now on
+    /// (a live session that switches mode; a scripted run keeps its scenario's `ik.mode`).
+    pub fn set_mode(&mut self, mode: ik_qp::ControlMode) {
+        self.scoring.mode = mode;
+    }
+
     /// Runs interval k with the operator's `command` (x_dot, z_dot, pitch_dot) \[m/s, m/s,
     /// rad/s\], appending the supervisor's view to `supervision` when given.
     ///
@@ -294,14 +300,21 @@ impl Stepper {
 }
 
 /// What the run is scored against (thesis section 4.2): the operator's path, the start pose
-/// plus the integral of the accepted command (kept inside the IK's cartesian box when the
-/// scenario says so), and the cylinder-length reference, the start lengths plus the integral of
-/// L_dot_ref.
+/// plus the integral of the accepted command in the frame of the control mode (kept inside the
+/// IK's cartesian box when the scenario says so), and the cylinder-length reference, the start
+/// lengths plus the integral of L_dot_ref.
+///
+/// The command is turned into the base frame as the IK turns it (thesis section 3.5,
+/// [`ik_qp::ControlMode::command_to_base`]): in tool-frame mode rotated by the path's own pitch
+/// before it is integrated, so a constant command at a constant pitch is a straight line along
+/// the tilted tool axis and a pitch rate bends it into an arc; in pitch-free mode the pitch is
+/// not commanded and the path's pitch is the tool's (nothing to score).
 #[derive(Debug)]
 struct Scoring {
     reference: nalgebra::Vector3<f64>,
     length_reference: Vector4<f64>,
     clamp: Option<([f64; 3], [f64; 3])>,
+    mode: ik_qp::ControlMode,
 }
 
 impl Scoring {
@@ -314,6 +327,7 @@ impl Scoring {
                 .reference
                 .clamp_to_box
                 .then_some((ik.limits.cartesian_min, ik.limits.cartesian_max)),
+            mode: ik.mode,
         })
     }
 
@@ -324,16 +338,42 @@ impl Scoring {
 
     /// Writes the references of this step into `record`, then integrates them over `h`.
     fn advance(&mut self, record: &mut Record, report: &arm_control::StepReport, h: f64) {
+        if self.mode == ik_qp::ControlMode::LinearPitchFree {
+            // The pitch is free: the path's pitch is where the tool points.
+            self.reference[2] = record.pose[2];
+        }
         record.reference = self.reference.into();
         record.length_reference = self.length_reference.into();
         self.length_reference += Vector4::from(report.velocity_reference) * h;
-        self.reference += nalgebra::Vector3::from(report.accepted_command) * h;
+        self.integrate(&report.accepted_command, h);
+    }
+
+    /// Integrates the accepted `command` (in the mode's frame) over `h` into the operator's
+    /// path, turned into the base frame at the path's pitch now, as the IK integrates its own.
+    fn integrate(&mut self, command: &[f64; 3], h: f64) {
+        self.reference += integrated_command(self.mode, command, self.reference[2]) * h;
         if let Some((low, high)) = self.clamp {
             // The operator's path as the controller accepts it: inside the IK's cartesian box.
             for j in 0..3 {
                 self.reference[j] = self.reference[j].clamp(low[j], high[j]);
             }
         }
+    }
+}
+
+/// The base-frame rate of the operator's path for the accepted `command` in `mode`'s frame at
+/// the path's pitch `pitch` \[rad\]: the command itself in all-DOF mode (the run's path as it
+/// always was), rotated by the pitch in tool-frame mode, its pitch rate dropped in pitch-free
+/// mode.
+fn integrated_command(
+    mode: ik_qp::ControlMode,
+    command: &[f64; 3],
+    pitch: f64,
+) -> nalgebra::Vector3<f64> {
+    let command = nalgebra::Vector3::from(*command);
+    match mode {
+        ik_qp::ControlMode::AllTaskDof => command,
+        _ => mode.command_to_base(&command, pitch),
     }
 }
 
@@ -383,5 +423,113 @@ impl Record {
             leakage_loss_j: 0.0,
             piston_work_j: 0.0,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ik_qp::ControlMode;
+    use nalgebra::Vector3;
+
+    fn scoring(mode: ControlMode, start: Vector3<f64>) -> Scoring {
+        Scoring {
+            reference: start,
+            length_reference: Vector4::zeros(),
+            clamp: None,
+            mode,
+        }
+    }
+
+    #[test]
+    fn a_constant_tool_frame_command_at_constant_pitch_is_a_straight_line_along_the_tilted_axes() {
+        // Closed form: at pitch p the tool axes are x_tool = (cos p, -sin p), z_tool =
+        // (sin p, cos p), so (u, w) held for T moves the path by T (u x_tool + w z_tool).
+        let (p, u, w) = (0.5236_f64, 0.1, -0.04);
+        let start = Vector3::new(3.1, 0.2, p);
+        let mut path = scoring(ControlMode::ToolFrame, start);
+        let (h, steps) = (0.02, 400);
+        for _ in 0..steps {
+            path.integrate(&[u, w, 0.0], h);
+        }
+        let t = h * steps as f64;
+        let expected = Vector3::new(
+            start[0] + t * (u * p.cos() + w * p.sin()),
+            start[1] + t * (-u * p.sin() + w * p.cos()),
+            p,
+        );
+        assert!(
+            (path.reference - expected).norm() < 1e-12,
+            "{} vs {expected}",
+            path.reference
+        );
+        // The base-frame integral of the same command would be 0.8 m off this line's end.
+        let mut base = scoring(ControlMode::AllTaskDof, start);
+        for _ in 0..steps {
+            base.integrate(&[u, w, 0.0], h);
+        }
+        assert!((base.reference - expected).norm() > 0.02);
+        // The error of a tool standing on the base-frame point, in the tool frame: the
+        // difference of the two paths along the tool's axes.
+        let d = expected - base.reference;
+        let e = in_commanded_frame(ControlMode::ToolFrame, [d[0], d[1]], p);
+        let along = [
+            d[0] * p.cos() - d[1] * p.sin(),
+            d[0] * p.sin() + d[1] * p.cos(),
+        ];
+        assert!((e[0] - along[0]).abs() < 1e-15 && (e[1] - along[1]).abs() < 1e-15);
+        assert!((e[0].hypot(e[1]) - d[0].hypot(d[1])).abs() < 1e-15);
+    }
+
+    #[test]
+    fn a_tool_frame_command_with_a_pitch_rate_integrates_to_the_arc() {
+        // u along the tool's x axis while the pitch turns at omega: d(x, z)/dt = u (cos p,
+        // -sin p) with p = p0 + omega t, so x = x0 + u/omega (sin p - sin p0) and z = z0 +
+        // u/omega (cos p - cos p0), an arc of radius u / omega. Forward Euler (the IK's and the
+        // path's integration) is within h/2 T u omega of it.
+        let (p0, u, omega) = (0.3_f64, 0.1, 0.4);
+        let start = Vector3::new(3.0, 0.5, p0);
+        let (h, steps) = (0.001, 3000);
+        let mut path = scoring(ControlMode::ToolFrame, start);
+        let mut worst = 0.0_f64;
+        for k in 1..=steps {
+            path.integrate(&[u, 0.0, omega], h);
+            let t = k as f64 * h;
+            let p = p0 + omega * t;
+            let exact = [
+                start[0] + u / omega * (p.sin() - p0.sin()),
+                start[1] + u / omega * (p.cos() - p0.cos()),
+            ];
+            worst = worst.max((path.reference[0] - exact[0]).hypot(path.reference[1] - exact[1]));
+            assert!((path.reference[2] - p).abs() < 1e-12);
+        }
+        let bound = h / 2.0 * (steps as f64 * h) * u * omega;
+        assert!(worst <= bound, "{worst} > {bound}");
+        // The base-frame integral of the same command (a straight line along base x) ends far
+        // from the arc's end.
+        let mut base = scoring(ControlMode::AllTaskDof, start);
+        for _ in 0..steps {
+            base.integrate(&[u, 0.0, omega], h);
+        }
+        let gap = (base.reference - path.reference).xy().norm();
+        assert!(gap > 100.0 * bound, "{gap}");
+    }
+
+    #[test]
+    fn the_pitch_free_path_drops_the_pitch_rate_and_the_all_dof_path_is_the_plain_integral() {
+        let start = Vector3::new(3.1, 0.2, 0.5);
+        let mut free = scoring(ControlMode::LinearPitchFree, start);
+        let mut all = scoring(ControlMode::AllTaskDof, start);
+        for _ in 0..100 {
+            free.integrate(&[0.1, -0.05, 0.3], 0.02);
+            all.integrate(&[0.1, -0.05, 0.3], 0.02);
+        }
+        let expected = Vector3::new(3.1 + 0.2, 0.2 - 0.1, 0.5);
+        assert!(
+            (free.reference - expected).norm() < 1e-12,
+            "{}",
+            free.reference
+        );
+        assert!((all.reference - (expected + Vector3::new(0.0, 0.0, 0.6))).norm() < 1e-12);
     }
 }

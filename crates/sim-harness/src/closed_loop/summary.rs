@@ -123,6 +123,62 @@ pub struct Summary {
     /// The machine's balance over the run (arm-kinematics' `Robot::balance` at the true
     /// lengths, chassis and tool of the robot file, no payload).
     pub tipping: TippingSummary,
+    // Control modes (issue 13, thesis section 3.5).
+    /// The control mode the run was driven in (the scenario's `ik.mode`).
+    pub control_mode: ik_qp::ControlMode,
+    /// The frame the position and velocity errors above are expressed in, the one the operator
+    /// commands in: `"base"` (all-DOF and pitch-free modes) or `"tool"` (tool-frame mode: x and
+    /// z along the axes of the tool at the path's pitch). The x/z error's length, the stop rule
+    /// and the contour error are the same in both.
+    pub error_frame: &'static str,
+    /// Smallest and largest true tool pitch over the run \[rad\].
+    pub pitch_range_rad: [f64; 2],
+    /// Smallest distance of each true cylinder length from its nearer end stop over the run
+    /// \[m\] (negative: past it).
+    pub min_stroke_margin_m: [f64; 4],
+}
+
+/// The error `base` (x, z in the base frame) in the frame the operator commands in `mode`, at
+/// the path's pitch `pitch` \[rad\]: itself in all-DOF and pitch-free modes, its components along
+/// the tool's axes `x_tool = (cos p, -sin p)` and `z_tool = (sin p, cos p)` in tool-frame mode.
+pub fn in_commanded_frame(mode: ik_qp::ControlMode, base: [f64; 2], pitch: f64) -> [f64; 2] {
+    match mode {
+        ik_qp::ControlMode::ToolFrame => {
+            let (sin, cos) = pitch.sin_cos();
+            [cos * base[0] - sin * base[1], sin * base[0] + cos * base[1]]
+        }
+        ik_qp::ControlMode::AllTaskDof | ik_qp::ControlMode::LinearPitchFree => base,
+    }
+}
+
+/// The position error (x, z, pitch) of `r` in the frame the operator commands in `mode`, and
+/// its velocity error (x, z): the commanded task velocity (the mode's command turned into the
+/// base frame at the path's pitch) less the true one, in the same frame.
+fn commanded_frame_errors(mode: ik_qp::ControlMode, r: &Record) -> ([f64; 3], [f64; 2]) {
+    let pitch = r.reference[2];
+    let position = in_commanded_frame(
+        mode,
+        [r.reference[0] - r.pose[0], r.reference[1] - r.pose[1]],
+        pitch,
+    );
+    let command = match mode {
+        ik_qp::ControlMode::AllTaskDof => r.command,
+        _ => mode
+            .command_to_base(&nalgebra::Vector3::from(r.command), pitch)
+            .into(),
+    };
+    let velocity = in_commanded_frame(
+        mode,
+        [
+            command[0] - r.task_velocity[0],
+            command[1] - r.task_velocity[1],
+        ],
+        pitch,
+    );
+    (
+        [position[0], position[1], r.reference[2] - r.pose[2]],
+        velocity,
+    )
 }
 
 /// The tipping margin over a run (part of [`Summary`]): the distance of the ground projection
@@ -381,13 +437,23 @@ pub(super) fn summarise(
     let mut total_variation = 0.0;
     let mut previous = [0.0f64; 4];
     let (mut mpc_failures, mut ik_failures, mut relaxations) = (0, 0, 0);
+    let mode = scenario.ik.mode;
+    let mut pitch_range = [f64::INFINITY, f64::NEG_INFINITY];
+    let mut stroke_margin = [f64::INFINITY; 4];
     for r in records {
+        let (error, velocity_error) = commanded_frame_errors(mode, r);
         for j in 0..3 {
-            max_err[j] = max_err[j].max((r.reference[j] - r.pose[j]).abs());
+            max_err[j] = max_err[j].max(error[j].abs());
         }
         for j in 0..2 {
-            sum_sq[j] += (r.reference[j] - r.pose[j]).powi(2);
-            max_vel[j] = max_vel[j].max((r.command[j] - r.task_velocity[j]).abs());
+            sum_sq[j] += error[j].powi(2);
+            max_vel[j] = max_vel[j].max(velocity_error[j].abs());
+        }
+        pitch_range = [pitch_range[0].min(r.pose[2]), pitch_range[1].max(r.pose[2])];
+        for i in 0..4 {
+            stroke_margin[i] = stroke_margin[i]
+                .min(r.lengths[i] - l_min[i])
+                .min(l_max[i] - r.lengths[i]);
         }
         max_flow = max_flow.max(r.flow_references.iter().map(|u| u.abs()).sum());
         for i in 0..4 {
@@ -463,5 +529,20 @@ pub(super) fn summarise(
         safety: Safety::default(),
         energy: EnergySummary::of(records),
         tipping: TippingSummary::of(&setup.robot, records),
+        control_mode: mode,
+        error_frame: match mode {
+            ik_qp::ControlMode::ToolFrame => "tool",
+            ik_qp::ControlMode::AllTaskDof | ik_qp::ControlMode::LinearPitchFree => "base",
+        },
+        pitch_range_rad: if records.is_empty() {
+            [0.0; 2]
+        } else {
+            pitch_range
+        },
+        min_stroke_margin_m: if records.is_empty() {
+            [0.0; 4]
+        } else {
+            stroke_margin
+        },
     }
 }
