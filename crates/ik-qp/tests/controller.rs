@@ -852,3 +852,53 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn pitch_free_with_a_cylinder_at_its_stop_keeps_x_z_when_the_task_rows_outweigh_the_null_space() {
+    // Pitch free (S = diag(1, 1, 0)): x and z from four cylinders, a two-dimensional null space.
+    // With cylinder 4 at its lower stop and a command whose minimum-norm solution retracts it,
+    // cylinders 1-3 can still make x and z, but only with motion the null-space term prices:
+    // the stop breaks the split of L_dot into task and null-space parts, and the QP trades the
+    // task (rows weighted W_t^2) against the null-space term (W) at those prices. With the
+    // thesis's unit task weights and W = diag(100, 100, 1, 100) the null space wins and the
+    // tool leaves its path; rows weighted 1000 (W_t^2 a hundred times max W) keep it.
+    let arm = PlanarArm::demo();
+    let mut start = arm.middle();
+    start[3] = arm.min[3];
+    let (_, jacobian) = arm.pose_and_jacobian(&start).expect("defined");
+    // The x/z motion of cylinder 4 alone retracting at 0.05 m/s.
+    let retract = jacobian.column(3) * -0.05;
+    let command = Vector3::new(retract[0], retract[1], 0.0);
+    assert!(command.norm() > 0.005, "{command}");
+    let path_rate_error = |task_weight: f64| {
+        let mut config = config();
+        config.mode = ControlMode::LinearPitchFree;
+        config.null_space.weights = [100.0, 100.0, 1.0, 100.0];
+        config.task_weights = [task_weight, task_weight, 0.1];
+        // Cylinders 1 and 2 50 mm from their desired lengths, as after a stretch of path.
+        let desired = start + Vector4::new(0.05, -0.05, 0.0, 0.0);
+        config.null_space.desired_lengths = Some(desired.into());
+        let mut controller = IkController::new(config, areas(), &arm, &start).expect("valid");
+        let step = controller.step(&arm, &command, &start).expect("valid");
+        assert_eq!(
+            step.report.cylinders[3],
+            Binding::Lower(LimitKind::Position),
+            "cylinder 4 held at its stop"
+        );
+        let realised = step.task_velocity;
+        (realised[0] - command[0]).hypot(realised[1] - command[1])
+    };
+    let (unit, heavy) = (path_rate_error(1.0), path_rate_error(1000.0));
+    // 1 mm/s off the path is 10 mm in 10 s, which the CLIK feedback then fights.
+    assert!(
+        unit > 1e-3,
+        "unit task weights: {:.2} mm/s off the path",
+        unit * 1e3
+    );
+    assert!(
+        heavy < unit / 100.0,
+        "task rows 1000: {:.4} mm/s, unit: {:.2} mm/s",
+        heavy * 1e3,
+        unit * 1e3
+    );
+}
