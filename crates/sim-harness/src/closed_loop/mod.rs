@@ -445,7 +445,7 @@ mod tests {
     fn a_constant_tool_frame_command_at_constant_pitch_is_a_straight_line_along_the_tilted_axes() {
         // Closed form: at pitch p the tool axes are x_tool = (cos p, -sin p), z_tool =
         // (sin p, cos p), so (u, w) held for T moves the path by T (u x_tool + w z_tool).
-        let (p, u, w) = (0.5236_f64, 0.1, -0.04);
+        let (p, u, w) = (0.45_f64, 0.1, -0.04);
         let start = Vector3::new(3.1, 0.2, p);
         let mut path = scoring(ControlMode::ToolFrame, start);
         let (h, steps) = (0.02, 400);
