@@ -70,13 +70,14 @@ pub struct Summary {
     pub sim_time_s: f64,
     /// Control interval h \[s\].
     pub control_interval_s: f64,
-    /// Largest |reference - pose| over the run \[m\].
+    /// Largest |reference - pose| over the run, along the axes of [`Summary::error_frame`] \[m\].
     pub max_abs_position_error_m: Xz,
-    /// RMS of reference - pose \[m\].
+    /// RMS of reference - pose, along the axes of [`Summary::error_frame`] \[m\].
     pub rms_position_error_m: Xz,
     /// Largest |pitch reference - pitch| \[rad\].
     pub max_abs_pitch_error_rad: f64,
-    /// Largest |commanded - true task velocity| \[m/s\].
+    /// Largest |commanded - true task velocity|, along the axes of [`Summary::error_frame`]
+    /// \[m/s\].
     pub max_abs_velocity_error_m_s: Xz,
     /// Largest sum of |flow reference| sent to the valves \[m^3/s\].
     pub max_sum_abs_flow_m3_s: f64,
