@@ -155,16 +155,23 @@ fn plots(result: &RunResult, dir: &Path) -> Result<Vec<String>> {
         save("xz_corners.png", &corners, 2, (520, 500))?;
     }
 
-    // Fig 4.11-4.12: position and velocity tracking errors.
-    let err = |j: usize| move |p: &Record| (p.reference[j] - p.pose[j]) * MM;
-    let verr = |j: usize| move |p: &Record| p.command[j] - p.task_velocity[j];
+    // Fig 4.11-4.12: position and velocity tracking errors, in the frame the operator commands
+    // (the base frame but in tool-frame mode).
     let s = &result.summary;
+    let mode = s.control_mode;
+    let err = |j: usize| move |p: &Record| closed_loop::commanded_frame_errors(mode, p).0[j] * MM;
+    let verr = |j: usize| move |p: &Record| closed_loop::commanded_frame_errors(mode, p).1[j];
+    let frame = if s.error_frame == "base" {
+        String::new()
+    } else {
+        format!(" ({} frame)", s.error_frame)
+    };
     save(
         "position_error.png",
         &[
             Panel::new(
                 format!(
-                    "position error, max |x| {:.2} mm, max |z| {:.2} mm",
+                    "position error{frame}, max |x| {:.2} mm, max |z| {:.2} mm",
                     s.max_abs_position_error_m.x * MM,
                     s.max_abs_position_error_m.z * MM
                 ),
@@ -186,7 +193,7 @@ fn plots(result: &RunResult, dir: &Path) -> Result<Vec<String>> {
         "velocity_error.png",
         &[Panel::new(
             format!(
-                "velocity error, max |x| {:.3} m/s, max |z| {:.3} m/s",
+                "velocity error{frame}, max |x| {:.3} m/s, max |z| {:.3} m/s",
                 s.max_abs_velocity_error_m_s.x, s.max_abs_velocity_error_m_s.z
             ),
             "time [s]",

@@ -21,7 +21,7 @@ pub use record::{
 };
 pub use summary::{
     EnergySummary, PressureSummary, SafeStopRecord, Safety, Summary, Timing, TimingBreakdown,
-    TippingSummary, Xz, in_commanded_frame,
+    TippingSummary, Xz, commanded_frame_errors, in_commanded_frame,
 };
 
 use std::time::Instant;

@@ -154,8 +154,9 @@ pub fn in_commanded_frame(mode: ik_qp::ControlMode, base: [f64; 2], pitch: f64) 
 
 /// The position error (x, z, pitch) of `r` in the frame the operator commands in `mode`, and
 /// its velocity error (x, z): the commanded task velocity (the mode's command turned into the
-/// base frame at the path's pitch) less the true one, in the same frame.
-fn commanded_frame_errors(mode: ik_qp::ControlMode, r: &Record) -> ([f64; 3], [f64; 2]) {
+/// base frame at the path's pitch) less the true one, in the same frame. In all-DOF mode
+/// exactly `reference - pose` and `command - task_velocity`.
+pub fn commanded_frame_errors(mode: ik_qp::ControlMode, r: &Record) -> ([f64; 3], [f64; 2]) {
     let pitch = r.reference[2];
     let position = in_commanded_frame(
         mode,
