@@ -185,96 +185,164 @@ fn no_false_stop_at_any_followable_speed() {
     }
 }
 
-/// Class 4: an operator driving out of reach in every direction, fast, with noisy sensors:
-/// no cylinder enters its end stop (the true length stays inside [L_min, L_max]), at any
-/// sensor noise up to the nominal level's few times.
-#[test]
-fn driving_out_of_reach_keeps_every_cylinder_out_of_its_end_stops() {
-    for (std_m, seed) in [(2e-4, 1), (2e-4, 7), (5e-4, 3)] {
-        let mut setup = base();
-        // The start this guard was proven on (both chambers at the same pressure). From the
-        // equilibrium start, with the unloaded chamber soft at tank pressure, the load presses
-        // a resting cylinder a few micrometres into its stop through the oil's compliance:
-        // `an_out_of_reach_square_only_touches_an_end_stop` bounds that touch.
-        setup.scenario.plant_start = sim_harness::scenario::PlantStart::EqualPressures;
-        setup.scenario.sensors.length_std_m = std_m;
-        setup.scenario.sensors.seed = seed;
-        setup.scenario.faults.clear();
-        let v = 0.5;
-        setup.scenario.operator = OperatorScript::from_segments(&[
-            (3.0, [v, 0.0, 0.0]),
-            (3.0, [0.0, v, 0.0]),
-            (6.0, [-v, 0.0, 0.0]),
-            (6.0, [0.0, -v, 0.0]),
-        ]);
-        let result = closed_loop::run(&setup, &mut |_| {}).expect("run");
-        let (l_min, l_max) = (setup.robot.cylinder_min(), setup.robot.cylinder_max());
-        let mut worst = (0.0f64, 0usize, 0.0f64);
-        let mut entry_speed = 0.0f64;
-        for r in &result.records {
-            for i in 0..4 {
-                let over = (l_min[i] - r.lengths[i]).max(r.lengths[i] - l_max[i]);
-                if over > 0.0 {
-                    entry_speed = entry_speed.max(r.velocities[i].abs());
-                }
-                if over > worst.0 {
-                    worst = (over, i + 1, r.time);
-                }
-            }
-        }
-        eprintln!("  fastest in an end stop {:.1} mm/s", entry_speed * 1e3);
-        eprintln!(
-            "sigma {} mm seed {seed}: deepest into an end stop {:.3} mm (cylinder {} at {:.2} s), events {:?}",
-            std_m * 1e3,
-            worst.0 * 1e3,
-            worst.1,
-            worst.2,
-            result.summary.safety.supervisor_events
-        );
-        assert!(
-            worst.0 <= 0.0,
-            "sigma {std_m}: cylinder {} {} mm into its end stop at {} s",
-            worst.1,
-            worst.0 * 1e3,
-            worst.2
-        );
-        assert!(result.summary.max_cylinder_limit_violation_m == 0.0);
-    }
+/// Deepest penetration of any cylinder into an end stop over a run \[m\] (0 if none), with the
+/// cylinder (1-based) and time, the fastest speed inside a stop \[m/s\], and per cylinder the
+/// closest approach to either end \[m\] (negative inside).
+struct StopContact {
+    depth: f64,
+    cylinder: usize,
+    time: f64,
+    speed_inside: f64,
+    closest: [f64; 4],
 }
 
-/// Class 4, the case: the thesis's noisy square (`scenarios/square/noise.ron`) with
-/// sides of 4 m, out of reach along x. Without the end-stop guard cylinder 3 meets its lower
-/// stop at 22 mm/s (measured on this branch); with it, it only touches: at most 2 mm/s, at most
-/// 0.05 mm into the stop's compliance. The touch that remains is the plant's: near the stop the
-/// real valve's flow lags its reference under the overrunning load (reference +5e-5 m^3/s, valve
-/// -2e-5 m^3/s), which no flow limit that never reverses a command can prevent.
-#[test]
-fn an_out_of_reach_square_only_touches_an_end_stop() {
-    let mut setup = Setup::load(&scenarios().join("square/noise.ron")).expect("noise square");
-    if let OperatorScript::Square { side_m, .. } = &mut setup.scenario.operator {
-        *side_m = 4.0;
-    }
-    let result = closed_loop::run(&setup, &mut |_| {}).expect("run");
+fn stop_contact(setup: &Setup, result: &RunResult) -> StopContact {
     let (l_min, l_max) = (setup.robot.cylinder_min(), setup.robot.cylinder_max());
-    let (mut depth, mut speed) = (0.0f64, 0.0f64);
+    let mut c = StopContact {
+        depth: 0.0,
+        cylinder: 0,
+        time: 0.0,
+        speed_inside: 0.0,
+        closest: [f64::INFINITY; 4],
+    };
     for r in &result.records {
         for i in 0..4 {
             let over = (l_min[i] - r.lengths[i]).max(r.lengths[i] - l_max[i]);
-            depth = depth.max(over);
+            c.closest[i] = c.closest[i].min(-over);
             if over > 0.0 {
-                speed = speed.max(r.velocities[i].abs());
+                c.speed_inside = c.speed_inside.max(r.velocities[i].abs());
+            }
+            if over > c.depth {
+                (c.depth, c.cylinder, c.time) = (over, i + 1, r.time);
             }
         }
     }
-    eprintln!(
-        "4 m square: {:.3} mm into an end stop, at most {:.1} mm/s there; {:?}",
-        depth * 1e3,
-        speed * 1e3,
-        result.summary.safety.supervisor_events
+    c
+}
+
+/// Class 4: an operator driving out of reach in every direction, fast, with noisy sensors:
+/// no cylinder enters its end stop (the true length stays inside [L_min, L_max]), over a sweep
+/// of speeds, sensor noise levels and seeds, from both plant starts. From the equilibrium start
+/// the meter-in chamber of a cylinder resting against its load holds ~90 bar while a saturated
+/// load-sensing pump swings its supply below it; before the guard took the valve's feed-forward
+/// into account (eq 3.9 opens the spool fully for any reference when P_s < P_in), cylinder 3
+/// entered its lower stop by 4-11 um at up to 30 mm/s there (docs/faults.md, "End stops").
+#[test]
+fn driving_out_of_reach_keeps_every_cylinder_out_of_its_end_stops() {
+    use sim_harness::scenario::PlantStart;
+    let mut near = [false; 4];
+    let mut failures = Vec::new();
+    for (start, pitch, v, std_m, seed) in [
+        (PlantStart::Equilibrium, false, 0.5, 2e-4, 7),
+        (PlantStart::Equilibrium, false, 0.5, 2e-4, 1),
+        (PlantStart::Equilibrium, false, 0.5, 5e-4, 3),
+        (PlantStart::Equilibrium, false, 0.3, 2e-4, 7),
+        (PlantStart::Equilibrium, false, 0.3, 5e-4, 5),
+        (PlantStart::Equilibrium, false, 0.15, 2e-4, 2),
+        (PlantStart::EqualPressures, false, 0.5, 2e-4, 1),
+        (PlantStart::EqualPressures, false, 0.5, 5e-4, 3),
+        (PlantStart::Equilibrium, true, 0.5, 2e-4, 1),
+        (PlantStart::Equilibrium, true, 0.5, 5e-4, 4),
+        (PlantStart::Equilibrium, true, 0.2, 2e-4, 6),
+        (PlantStart::EqualPressures, true, 0.5, 2e-4, 7),
+    ] {
+        let mut setup = base();
+        setup.scenario.plant_start = start;
+        setup.scenario.sensors.length_std_m = std_m;
+        setup.scenario.sensors.seed = seed;
+        setup.scenario.faults.clear();
+        // Out of reach the tool leaves its path: the run goes on.
+        setup.scenario.stop.max_position_error_m = 100.0;
+        let s = 1.5 / v;
+        setup.scenario.operator = if pitch {
+            // Pitch down and up at v rad/s into both ends of cylinder 4.
+            OperatorScript::from_segments(&[
+                (0.3, [0.0; 3]),
+                (0.5 * s, [0.0, 0.0, -v]),
+                (s, [0.0, 0.0, v]),
+                (0.5, [0.0; 3]),
+            ])
+        } else {
+            // Out of reach along +x, +z, -x and -z (the sides of 1.5 and 3 m).
+            OperatorScript::from_segments(&[
+                (s, [v, 0.0, 0.0]),
+                (s, [0.0, v, 0.0]),
+                (2.0 * s, [-v, 0.0, 0.0]),
+                (2.0 * s, [0.0, -v, 0.0]),
+            ])
+        };
+        let result = closed_loop::run(&setup, &mut |_| {}).expect("run");
+        let c = stop_contact(&setup, &result);
+        eprintln!(
+            "{start:?} pitch {pitch} {v} m/s sigma {} mm seed {seed}: deepest into an end stop {:.4} mm (cylinder {} at {:.2} s, {:.2} mm/s inside), closest approach {:?} mm",
+            std_m * 1e3,
+            c.depth * 1e3,
+            c.cylinder,
+            c.time,
+            c.speed_inside * 1e3,
+            c.closest.map(|d| (d * 1e4).round() / 10.0),
+        );
+        for i in 0..4 {
+            near[i] |= c.closest[i] < 5e-3;
+        }
+        if c.depth > 0.0 || result.summary.max_cylinder_limit_violation_m != 0.0 {
+            failures.push(format!(
+                "{start:?} pitch {pitch} {v} m/s sigma {std_m} seed {seed}: cylinder {} {:.4} mm into its end stop at {:.2} s",
+                c.cylinder,
+                c.depth * 1e3,
+                c.time
+            ));
+        }
+    }
+    // The sweep reaches the ends of more than one cylinder (within 5 mm), or it proves little.
+    assert!(
+        near.iter().filter(|n| **n).count() >= 2,
+        "cylinders brought within 5 mm of an end: {near:?}"
     );
-    assert!(speed < 2e-3, "{} mm/s in an end stop", speed * 1e3);
-    assert!(depth < 5e-5, "{} mm into an end stop", depth * 1e3);
-    // The script was not carried out (the square is out of reach): the summary says so.
-    assert!(!result.summary.completed);
-    assert!(result.summary.safety.path_fraction < 1.0);
+    assert!(failures.is_empty(), "{failures:#?}");
+}
+
+/// Class 4, the case: the thesis's noisy square (`scenarios/square/noise.ron`) with
+/// sides of 4 m, out of reach along x, over several noise seeds. Without the end-stop guard
+/// cylinder 3 met its lower stop at 22 mm/s; with the guard's valve model alone it still
+/// entered it by 19 um at 1.4 mm/s, driven by its valve opened fully under a starved supply.
+/// With the meter-out gain and the supply window no cylinder enters a stop.
+#[test]
+fn an_out_of_reach_square_keeps_every_cylinder_out_of_its_end_stops() {
+    let mut failures = Vec::new();
+    for seed in [None, Some(7), Some(11)] {
+        let mut setup = Setup::load(&scenarios().join("square/noise.ron")).expect("noise square");
+        if let OperatorScript::Square { side_m, .. } = &mut setup.scenario.operator {
+            *side_m = 4.0;
+        }
+        if let Some(seed) = seed {
+            setup.scenario.sensors.seed = seed;
+        }
+        let result = closed_loop::run(&setup, &mut |_| {}).expect("run");
+        let c = stop_contact(&setup, &result);
+        eprintln!(
+            "4 m square, seed {seed:?}: {:.4} mm into an end stop (cylinder {}), closest approach {:?} mm; {:?}",
+            c.depth * 1e3,
+            c.cylinder,
+            c.closest.map(|d| (d * 1e4).round() / 10.0),
+            result.summary.safety.supervisor_events
+        );
+        // Cylinder 3 is driven against its lower end (out of reach along x).
+        assert!(
+            c.closest[2] < 5e-3,
+            "cylinder 3 never came within 5 mm of its end"
+        );
+        if c.depth > 0.0 {
+            failures.push(format!(
+                "seed {seed:?}: cylinder {} {:.4} mm into its end stop at {:.2} s",
+                c.cylinder,
+                c.depth * 1e3,
+                c.time
+            ));
+        }
+        // The script was not carried out (the square is out of reach): the summary says so.
+        assert!(!result.summary.completed);
+        assert!(result.summary.safety.path_fraction < 1.0);
+    }
+    assert!(failures.is_empty(), "{failures:#?}");
 }

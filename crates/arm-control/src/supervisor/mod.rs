@@ -53,6 +53,8 @@ pub struct ChamberPressures {
     pub cap: [Option<f64>; N],
     /// Rod-side pressure of each cylinder.
     pub rod: [Option<f64>; N],
+    /// Supply pressure P_s (the end-stop guard's meter-in drop; `None`: not fitted).
+    pub supply: Option<f64>,
 }
 
 impl ChamberPressures {
@@ -61,6 +63,7 @@ impl ChamberPressures {
         Self {
             cap: measurement.cap_pressures,
             rod: measurement.rod_pressures,
+            supply: measurement.supply_pressure,
         }
     }
 
@@ -68,6 +71,7 @@ impl ChamberPressures {
     pub const NONE: Self = Self {
         cap: [None; N],
         rod: [None; N],
+        supply: None,
     };
 }
 
@@ -177,6 +181,8 @@ pub struct Supervisor {
     last_displacement: [f64; N],
     displacement_change: [f64; N],
     guard_lengths: [f64; N],
+    guard_pressures: ChamberPressures,
+    supply_history: Vec<f64>,
     rejection_history: Vec<[u8; N]>,
     rejections_in_window: [usize; N],
     jumps_in_window: [usize; N],
@@ -273,6 +279,15 @@ impl Supervisor {
             last_displacement: [0.0; N],
             displacement_change: [0.0; N],
             guard_lengths: [f64::NAN; N],
+            guard_pressures: ChamberPressures::NONE,
+            supply_history: vec![
+                f64::NAN;
+                window_intervals(
+                    "supervisor.end_stop_supply_window_s",
+                    config.end_stop_supply_window_s,
+                    h
+                )?
+            ],
             rejection_history: vec![[0; N]; rejection_window],
             rejections_in_window: [0; N],
             jumps_in_window: [0; N],
@@ -452,6 +467,18 @@ impl Supervisor {
         self.events.clear();
         self.resumed = false;
         self.guard_lengths = [measured[0], measured[1], measured[2], measured[3]];
+        self.guard_pressures = *pressures;
+        // The supply the guard counts on: the lowest finite sample over the window (none
+        // this interval: unknown, and the guard falls back to its valve model).
+        let slot = self.step % self.supply_history.len();
+        let supply = pressures.supply.filter(|p| p.is_finite());
+        self.supply_history[slot] = supply.unwrap_or(f64::NAN);
+        self.guard_pressures.supply = supply.map(|_| {
+            self.supply_history
+                .iter()
+                .filter(|p| p.is_finite())
+                .fold(f64::INFINITY, |low, &p| low.min(p))
+        });
         if !self.config.enabled {
             self.step += 1;
             return Screened {
@@ -819,12 +846,15 @@ impl Supervisor {
 
     /// The end-stop guard: limits each flow reference towards a stroke end so that the
     /// cylinder, commanded `u` over this interval and zero flow after it, comes to rest at least
-    /// `end_stop_margin_m` plus four standard deviations of the length noise short of the end. With the first-order valve of eq 3.26 from its
-    /// current flow q0 (the model's, fed with the references sent), the flow after the interval
-    /// is q1 = q0 + (1 - e^(-h / tau_v)) (u - q0); the cylinder moves (q0 + q1) h / 2 / A over
-    /// the interval and q1 tau_v / A while the valve closes. The limit never reverses the
-    /// command (at worst it becomes zero) and needs a finite length (the screened sample or its
-    /// prediction). Returns whether a reference was changed.
+    /// `end_stop_margin_m` plus four standard deviations of the length noise short of the end.
+    /// With the first-order valve of eq 3.26 from its current flow q0 (the model's, fed with the
+    /// references sent), the flow after the interval is q1 = q0 + (1 - e^(-h / tau_v)) (u - q0);
+    /// the cylinder moves (q0 + q1) h / 2 / A over the interval and q1 tau_v / A while the valve
+    /// closes. Where the pressures are measured, that travel is taken [`Self::meter_out_gain`]
+    /// times longer: the valve's feed-forward (eq 3.9) sizes the spool for the meter-in drop,
+    /// and a starved supply lets the meter-out side pass many times the reference. The limit
+    /// never reverses the command (at worst it becomes zero) and needs a finite length (the
+    /// screened sample or its prediction). Returns whether a reference was changed.
     fn guard_end_stops(&mut self, flows: &mut [f64; N]) -> bool {
         // The length used is a noisy sample: the margin covers four of its standard deviations.
         let margin = self.config.end_stop_margin_m + 4.0 * self.limits.sensors.length_std_m;
@@ -840,18 +870,40 @@ impl Supervisor {
             let a = self.valve_decay[i];
             let q0 = self.valve_flow[i];
             let lever = 0.5 * h + tau;
-            if *u > 0.0 {
-                let room = self.limits.cylinder_max[i] - margin - l;
-                let q1_max = (room * m.cap_area - 0.5 * h * q0) / lever;
-                let u_max = ((q1_max - (1.0 - a) * q0) / a).max(0.0);
+            let extending = *u > 0.0;
+            let (room, area, capacity) = if extending {
+                (
+                    self.limits.cylinder_max[i] - margin - l,
+                    m.cap_area,
+                    self.limits.flow_upper[i],
+                )
+            } else {
+                (
+                    l - self.limits.cylinder_min[i] - margin,
+                    m.cap_area * m.area_ratio,
+                    -self.limits.flow_lower[i],
+                )
+            };
+            // The valve passes up to `gain` times its reference towards the end (and its
+            // current flow, where that is towards the end too); starved, nothing goes that way.
+            let gain = self.meter_out_gain(i, extending, room * area, capacity, h + tau);
+            if gain.is_infinite() {
+                *u = 0.0;
+                changed = true;
+                continue;
+            }
+            let towards = if extending { q0 > 0.0 } else { q0 < 0.0 };
+            let q0 = if towards { gain * q0 } else { q0 };
+            if extending {
+                let q1_max = (room * area - 0.5 * h * q0) / lever;
+                let u_max = ((q1_max - (1.0 - a) * q0) / a / gain).max(0.0);
                 if *u > u_max {
                     *u = u_max;
                     changed = true;
                 }
             } else {
-                let room = l - self.limits.cylinder_min[i] - margin;
-                let q1_min = -(room * m.cap_area * m.area_ratio + 0.5 * h * q0) / lever;
-                let u_min = ((q1_min - (1.0 - a) * q0) / a).min(0.0);
+                let q1_min = -(room * area + 0.5 * h * q0) / lever;
+                let u_min = ((q1_min - (1.0 - a) * q0) / a / gain).min(0.0);
                 if *u < u_min {
                     *u = u_min;
                     changed = true;
@@ -859,6 +911,57 @@ impl Supervisor {
             }
         }
         changed
+    }
+
+    /// How many times faster than its valve model cylinder `i` may move towards a stroke end
+    /// (`extending` or not) under the measured pressures: the valve's feed-forward (eq 3.9)
+    /// opens the spool for the reference over the square root of the meter-in drop (P_s - P_C1
+    /// extending, P_s - P_C2 retracting), but when a load or the compressed oil of the meter-in
+    /// chamber drives the piston, the meter-out orifice sets the speed, sqrt(P_out / drop) times
+    /// the reference (tank at gauge zero). A starved supply (drop at or below zero) makes the
+    /// feed-forward open the spool fully for any reference of that sign. Both pressures are
+    /// taken four noise deviations on the unsafe side, the supply as the lowest sample of
+    /// `end_stop_supply_window_s` less the pump-margin alarm's fraction of dP_LS (a supply that
+    /// does not hold that margin over the inlet can fall below it within the interval). Returns
+    /// 1 when `end_stop_meter_out` is off or without the pressure sensors,
+    /// and 1 where even the wide-open valve (`capacity` \[m^3/s\], its flow limit at dP_LS,
+    /// scaled to the meter-out drop) could not use up `room_volume` \[m^3\] over `window`
+    /// \[s\] (h + tau_v): far from the ends the references are not touched; infinity when
+    /// starved near an end (the reference towards it becomes zero).
+    fn meter_out_gain(
+        &self,
+        i: usize,
+        extending: bool,
+        room_volume: f64,
+        capacity: f64,
+        window: f64,
+    ) -> f64 {
+        if !self.config.end_stop_meter_out {
+            return 1.0;
+        }
+        let p = &self.guard_pressures;
+        let (Some(supply), Some(cap), Some(rod)) = (p.supply, p.cap[i], p.rod[i]) else {
+            return 1.0;
+        };
+        if !(supply.is_finite() && cap.is_finite() && rod.is_finite()) {
+            return 1.0;
+        }
+        let noise = 4.0 * self.limits.sensors.pressure_std_pa;
+        // A supply that does not hold the pump's margin over the inlet (the pump-margin
+        // alarm's fraction of dP_LS) can fall below it within the interval: starved.
+        let starving = self.config.pump_margin_fraction * self.limits.margin_pressure;
+        let (inlet, outlet) = if extending { (cap, rod) } else { (rod, cap) };
+        let drop = supply - inlet - noise - starving;
+        let outlet = (outlet + noise).max(0.0);
+        let dp = self.limits.margin_pressure;
+        let wide_open = capacity * (outlet.max(dp) / dp).sqrt();
+        if room_volume >= wide_open * window {
+            return 1.0;
+        }
+        if drop <= 0.0 {
+            return f64::INFINITY;
+        }
+        (outlet / drop).sqrt().max(1.0)
     }
 
     /// Closes the interval: records the controller's outcome, advances the valve model with

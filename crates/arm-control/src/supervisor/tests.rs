@@ -377,6 +377,7 @@ fn ring(pressures: bool, pressure_step: bool) -> Vec<Event> {
         let p = ChamberPressures {
             cap: [Some(cap), Some(65e5), Some(65e5), Some(65e5)],
             rod: [Some(2e5); N],
+            supply: None,
         };
         let p = if pressures { p } else { ChamberPressures::NONE };
         s.screen_with_pressures(t, &y, &p, &rest, &zero);
@@ -456,6 +457,7 @@ fn a_stepping_pressure_sensor_cannot_hide_length_noise() {
         let p = ChamberPressures {
             cap: [Some(cap), Some(65e5), Some(65e5), Some(65e5)],
             rod: [Some(2e5); N],
+            supply: None,
         };
         s.screen_with_pressures(t, &y, &p, &rest, &zero);
         s.finish_step(&outcome(t), &[0.0; N]);
@@ -500,4 +502,101 @@ fn the_force_step_settings_are_checked() {
         let error = config.validate().expect_err(field).to_string();
         assert!(error.contains(field), "{error}");
     }
+}
+
+#[test]
+fn the_end_stop_guard_takes_the_valves_meter_out_gain() {
+    // Cylinder 1 retracting towards its lower end, the valve model at rest (q0 = 0). The
+    // meter-in side is the rod (P_s - P_C2), the meter-out the cap (P_C1 to tank).
+    let l = limits();
+    let h = 0.02;
+    let sigma = 4.0 * l.sensors.pressure_std_pa;
+    let starving = 0.5 * l.margin_pressure;
+    let config = SupervisorConfig {
+        enabled: false,
+        ..SupervisorConfig::default()
+    };
+    // `history`: supply samples screened before the last one, each with (cap, rod).
+    let guarded = |gap: f64, u: f64, history: &[f64], supply: Option<f64>, cap: f64, rod: f64| {
+        let mut s = Supervisor::new(&config, limits(), h).expect("supervisor");
+        let mut y = Vector4::repeat(1.2);
+        y[0] = l.cylinder_min[0] + gap;
+        let pressures = |p: Option<f64>| ChamberPressures {
+            cap: [Some(cap); N],
+            rod: [Some(rod); N],
+            supply: p,
+        };
+        let mut t = 0.0;
+        for p in history {
+            s.screen_with_pressures(
+                t,
+                &y,
+                &pressures(Some(*p)),
+                &at_rest(1.2),
+                &Vector3::zeros(),
+            );
+            s.finish_step(&outcome(t), &[0.0; N]);
+            t += h;
+        }
+        s.screen_with_pressures(t, &y, &pressures(supply), &at_rest(1.2), &Vector3::zeros());
+        let mut flows = [u, 0.0, 0.0, 0.0];
+        s.guard_flows(t, &mut flows);
+        flows[0]
+    };
+    let u = -1e-5;
+    // Without pressure sensors, or with a supply well above the rod side: the valve model's
+    // bound alone, which a small reference 5 mm off the end meets.
+    assert_eq!(guarded(0.005, u, &[], None, 40e5, 20e5), u);
+    assert_eq!(guarded(0.005, u, &[], Some(150e5), 40e5, 20e5), u);
+    // A supply below the rod side's 90 bar (the feed-forward of eq 3.9 would open the spool
+    // fully): nothing goes towards the end.
+    assert_eq!(guarded(0.005, u, &[], Some(85e5), 20e5, 90e5), 0.0);
+    // Nor when the supply holds less than half the pump's margin over the rod side (it can fall
+    // below it within the interval), nor when it fell below it within the supply window.
+    let thin = 90e5 + sigma + 0.9 * starving;
+    assert_eq!(guarded(0.005, u, &[], Some(thin), 20e5, 90e5), 0.0);
+    let window = (config.end_stop_supply_window_s / h).round() as usize;
+    let mut history = vec![150e5; window - 1];
+    history[0] = 85e5;
+    assert_eq!(guarded(0.005, u, &history, Some(150e5), 20e5, 90e5), 0.0);
+    // Once the low sample has left the window, the reference passes again.
+    history.insert(0, 85e5);
+    history[1] = 150e5;
+    assert_eq!(guarded(0.005, u, &history, Some(150e5), 20e5, 90e5), u);
+    // Far from the end even the wide-open valve cannot reach it before closing: untouched.
+    assert_eq!(guarded(0.2, u, &[], Some(85e5), 20e5, 90e5), u);
+    // A meter-out drop four times the meter-in one (after the noise and starvation
+    // allowances): the cylinder may move twice as fast as the reference, and the bound on a
+    // large reference 3 mm off the end halves (q0 = 0, so it is linear in the room).
+    let (supply, rod) = (60e5, 10e5);
+    let cap = 4.0 * (supply - rod - sigma - starving) - sigma;
+    let big = -2e-4;
+    let model = guarded(0.003, big, &[], None, cap, rod);
+    assert!(
+        model > big && model < 0.0,
+        "the model's bound binds: {model}"
+    );
+    let with_gain = guarded(0.003, big, &[], Some(supply), cap, rod);
+    assert!(
+        (with_gain - 0.5 * model).abs() < 1e-12,
+        "{with_gain} against {model} / 2"
+    );
+    // Off, the guard trusts its valve model as before.
+    let off = SupervisorConfig {
+        enabled: false,
+        end_stop_meter_out: false,
+        ..SupervisorConfig::default()
+    };
+    let mut s = Supervisor::new(&off, limits(), h).expect("supervisor");
+    let mut y = Vector4::repeat(1.2);
+    y[0] = l.cylinder_min[0] + 0.005;
+    let starved = ChamberPressures {
+        cap: [Some(20e5); N],
+        rod: [Some(90e5); N],
+        supply: Some(85e5),
+    };
+    s.screen_with_pressures(0.0, &y, &starved, &at_rest(1.2), &Vector3::zeros());
+    let mut flows = [u, 0.0, 0.0, 0.0];
+    s.guard_flows(0.0, &mut flows);
+    assert_eq!(flows[0], u);
 }
