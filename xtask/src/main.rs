@@ -9,6 +9,7 @@
 
 mod args;
 mod cases;
+mod end_stop;
 mod estimators;
 mod faults;
 mod limits;
@@ -81,6 +82,9 @@ enum Command {
     /// added delay of a command shaping (a delay, a moving average), on the square and on paths
     /// with diagonals, quick reversals and pitch changes; CSV, JSON and a PNG plot.
     Lookahead(lookahead::Args),
+    /// The end-stop guard's figure (issue 14): out of reach at 0.5 m/s with the guard's valve
+    /// model alone and with its meter-out gain; cylinder 3's approach to its lower end (CSV, PNG).
+    EndStop(end_stop::Args),
 }
 
 /// Parses the command line; every argument that takes a value accepts negative numbers, so that
@@ -111,6 +115,7 @@ fn main() -> std::process::ExitCode {
         Command::Tipping(args) => tipping::run(args),
         Command::Robustness(args) => robustness::run(args),
         Command::Lookahead(args) => lookahead::run(args),
+        Command::EndStop(args) => end_stop::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
