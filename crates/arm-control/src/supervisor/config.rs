@@ -106,12 +106,6 @@ pub struct SupervisorConfig {
     /// implausible (a corrupted message): the command is replaced by zero. Between the limit
     /// and this factor, the command is scaled down to the limit. Default 2.
     pub command_plausible_factor: f64,
-    /// Window over which the end-stop guard takes the lowest measured supply pressure as the
-    /// supply a valve can count on in the next interval \[s\]: a load-sensing pump under
-    /// demand swings its supply by tens of bar within one control interval. Default 0.4 (the
-    /// default machine's pump time constant is 0.325 s; its supply oscillates with a period of
-    /// about 0.2 s when it saturates).
-    pub end_stop_supply_window_s: f64,
     /// Whether the end-stop guard takes the valve's meter-out gain into account (the measured
     /// pressures, a starved supply; `docs/faults.md`, "End stops"). Off, it trusts the
     /// first-order valve model alone, as before issue 14's last fix. Default true.
@@ -145,7 +139,6 @@ impl Default for SupervisorConfig {
             pump_margin_fraction: 0.5,
             pump_alarm_s: 0.2,
             command_plausible_factor: 2.0,
-            end_stop_supply_window_s: 0.4,
             end_stop_meter_out: true,
         }
     }
@@ -190,7 +183,6 @@ impl SupervisorConfig {
             ("noise_floor_m", self.noise_floor_m),
             ("pump_alarm_s", self.pump_alarm_s),
             ("force_step_s", self.force_step_s),
-            ("end_stop_supply_window_s", self.end_stop_supply_window_s),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(Error::invalid(field(name), v, "a finite number >= 0"));

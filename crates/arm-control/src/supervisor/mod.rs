@@ -182,7 +182,7 @@ pub struct Supervisor {
     displacement_change: [f64; N],
     guard_lengths: [f64; N],
     guard_pressures: ChamberPressures,
-    supply_history: Vec<f64>,
+    last_supply: f64,
     rejection_history: Vec<[u8; N]>,
     rejections_in_window: [usize; N],
     jumps_in_window: [usize; N],
@@ -280,14 +280,7 @@ impl Supervisor {
             displacement_change: [0.0; N],
             guard_lengths: [f64::NAN; N],
             guard_pressures: ChamberPressures::NONE,
-            supply_history: vec![
-                f64::NAN;
-                window_intervals(
-                    "supervisor.end_stop_supply_window_s",
-                    config.end_stop_supply_window_s,
-                    h
-                )?
-            ],
+            last_supply: f64::NAN,
             rejection_history: vec![[0; N]; rejection_window],
             rejections_in_window: [0; N],
             jumps_in_window: [0; N],
@@ -468,17 +461,19 @@ impl Supervisor {
         self.resumed = false;
         self.guard_lengths = [measured[0], measured[1], measured[2], measured[3]];
         self.guard_pressures = *pressures;
-        // The supply the guard counts on: the lowest finite sample over the window (none
-        // this interval: unknown, and the guard falls back to its valve model).
-        let slot = self.step % self.supply_history.len();
+        // The supply the guard counts on: a falling supply extrapolated over one interval (a
+        // saturated load-sensing pump swings it by tens of bar per interval); no sample this
+        // interval: unknown, and the guard falls back to its valve model.
         let supply = pressures.supply.filter(|p| p.is_finite());
-        self.supply_history[slot] = supply.unwrap_or(f64::NAN);
-        self.guard_pressures.supply = supply.map(|_| {
-            self.supply_history
-                .iter()
-                .filter(|p| p.is_finite())
-                .fold(f64::INFINITY, |low, &p| low.min(p))
+        let last = self.last_supply;
+        self.guard_pressures.supply = supply.map(|now| {
+            if last.is_finite() {
+                (2.0 * now - last).min(now)
+            } else {
+                now
+            }
         });
+        self.last_supply = supply.unwrap_or(f64::NAN);
         if !self.config.enabled {
             self.step += 1;
             return Screened {
@@ -920,8 +915,8 @@ impl Supervisor {
     /// chamber drives the piston, the meter-out orifice sets the speed, sqrt(P_out / drop) times
     /// the reference (tank at gauge zero). A starved supply (drop at or below zero) makes the
     /// feed-forward open the spool fully for any reference of that sign. Both pressures are
-    /// taken four noise deviations on the unsafe side, the supply as the lowest sample of
-    /// `end_stop_supply_window_s` less the pump-margin alarm's fraction of dP_LS (a supply that
+    /// taken four noise deviations on the unsafe side, the supply extrapolated over the
+    /// interval where it falls, less the pump-margin alarm's fraction of dP_LS (a supply that
     /// does not hold that margin over the inlet can fall below it within the interval). Returns
     /// 1 when `end_stop_meter_out` is off or without the pressure sensors,
     /// and 1 where even the wide-open valve (`capacity` \[m^3/s\], its flow limit at dP_LS,

@@ -552,17 +552,14 @@ fn the_end_stop_guard_takes_the_valves_meter_out_gain() {
     // fully): nothing goes towards the end.
     assert_eq!(guarded(0.005, u, &[], Some(85e5), 20e5, 90e5), 0.0);
     // Nor when the supply holds less than half the pump's margin over the rod side (it can fall
-    // below it within the interval), nor when it fell below it within the supply window.
+    // below it within the interval), nor when, falling, it would reach that within the next
+    // interval (125 bar after 150: 100 bar extrapolated, less than 90 + 2 + 10 bar).
     let thin = 90e5 + sigma + 0.9 * starving;
     assert_eq!(guarded(0.005, u, &[], Some(thin), 20e5, 90e5), 0.0);
-    let window = (config.end_stop_supply_window_s / h).round() as usize;
-    let mut history = vec![150e5; window - 1];
-    history[0] = 85e5;
-    assert_eq!(guarded(0.005, u, &history, Some(150e5), 20e5, 90e5), 0.0);
-    // Once the low sample has left the window, the reference passes again.
-    history.insert(0, 85e5);
-    history[1] = 150e5;
-    assert_eq!(guarded(0.005, u, &history, Some(150e5), 20e5, 90e5), u);
+    assert_eq!(guarded(0.005, u, &[150e5], Some(125e5), 20e5, 90e5), 0.0);
+    // Rising, or falling slowly, it passes.
+    assert_eq!(guarded(0.005, u, &[100e5], Some(125e5), 20e5, 90e5), u);
+    assert_eq!(guarded(0.005, u, &[130e5], Some(125e5), 20e5, 90e5), u);
     // Far from the end even the wide-open valve cannot reach it before closing: untouched.
     assert_eq!(guarded(0.2, u, &[], Some(85e5), 20e5, 90e5), u);
     // A meter-out drop four times the meter-in one (after the noise and starvation
