@@ -23,6 +23,7 @@ mod plot;
 mod progress;
 mod robustness;
 mod square;
+mod stability;
 mod step;
 mod test_all;
 mod text;
@@ -85,6 +86,10 @@ enum Command {
     /// The end-stop guard's figure (issue 14): out of reach at 0.5 m/s with the guard's valve
     /// model alone and with its meter-out gain; cylinder 3's approach to its lower end (CSV, PNG).
     EndStop(end_stop::Args),
+    /// The stability and feasibility map of the unconstrained MPC + CLIK loop (issue 19): the
+    /// closed-loop eigenvalues over valve time constant, area and leakage errors, checked by
+    /// simulation; CSV, JSON and a PNG map.
+    Stability(stability::Args),
 }
 
 /// Parses the command line; every argument that takes a value accepts negative numbers, so that
@@ -116,6 +121,7 @@ fn main() -> std::process::ExitCode {
         Command::Robustness(args) => robustness::run(args),
         Command::Lookahead(args) => lookahead::run(args),
         Command::EndStop(args) => end_stop::run(args),
+        Command::Stability(args) => stability::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -32,6 +32,9 @@
 //!   screening and Monte Carlo over every actuator's Table 3.1 parameters, the pump, the tool's
 //!   mass and the sensor noise, each run a closed-loop scenario, as used by
 //!   `cargo xtask robustness`.
+//! - [`stability`]: the stability and feasibility map of the unconstrained MPC + CLIK loop on
+//!   the first-order model over a grid of model errors (issue 19), its eigenvalues checked
+//!   against simulations of the same controller code, as used by `cargo xtask stability`.
 //!
 //! Main types: [`scenario::Scenario`], [`scenario::Setup`], [`plant::SimulatedMachine`],
 //! [`closed_loop::run`] and [`closed_loop::run_with`] -> [`closed_loop::RunResult`]
@@ -61,6 +64,7 @@ pub mod report;
 pub mod robustness;
 pub mod scenario;
 pub mod sensors;
+pub mod stability;
 pub mod step;
 pub mod study;
 

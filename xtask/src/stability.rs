@@ -1,0 +1,399 @@
+//! `cargo xtask stability`: the stability and feasibility map of the unconstrained MPC + CLIK
+//! loop on the first-order model (issue 19; the analysis is `sim_harness::stability`).
+//!
+//! `stability [--scenario FILE] [--grid N] [--out DIR]` linearises the cascade of the scenario
+//! (default `scenarios/square/nominal.ron`) at the four sides of its square, maps the spectral
+//! radius of the loop against a first-order plant with the valve time constant, the piston
+//! areas and the leakage in error over an N x N grid (and the leakage axis), searches the
+//! feasible initial error at the start pose, checks the eigenvalues against simulations of the
+//! same controller code, and writes into `DIR` (default `target/stability`):
+//! `stability_map.csv` (one row per grid point), `decay_checks.csv`, `stability.json`
+//! (settings, points, gain checks, the rho = 1 boundary per point, the checks, timing) and
+//! `stability_map.png`.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use serde_json::json;
+use sim_harness::stability::{Analysis, MapSettings, StabilityMap, map, square_points};
+
+use crate::args;
+use crate::output::{OutputDir, write_atomically};
+use crate::plot::{Panel, Series, save_png};
+
+/// The stability and feasibility map of the unconstrained loop.
+#[derive(Debug, Clone, clap::Args)]
+pub struct Args {
+    /// Scenario (RON) whose controller, robot and hydraulics are analysed [default:
+    /// scenarios/square/nominal.ron].
+    #[arg(long)]
+    pub scenario: Option<PathBuf>,
+    /// Points per axis of the tau ratio x area ratio grid (log-spaced; at most 200).
+    #[arg(long, default_value_t = 9, value_parser = args::count::<1>)]
+    pub grid: usize,
+    /// Smallest and largest tau_v,true / tau_v,model of the grid.
+    #[arg(long, num_args = 2, value_names = ["FROM", "TO"], value_parser = args::positive, default_values_t = [0.25, 64.0])]
+    pub tau_range: Vec<f64>,
+    /// Smallest and largest A_true / A_model of the grid.
+    #[arg(long, num_args = 2, value_names = ["FROM", "TO"], value_parser = args::positive, default_values_t = [0.125, 8.0])]
+    pub area_range: Vec<f64>,
+    /// Output folder [default: target/stability].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .map_or_else(|| PathBuf::from("."), Path::to_path_buf)
+}
+
+/// Runs `cargo xtask stability ...`.
+pub fn run(args: Args) -> Result<()> {
+    let started = Instant::now();
+    let scenario = args
+        .scenario
+        .clone()
+        .unwrap_or_else(|| workspace_root().join("scenarios/square/nominal.ron"));
+    if args.grid > 200 {
+        anyhow::bail!("--grid {}: at most 200 points per axis", args.grid);
+    }
+    let out = OutputDir::lock(
+        &args
+            .out
+            .clone()
+            .unwrap_or_else(|| workspace_root().join("target/stability")),
+    )?;
+    let analysis = Analysis::load(&scenario)?;
+    let points = square_points(&analysis).context("the operating points")?;
+    let settings = MapSettings {
+        grid: args.grid,
+        tau_range: (args.tau_range[0], args.tau_range[1]),
+        area_range: (args.area_range[0], args.area_range[1]),
+        ..MapSettings::default()
+    };
+    let result = map(&analysis, &points, &settings)?;
+    let wall = started.elapsed().as_secs_f64();
+    write(&out, &scenario, &result, wall)?;
+    print_summary(&result, wall);
+    println!("wrote {}", out.dir().display());
+    Ok(())
+}
+
+/// For each tau ratio, the area ratios between grid neighbours where rho crosses 1
+/// (interpolated in log rho over log area), for one point and leakage 0.
+fn boundary(result: &StabilityMap, point: usize) -> Vec<(f64, f64)> {
+    let leak0 = result.settings.leakages[0];
+    let mut out = Vec::new();
+    for &tau in &result.tau_ratios {
+        let row: Vec<(f64, f64)> = result
+            .grid
+            .iter()
+            .filter(|g| g.point == point && g.error.leakage == leak0 && g.error.tau_ratio == tau)
+            .map(|g| (g.error.area_ratio, g.spectrum.radius))
+            .collect();
+        for w in row.windows(2) {
+            let ((a0, r0), (a1, r1)) = (w[0], w[1]);
+            if (r0 - 1.0) * (r1 - 1.0) < 0.0 {
+                let f = (r0.ln()) / (r0.ln() - r1.ln());
+                out.push((tau, (a0.ln() + f * (a1.ln() - a0.ln())).exp()));
+            }
+        }
+    }
+    out
+}
+
+/// For each area ratio, the tau ratios where rho crosses 1 (the boundary along tau).
+fn boundary_tau(result: &StabilityMap, point: usize) -> Vec<(f64, f64)> {
+    let leak0 = result.settings.leakages[0];
+    let mut out = Vec::new();
+    for &area in &result.area_ratios {
+        let row: Vec<(f64, f64)> = result
+            .grid
+            .iter()
+            .filter(|g| g.point == point && g.error.leakage == leak0 && g.error.area_ratio == area)
+            .map(|g| (g.error.tau_ratio, g.spectrum.radius))
+            .collect();
+        for w in row.windows(2) {
+            let ((t0, r0), (t1, r1)) = (w[0], w[1]);
+            if (r0 - 1.0) * (r1 - 1.0) < 0.0 {
+                let f = (r0.ln()) / (r0.ln() - r1.ln());
+                out.push(((t0.ln() + f * (t1.ln() - t0.ln())).exp(), area));
+            }
+        }
+    }
+    out
+}
+
+fn write(out: &OutputDir, scenario: &Path, result: &StabilityMap, wall: f64) -> Result<()> {
+    let mut csv = String::from(
+        "point,tau_ratio,area_ratio,leakage_m3_per_pa_s,spectral_radius,argument_rad,stable,feasible_error_m\n",
+    );
+    for g in &result.grid {
+        let feasible = g
+            .feasibility
+            .map_or_else(String::new, |f| format!("{:e}", f.error_m));
+        writeln!(
+            csv,
+            "{},{:e},{:e},{:e},{:.12e},{:.6},{},{}",
+            result.points[g.point].name,
+            g.error.tau_ratio,
+            g.error.area_ratio,
+            g.error.leakage,
+            g.spectrum.radius,
+            g.spectrum.argument,
+            u8::from(g.spectrum.radius < 1.0),
+            feasible
+        )?;
+    }
+    write_atomically(&out.path("stability_map.csv"), csv)?;
+    let mut checks = String::from(
+        "point,tau_ratio,area_ratio,leakage_m3_per_pa_s,spectral_radius,radius_at_kick,measured_factor,predicted_factor,measured_vs_predicted,constrained_intervals,window_from,window_to\n",
+    );
+    for c in &result.decay_checks {
+        writeln!(
+            checks,
+            "{},{:e},{:e},{:e},{:.9},{:.9},{:.9},{:.9},{:.3e},{},{},{}",
+            c.point,
+            c.error.tau_ratio,
+            c.error.area_ratio,
+            c.error.leakage,
+            c.radius,
+            c.radius_at_kick,
+            c.measured_factor,
+            c.predicted_factor,
+            (c.measured_factor - c.predicted_factor) / c.predicted_factor,
+            c.constrained_intervals,
+            c.window.0,
+            c.window.1
+        )?;
+    }
+    write_atomically(&out.path("decay_checks.csv"), checks)?;
+    let boundaries: Vec<_> = (0..result.points.len())
+        .map(|p| {
+            json!({
+                "point": result.points[p].name,
+                "along_area": boundary(result, p),
+                "along_tau": boundary_tau(result, p),
+            })
+        })
+        .collect();
+    let json = json!({
+        "scenario": scenario.display().to_string(),
+        "settings": result.settings,
+        "points": result.points,
+        "gain_checks": result.gain_checks,
+        "tau_ratios": result.tau_ratios,
+        "area_ratios": result.area_ratios,
+        "boundary_rho_1": boundaries,
+        "leakage_radius_change": result.leakage_radius_change,
+        "decay_checks": result.decay_checks,
+        "grid": result.grid,
+        "timing": { "wall_time_s": wall },
+    });
+    write_atomically(
+        &out.path("stability.json"),
+        serde_json::to_string_pretty(&json)?,
+    )?;
+    plot(out, result)
+}
+
+fn plot(out: &OutputDir, result: &StabilityMap) -> Result<()> {
+    let leak0 = result.settings.leakages[0];
+    let mut panels = Vec::new();
+    for (p, point) in result.points.iter().enumerate() {
+        let (mut stable, mut unstable) = (Vec::new(), Vec::new());
+        for g in result
+            .grid
+            .iter()
+            .filter(|g| g.point == p && g.error.leakage == leak0)
+        {
+            let xy = (g.error.tau_ratio.log2(), g.error.area_ratio.log2());
+            if g.spectrum.radius < 1.0 {
+                stable.push(xy);
+            } else {
+                unstable.push(xy);
+            }
+        }
+        let mut edge: Vec<(f64, f64)> = boundary(result, p)
+            .into_iter()
+            .chain(boundary_tau(result, p))
+            .map(|(t, a)| (t.log2(), a.log2()))
+            .collect();
+        edge.sort_by(|a, b| a.1.total_cmp(&b.1));
+        let mut panel = Panel::new(
+            format!("{}: stable (rho < 1) and unstable", point.name),
+            "log2(tau_v,true / tau_v,model)",
+            "log2(A_true / A_model)",
+        )
+        .with(Series::points("rho < 1", stable).with_color(2))
+        .with(Series::points("rho >= 1", unstable).with_color(3));
+        if !edge.is_empty() {
+            panel = panel.with(Series::points("rho = 1 (interpolated)", edge).with_color(0));
+        }
+        panels.push(panel);
+    }
+    // rho against the tau ratio at area ratio 1 (nearest grid row), every point.
+    let mid_area = result.area_ratios[result.area_ratios.len() / 2];
+    let mut rho_panel = Panel::new(
+        format!("spectral radius at A_true / A_model = {mid_area:.3}"),
+        "log2(tau_v,true / tau_v,model)",
+        "rho",
+    );
+    for (p, point) in result.points.iter().enumerate() {
+        let line: Vec<(f64, f64)> = result
+            .grid
+            .iter()
+            .filter(|g| g.point == p && g.error.leakage == leak0 && g.error.area_ratio == mid_area)
+            .map(|g| (g.error.tau_ratio.log2(), g.spectrum.radius))
+            .collect();
+        rho_panel = rho_panel.with(Series::line(point.name.clone(), line));
+    }
+    let (t0, t1) = result.settings.tau_range;
+    rho_panel = rho_panel.with(Series::dashed(
+        "rho = 1",
+        vec![(t0.log2(), 1.0), (t1.log2(), 1.0)],
+    ));
+    panels.push(rho_panel);
+    // The checks: measured factor against the linear loop's prediction over the same window.
+    let pairs = |constrained: bool| -> Vec<(f64, f64)> {
+        result
+            .decay_checks
+            .iter()
+            .filter(|c| (c.constrained_intervals > 0) == constrained)
+            .map(|c| (c.predicted_factor, c.measured_factor))
+            .collect()
+    };
+    let all: Vec<(f64, f64)> = pairs(false).into_iter().chain(pairs(true)).collect();
+    let lo = all
+        .iter()
+        .map(|p| p.0.min(p.1))
+        .fold(f64::INFINITY, f64::min);
+    let hi = all.iter().map(|p| p.0.max(p.1)).fold(0.0, f64::max);
+    panels.push(
+        Panel::new(
+            "simulation checks: factor per interval after a kick",
+            "linear loop's prediction (same window)",
+            "measured with the controller's code",
+        )
+        .with(Series::points("unconstrained runs", pairs(false)).with_color(2))
+        .with(Series::points("a constraint active", pairs(true)).with_color(3))
+        .with(Series::dashed("equal", vec![(lo, lo), (hi, hi)])),
+    );
+    // Feasibility at the start pose against tau ratio, per area ratio row (mm).
+    let mut feasible = Panel::new(
+        format!(
+            "{}: largest unconstrained initial error",
+            result.points[0].name
+        ),
+        "log2(tau_v,true / tau_v,model)",
+        "initial task error [mm]",
+    );
+    for &area in &result.area_ratios {
+        let line: Vec<(f64, f64)> = result
+            .grid
+            .iter()
+            .filter(|g| g.point == 0 && g.error.leakage == leak0 && g.error.area_ratio == area)
+            .filter_map(|g| {
+                g.feasibility
+                    .map(|f| (g.error.tau_ratio.log2(), f.error_m * 1e3))
+            })
+            .collect();
+        feasible = feasible.with(Series::line(format!("A ratio {area:.2}"), line));
+    }
+    panels.push(feasible);
+    save_png(&out.path("stability_map.png"), &panels, 3, (640, 480))
+}
+
+fn print_summary(result: &StabilityMap, wall: f64) {
+    for (p, point) in result.points.iter().enumerate() {
+        let check = &result.gain_checks[p];
+        let edge = boundary_tau(result, p);
+        println!(
+            "{}: MPC gain vs solver {:.1e} (relative, {} points); rho = 1 at tau ratio {}",
+            point.name,
+            check.max_relative_error,
+            check.points,
+            edge.iter()
+                .map(|(t, a)| format!("{t:.2} (A {a:.2})"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        let leading: Vec<String> = result.nominal_eigenvalues[p]
+            .iter()
+            .take(8)
+            .map(|(r, a)| format!("{r:.4}@{a:.3}"))
+            .collect();
+        println!("  nominal |lambda|@arg: {}", leading.join(" "));
+    }
+    for c in &result.decay_checks {
+        println!(
+            "check tau {:.3} A {:.3} c_l {:.0e}: rho {:.5} (at the kick {:.5}), measured {:.5}, linear prediction {:.5}, constrained intervals {}",
+            c.error.tau_ratio,
+            c.error.area_ratio,
+            c.error.leakage,
+            c.radius,
+            c.radius_at_kick,
+            c.measured_factor,
+            c.predicted_factor,
+            c.constrained_intervals
+        );
+        if std::env::var_os("STABILITY_SERIES").is_some() {
+            for (k, (d, p)) in c.series.iter().zip(&c.predicted).enumerate() {
+                println!("  {k} {d:.4e} {p:.4e}");
+            }
+        }
+    }
+    println!(
+        "leakage changes rho by at most {:.1e}; {:.1} s",
+        result.leakage_radius_change, wall
+    );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 2 x 2 map of the nominal square in seconds: the MPC gain equals the solver's answer,
+    /// the nominal loop is stable, leakage leaves the eigenvalues alone, and every simulation
+    /// check's measured factor matches its spectral radius.
+    #[test]
+    fn small_map_agrees_with_simulation() {
+        let analysis =
+            Analysis::load(&workspace_root().join("scenarios/square/nominal.ron")).expect("loads");
+        let points = square_points(&analysis).expect("points");
+        let settings = MapSettings {
+            grid: 2,
+            feasibility_intervals: 50,
+            ..MapSettings::default()
+        };
+        let result = map(&analysis, &points[..1], &settings).expect("map");
+        for check in &result.gain_checks {
+            assert!(check.max_relative_error < 1e-9, "{check:?}");
+        }
+        assert!(result.leakage_radius_change < 1e-12);
+        let nominal = &result.decay_checks[0];
+        assert_eq!(nominal.error, sim_harness::stability::ModelError::NONE);
+        assert!(nominal.radius < 1.0);
+        assert_eq!(nominal.constrained_intervals, 0, "{nominal:?}");
+        let mut compared = 0;
+        for c in result
+            .decay_checks
+            .iter()
+            .filter(|c| c.constrained_intervals == 0)
+        {
+            // The controller's runs follow the linear loop's prediction over the same window,
+            // and decay where it is stable.
+            let relative = (c.measured_factor - c.predicted_factor).abs() / c.predicted_factor;
+            assert!(relative < 0.005, "{c:?}");
+            assert!((c.radius_at_kick - c.radius).abs() < 0.01, "{c:?}");
+            if c.radius < 0.999 {
+                assert!(c.measured_factor < 1.0, "{c:?}");
+            }
+            compared += 1;
+        }
+        assert!(compared >= 3, "{compared} unconstrained checks");
+    }
+}
