@@ -25,6 +25,12 @@
 //! eq 8.21 with a safety factor), the error norm diffsol's weighted RMS norm, and the dense
 //! output between steps a cubic Hermite interpolant on the end values and slopes.
 //!
+//! Without a rigid load the plant's Jacobian is an arrowhead (each cylinder's five states
+//! couple to the others only through the pump's two): such a Jacobian, checked entry by entry,
+//! is factorised by elimination within its blocks ([`Layout::Arrow`]), about a tenth of the
+//! dense LU's work, and solved over its pattern only (docs/hydraulics.md, "The arrowhead
+//! factorisation").
+//!
 //! [`IntegrationMethod::Ros34Pw2`]: crate::IntegrationMethod::Ros34Pw2
 
 /// gamma, the diagonal of the method.
@@ -75,6 +81,13 @@ pub(crate) trait Equations {
     fn rhs(&self, y: &[f64], out: &mut [f64]);
     /// `df/dy` at `y` into the column-major `out` (n * n).
     fn jacobian(&self, y: &[f64], out: &mut [f64]);
+    /// The Jacobian's expected block structure, if it has one: `(size, count)` diagonal
+    /// blocks of `size` states first, coupled only through the `n - size * count` border
+    /// states that follow (an arrowhead). It is a hint: each Jacobian is checked against it
+    /// entry by entry before the structure is used.
+    fn blocks(&self) -> Option<(usize, usize)> {
+        None
+    }
 }
 
 /// Counters of one call to [`Ros34Pw2::integrate`].
@@ -86,7 +99,28 @@ pub(crate) struct Counters {
     pub rejected: usize,
     /// LU factorisations of the iteration matrix.
     pub factorisations: usize,
+    /// Of those, the ones done densely although the Jacobian had its arrowhead structure
+    /// (a block pivot too small against the border rows; see [`Layout`]).
+    pub dense_fallbacks: usize,
 }
+
+/// The sparsity of the iteration matrix that the factorisation and the solves exploit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Layout {
+    /// No structure used: dense LU with partial pivoting.
+    Dense,
+    /// An arrowhead: `count` diagonal blocks of `size` states (a cylinder's five), coupled
+    /// only through the border states after them (the pump's two). Gaussian elimination
+    /// pivots within each block, then among the border rows, and creates no fill outside
+    /// that pattern: for the four-cylinder plant about a tenth of the dense LU's work.
+    Arrow { size: usize, count: usize },
+}
+
+/// Threshold of the block pivots (threshold partial pivoting, as sparse LU codes use): a
+/// block's pivot must be at least this fraction of the largest entry of its column, border
+/// rows included, or the matrix is factorised densely. It bounds the growth of the entries to
+/// `1 + 1 / PIVOT_THRESHOLD` per elimination step.
+const PIVOT_THRESHOLD: f64 = 0.1;
 
 /// What the integrator shows its caller after each accepted step: the step's start and end
 /// (time, state, slope), from which [`hermite`] interpolates.
@@ -143,9 +177,13 @@ pub(crate) struct Ros34Pw2 {
     rtol: f64,
     atol: Vec<f64>,
     jac: Vec<f64>,
-    /// LU factors of `I - h gamma J` (column-major) and the row permutation.
+    /// The structure `jac` has (checked entry by entry at each evaluation).
+    jac_layout: Layout,
+    /// LU factors of `I - h gamma J` (column-major), the row permutation, and the structure
+    /// the factorisation used.
     lu: Vec<f64>,
     pivots: Vec<usize>,
+    lu_layout: Layout,
     k: [Vec<f64>; 4],
     stage: Vec<f64>,
     sum: Vec<f64>,
@@ -172,8 +210,10 @@ impl Ros34Pw2 {
             rtol,
             atol: atol.to_vec(),
             jac: vec![0.0; n * n],
+            jac_layout: Layout::Dense,
             lu: vec![0.0; n * n],
             pivots: vec![0; n],
+            lu_layout: Layout::Dense,
             k: [zeros(), zeros(), zeros(), zeros()],
             stage: zeros(),
             sum: zeros(),
@@ -301,6 +341,7 @@ impl Ros34Pw2 {
             eqn.jacobian(&self.y, &mut self.lu);
             if self.lu.iter().all(|v| v.is_finite()) {
                 self.jac.copy_from_slice(&self.lu);
+                self.jac_layout = layout_of(&self.jac, n, eqn.blocks());
                 self.jacobian_current = true;
             } else {
                 self.last_failure = "a non-finite Jacobian entry";
@@ -317,7 +358,21 @@ impl Ros34Pw2 {
                 self.lu[i * n + i] += 1.0;
             }
             counters.factorisations += 1;
-            if !lu_factor(&mut self.lu, &mut self.pivots, n) {
+            self.lu_layout = self.jac_layout;
+            if let Layout::Arrow { size, count } = self.jac_layout
+                && !arrow_lu_factor(&mut self.lu, &mut self.pivots, n, size, count)
+            {
+                // a block pivot too small (or zero): start again, densely
+                counters.dense_fallbacks += 1;
+                self.lu_layout = Layout::Dense;
+                for (w, j) in self.lu.iter_mut().zip(&self.jac) {
+                    *w = -h * GAMMA * j;
+                }
+                for i in 0..n {
+                    self.lu[i * n + i] += 1.0;
+                }
+            }
+            if self.lu_layout == Layout::Dense && !lu_factor(&mut self.lu, &mut self.pivots, n) {
                 self.factored_h = f64::NAN;
                 self.jacobian_valid = false;
                 self.last_failure = "a singular iteration matrix";
@@ -344,16 +399,35 @@ impl Ros34Pw2 {
                 }
                 eqn.rhs(&self.stage, k);
                 // + J sum, accumulated column by column
-                for (column, &s) in self.jac.chunks_exact(n).zip(&self.sum) {
-                    if s != 0.0 {
-                        for (x, j) in k.iter_mut().zip(column) {
-                            *x += j * s;
-                        }
+                match self.jac_layout {
+                    Layout::Arrow { size, count }
+                        if FixedArrow::<PLANT_BLOCK, PLANT_BORDER>::fits(n, size, count) =>
+                    {
+                        FixedArrow::<PLANT_BLOCK, PLANT_BORDER>::product(
+                            &self.jac, n, count, &self.sum, k,
+                        )
                     }
+                    layout => add_jacobian_product(&self.jac, layout, n, &self.sum, k),
                 }
             }
             k.iter_mut().for_each(|x| *x *= h);
-            lu_solve(&self.lu, &self.pivots, n, k);
+            match self.lu_layout {
+                Layout::Dense => lu_solve(&self.lu, &self.pivots, n, k),
+                Layout::Arrow { size, count }
+                    if FixedArrow::<PLANT_BLOCK, PLANT_BORDER>::fits(n, size, count) =>
+                {
+                    FixedArrow::<PLANT_BLOCK, PLANT_BORDER>::solve(
+                        &self.lu,
+                        &self.pivots,
+                        n,
+                        count,
+                        k,
+                    )
+                }
+                Layout::Arrow { size, count } => {
+                    arrow_lu_solve(&self.lu, &self.pivots, n, size, count, k)
+                }
+            }
         }
         // y_1 = y + sum b k, error = sum (b - b_hat) k
         self.y_new.copy_from_slice(&self.y);
@@ -377,6 +451,388 @@ impl Ros34Pw2 {
             norm += (err / scale).powi(2);
         }
         (norm / n as f64).sqrt()
+    }
+}
+
+/// The rows of column `col` that can hold nonzeros under `layout`: its own block's rows
+/// `(start, end)` and the border rows from `border` on (a border column: every row).
+fn column_rows(layout: Layout, n: usize, col: usize) -> ((usize, usize), usize) {
+    match layout {
+        Layout::Dense => ((0, n), n),
+        Layout::Arrow { size, count } => {
+            let border = size * count;
+            if col >= border {
+                ((0, n), n)
+            } else {
+                let start = col / size * size;
+                ((start, start + size), border)
+            }
+        }
+    }
+}
+
+/// `hint`'s arrowhead if every entry of `jac` outside it is zero, else [`Layout::Dense`].
+fn layout_of(jac: &[f64], n: usize, hint: Option<(usize, usize)>) -> Layout {
+    let Some((size, count)) = hint else {
+        return Layout::Dense;
+    };
+    if size == 0 || count == 0 || size.saturating_mul(count) > n {
+        return Layout::Dense;
+    }
+    let layout = Layout::Arrow { size, count };
+    for (col, column) in jac.chunks_exact(n).enumerate() {
+        let ((start, end), border) = column_rows(layout, n, col);
+        let outside = column[..start]
+            .iter()
+            .chain(&column[end..border])
+            .any(|v| *v != 0.0);
+        if outside {
+            return Layout::Dense;
+        }
+    }
+    layout
+}
+
+/// `k += J s` for the column-major `jac` with the structure `layout`.
+fn add_jacobian_product(jac: &[f64], layout: Layout, n: usize, s: &[f64], k: &mut [f64]) {
+    let (size, border) = match layout {
+        Layout::Dense => (n, 0),
+        Layout::Arrow { size, count } => (size, size * count),
+    };
+    // block columns reach their own block's rows and the border rows
+    let (head, tail) = k.split_at_mut(border);
+    for (block, (columns, values)) in jac[..border * n]
+        .chunks_exact(size * n)
+        .zip(s[..border].chunks_exact(size))
+        .enumerate()
+    {
+        let rows = block * size..(block + 1) * size;
+        for (column, &v) in columns.chunks_exact(n).zip(values) {
+            if v == 0.0 {
+                continue;
+            }
+            for (x, j) in head[rows.clone()].iter_mut().zip(&column[rows.clone()]) {
+                *x += j * v;
+            }
+            for (x, j) in tail.iter_mut().zip(&column[border..]) {
+                *x += j * v;
+            }
+        }
+    }
+    // border columns reach every row
+    for (column, &v) in jac[border * n..].chunks_exact(n).zip(&s[border..]) {
+        if v == 0.0 {
+            continue;
+        }
+        for (x, j) in k.iter_mut().zip(column) {
+            *x += j * v;
+        }
+    }
+}
+
+/// In-place LU factorisation of the column-major arrowhead `a` (n x n; `count` diagonal
+/// blocks of `size`, then the border): partial pivoting within each block, then among the
+/// border rows. The factors have the dense [`lu_factor`]'s form (`P A = L U` with the row
+/// interchanges in `pivots`), so [`lu_solve`] could use them too; [`arrow_lu_solve`] skips
+/// their zeros. `false` if a block pivot is below [`PIVOT_THRESHOLD`] of its column (border
+/// rows included) or a pivot is zero or not finite; `a` is then partly eliminated.
+fn arrow_lu_factor(
+    a: &mut [f64],
+    pivots: &mut [usize],
+    n: usize,
+    size: usize,
+    count: usize,
+) -> bool {
+    let border = size * count;
+    for block in 0..count {
+        let end = (block + 1) * size;
+        for col in block * size..end {
+            let column = &a[col * n..(col + 1) * n];
+            let (mut best, mut best_abs) = (col, column[col].abs());
+            for (row, v) in column[col + 1..end].iter().enumerate() {
+                if v.abs() > best_abs {
+                    best = col + 1 + row;
+                    best_abs = v.abs();
+                }
+            }
+            let border_abs = column[border..].iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+            if !(best_abs.is_finite() && best_abs > 0.0 && best_abs >= PIVOT_THRESHOLD * border_abs)
+            {
+                return false;
+            }
+            pivots[col] = best;
+            if best != col {
+                // the two rows are zero outside this block's and the border's columns
+                for c in (block * size..end).chain(border..n) {
+                    a.swap(c * n + col, c * n + best);
+                }
+            }
+            let (left, right) = a.split_at_mut((col + 1) * n);
+            let pivot_column = &mut left[col * n..];
+            let inv = 1.0 / pivot_column[col];
+            for v in &mut pivot_column[col + 1..end] {
+                *v *= inv;
+            }
+            for v in &mut pivot_column[border..] {
+                *v *= inv;
+            }
+            let pivot_column = &*pivot_column;
+            // the columns right of `col` that can be nonzero in its rows: the rest of the
+            // block and the border
+            for c in (col + 1..end).chain(border..n) {
+                let column = &mut right[(c - col - 1) * n..(c - col) * n];
+                let factor = column[col];
+                if factor != 0.0 {
+                    for (v, m) in column[col + 1..end]
+                        .iter_mut()
+                        .zip(&pivot_column[col + 1..end])
+                    {
+                        *v -= m * factor;
+                    }
+                    for (v, m) in column[border..].iter_mut().zip(&pivot_column[border..]) {
+                        *v -= m * factor;
+                    }
+                }
+            }
+        }
+    }
+    // the border's Schur complement, densely, rows swapped across every column
+    for col in border..n {
+        let (mut best, mut best_abs) = (col, a[col * n + col].abs());
+        for row in col + 1..n {
+            if a[col * n + row].abs() > best_abs {
+                best = row;
+                best_abs = a[col * n + row].abs();
+            }
+        }
+        if !(best_abs.is_finite() && best_abs > 0.0) {
+            return false;
+        }
+        pivots[col] = best;
+        if best != col {
+            for column in a.chunks_exact_mut(n) {
+                column.swap(col, best);
+            }
+        }
+        let (left, right) = a.split_at_mut((col + 1) * n);
+        let pivot_column = &mut left[col * n..];
+        let inv = 1.0 / pivot_column[col];
+        for v in &mut pivot_column[col + 1..] {
+            *v *= inv;
+        }
+        let multipliers = &pivot_column[col + 1..];
+        for column in right.chunks_exact_mut(n) {
+            let factor = column[col];
+            if factor != 0.0 {
+                for (v, m) in column[col + 1..].iter_mut().zip(multipliers) {
+                    *v -= m * factor;
+                }
+            }
+        }
+    }
+    true
+}
+
+/// Solves `A x = b` in place with the factors of [`arrow_lu_factor`], touching only the
+/// entries the arrowhead can fill.
+fn arrow_lu_solve(
+    lu: &[f64],
+    pivots: &[usize],
+    n: usize,
+    size: usize,
+    count: usize,
+    b: &mut [f64],
+) {
+    let border = size * count;
+    for (col, &p) in pivots.iter().enumerate().take(n) {
+        b.swap(col, p);
+    }
+    // L: a block column reaches the rest of its block and the border rows
+    {
+        let (head, tail) = b.split_at_mut(border);
+        for block in 0..count {
+            let end = (block + 1) * size;
+            for col in block * size..end {
+                let v = head[col];
+                if v == 0.0 {
+                    continue;
+                }
+                let column = &lu[col * n..(col + 1) * n];
+                for (x, l) in head[col + 1..end].iter_mut().zip(&column[col + 1..end]) {
+                    *x -= l * v;
+                }
+                for (x, l) in tail.iter_mut().zip(&column[border..]) {
+                    *x -= l * v;
+                }
+            }
+        }
+    }
+    for col in border..n {
+        let v = b[col];
+        if v != 0.0 {
+            let column = &lu[col * n..(col + 1) * n];
+            for (x, l) in b[col + 1..].iter_mut().zip(&column[col + 1..]) {
+                *x -= l * v;
+            }
+        }
+    }
+    // U: a border column reaches every row above it, a block column its own block's
+    for col in (border..n).rev() {
+        let column = &lu[col * n..(col + 1) * n];
+        b[col] /= column[col];
+        let v = b[col];
+        if v != 0.0 {
+            for (x, u) in b[..col].iter_mut().zip(&column[..col]) {
+                *x -= u * v;
+            }
+        }
+    }
+    for block in (0..count).rev() {
+        let start = block * size;
+        for col in (start..start + size).rev() {
+            let column = &lu[col * n..(col + 1) * n];
+            b[col] /= column[col];
+            let v = b[col];
+            if v != 0.0 {
+                for (x, u) in b[start..col].iter_mut().zip(&column[start..col]) {
+                    *x -= u * v;
+                }
+            }
+        }
+    }
+}
+
+/// The plant's arrowhead: a cylinder's five states, the pump's two. The integrator's hot loops
+/// are compiled for these sizes ([`FixedArrow`]); other arrowheads take the general loops.
+const PLANT_BLOCK: usize = 5;
+/// The plant's border: supply pressure and swash angle.
+const PLANT_BORDER: usize = 2;
+
+/// Loops of the arrowhead with its block size `S` and border `B` known at compile time, so
+/// that the short loops over a block's rows unroll (measured by instruction count on the
+/// four-cylinder benchmark second, the general loops' setup cost ate most of the saving).
+/// They read and write the same dense column-major buffers as the general ones.
+struct FixedArrow<const S: usize, const B: usize>;
+
+impl<const S: usize, const B: usize> FixedArrow<S, B> {
+    /// Whether an `n x n` arrowhead of `count` blocks of `size` has these sizes.
+    fn fits(n: usize, size: usize, count: usize) -> bool {
+        size == S && n == S * count + B
+    }
+
+    /// `k += J s` (see [`add_jacobian_product`]).
+    fn product(jac: &[f64], n: usize, count: usize, s: &[f64], k: &mut [f64]) {
+        let border = S * count;
+        if k.len() != n || s.len() != n || n != border + B {
+            return add_jacobian_product(jac, Layout::Arrow { size: S, count }, n, s, k);
+        }
+        let (head, tail) = k.split_at_mut(border);
+        let Ok(tail) = <&mut [f64; B]>::try_from(tail) else {
+            return;
+        };
+        for (block, rows) in head.chunks_exact_mut(S).enumerate() {
+            let o = block * S;
+            for c in 0..S {
+                let v = s[o + c];
+                if v == 0.0 {
+                    continue;
+                }
+                let column = &jac[(o + c) * n..(o + c + 1) * n];
+                for (x, j) in rows.iter_mut().zip(&column[o..o + S]) {
+                    *x += j * v;
+                }
+                for (x, j) in tail.iter_mut().zip(&column[border..]) {
+                    *x += j * v;
+                }
+            }
+        }
+        for c in 0..B {
+            let v = s[border + c];
+            if v == 0.0 {
+                continue;
+            }
+            let column = &jac[(border + c) * n..(border + c + 1) * n];
+            for (x, j) in head.iter_mut().zip(&column[..border]) {
+                *x += j * v;
+            }
+            for (x, j) in tail.iter_mut().zip(&column[border..]) {
+                *x += j * v;
+            }
+        }
+    }
+
+    /// Solves with the factors of [`arrow_lu_factor`] (see [`arrow_lu_solve`]).
+    fn solve(lu: &[f64], pivots: &[usize], n: usize, count: usize, b: &mut [f64]) {
+        let border = S * count;
+        if b.len() != n || n != border + B {
+            return arrow_lu_solve(lu, pivots, n, S, count, b);
+        }
+        for (col, &p) in pivots.iter().enumerate().take(n) {
+            b.swap(col, p);
+        }
+        let (head, tail) = b.split_at_mut(border);
+        let Ok(tail) = <&mut [f64; B]>::try_from(tail) else {
+            return;
+        };
+        // L, block by block, then the border's
+        for (block, y) in head.chunks_exact_mut(S).enumerate() {
+            let o = block * S;
+            for c in 0..S {
+                let v = y[c];
+                if v == 0.0 {
+                    continue;
+                }
+                let column = &lu[(o + c) * n..(o + c + 1) * n];
+                let (Ok(block), Ok(lower)) = (
+                    <&[f64; S]>::try_from(&column[o..o + S]),
+                    <&[f64; B]>::try_from(&column[border..]),
+                ) else {
+                    return;
+                };
+                for r in c + 1..S {
+                    y[r] -= block[r] * v;
+                }
+                for r in 0..B {
+                    tail[r] -= lower[r] * v;
+                }
+            }
+        }
+        for c in 0..B {
+            let v = tail[c];
+            let column = &lu[(border + c) * n + border..(border + c + 1) * n];
+            for r in c + 1..B {
+                tail[r] -= column[r] * v;
+            }
+        }
+        // U: the border's, whose columns reach every block row, then block by block
+        for c in (0..B).rev() {
+            let column = &lu[(border + c) * n..(border + c + 1) * n];
+            tail[c] /= column[border + c];
+            let v = tail[c];
+            if v == 0.0 {
+                continue;
+            }
+            for r in 0..c {
+                tail[r] -= column[border + r] * v;
+            }
+            for (x, u) in head.iter_mut().zip(&column[..border]) {
+                *x -= u * v;
+            }
+        }
+        for (block, y) in head.chunks_exact_mut(S).enumerate() {
+            let o = block * S;
+            for c in (0..S).rev() {
+                let Ok(column) = <&[f64; S]>::try_from(&lu[(o + c) * n + o..(o + c) * n + o + S])
+                else {
+                    return;
+                };
+                y[c] /= column[c];
+                let v = y[c];
+                for r in 0..c {
+                    y[r] -= column[r] * v;
+                }
+            }
+        }
     }
 }
 
@@ -597,6 +1053,202 @@ mod tests {
             hermite(&view, t, &mut out);
             assert!((out[0] - p(t)).abs() < 1e-14);
         }
+    }
+
+    /// A random arrowhead (column-major), `count` blocks of `size` and a border of `extra`,
+    /// from a small linear congruential generator.
+    fn arrowhead(size: usize, count: usize, extra: usize, seed: u64) -> (Vec<f64>, usize) {
+        let n = size * count + extra;
+        let mut state = seed;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        let mut a = vec![0.0; n * n];
+        let layout = Layout::Arrow { size, count };
+        for col in 0..n {
+            let ((start, end), border) = column_rows(layout, n, col);
+            for row in (start..end).chain(border..n) {
+                a[col * n + row] = next();
+            }
+        }
+        (a, n)
+    }
+
+    fn dense_solution(a: &[f64], n: usize, b: &[f64]) -> Vec<f64> {
+        let (mut lu, mut piv, mut x) = (a.to_vec(), vec![0; n], b.to_vec());
+        assert!(lu_factor(&mut lu, &mut piv, n));
+        lu_solve(&lu, &piv, n, &mut x);
+        x
+    }
+
+    #[test]
+    fn arrowhead_lu_solves_as_the_dense_lu_does() {
+        let (mut fallbacks, mut fixed_checked) = (0, 0);
+        for seed in 0..400 {
+            let (size, count, extra) = (
+                1 + seed as usize % 6,
+                1 + seed as usize % 5,
+                seed as usize % 4,
+            );
+            let (a, n) = arrowhead(size, count, extra, seed);
+            let x: Vec<f64> = (0..n).map(|i| (i as f64 * 0.7).sin()).collect();
+            let mut b = vec![0.0; n];
+            add_jacobian_product(&a, Layout::Arrow { size, count }, n, &x, &mut b);
+            // the product over the pattern is the dense product
+            for (i, bi) in b.iter().enumerate() {
+                let dense: f64 = (0..n).map(|c| a[c * n + i] * x[c]).sum();
+                assert!((bi - dense).abs() <= 1e-14 * (1.0 + dense.abs()));
+            }
+            let (mut lu, mut piv) = (a.clone(), vec![0; n]);
+            if !arrow_lu_factor(&mut lu, &mut piv, n, size, count) {
+                fallbacks += 1;
+                continue;
+            }
+            let mut arrow = b.clone();
+            arrow_lu_solve(&lu, &piv, n, size, count, &mut arrow);
+            if FixedArrow::<5, 2>::fits(n, size, count) {
+                // the plant's sizes: the loops compiled for them agree with the general ones
+                fixed_checked += 1;
+                let mut fixed = b.clone();
+                FixedArrow::<5, 2>::solve(&lu, &piv, n, count, &mut fixed);
+                let mut product = vec![0.0; n];
+                FixedArrow::<5, 2>::product(&a, n, count, &x, &mut product);
+                for i in 0..n {
+                    assert!((fixed[i] - arrow[i]).abs() <= 1e-13 * (1.0 + arrow[i].abs()));
+                    assert!((product[i] - b[i]).abs() <= 1e-14 * (1.0 + b[i].abs()));
+                }
+            }
+            // the factors are those of a dense LU with these interchanges: the dense solve
+            // with them gives the same solution
+            let mut through_dense = b.clone();
+            lu_solve(&lu, &piv, n, &mut through_dense);
+            let reference = dense_solution(&a, n, &b);
+            let scale = reference.iter().fold(1.0_f64, |m, v| m.max(v.abs()));
+            for ((u, v), w) in arrow.iter().zip(&through_dense).zip(&x) {
+                assert!((u - v).abs() <= 1e-12 * scale, "seed {seed}: {u} vs {v}");
+                assert!((u - w).abs() <= 1e-9 * scale, "seed {seed}: {u} vs {w}");
+            }
+        }
+        // random blocks are sometimes badly pivoted against their border rows
+        assert!(fallbacks < 120, "{fallbacks} of 400 fell back");
+        assert!(fixed_checked >= 15, "{fixed_checked}");
+    }
+
+    #[test]
+    fn layout_is_taken_only_when_the_pattern_holds() {
+        let (mut a, n) = arrowhead(5, 4, 2, 7);
+        assert_eq!(
+            layout_of(&a, n, Some((5, 4))),
+            Layout::Arrow { size: 5, count: 4 }
+        );
+        assert_eq!(layout_of(&a, n, None), Layout::Dense);
+        assert_eq!(layout_of(&a, n, Some((5, 5))), Layout::Dense);
+        // a coupling between two blocks (a rigid load's mass matrix couples the velocities)
+        a[6 * n + 1] = 1e-30;
+        assert_eq!(layout_of(&a, n, Some((5, 4))), Layout::Dense);
+    }
+
+    /// `y' = A y` for a column-major `a`, with an optional block structure hint.
+    struct Hinted {
+        a: Vec<f64>,
+        n: usize,
+        hint: Option<(usize, usize)>,
+    }
+
+    impl Equations for Hinted {
+        fn rhs(&self, y: &[f64], out: &mut [f64]) {
+            for (i, o) in out.iter_mut().enumerate() {
+                *o = (0..self.n).map(|c| self.a[c * self.n + i] * y[c]).sum();
+            }
+        }
+        fn jacobian(&self, _y: &[f64], out: &mut [f64]) {
+            out.copy_from_slice(&self.a);
+        }
+        fn blocks(&self) -> Option<(usize, usize)> {
+            self.hint
+        }
+    }
+
+    /// Integrates `eqn` over `steps` fixed steps of `dt` (tolerances never binding).
+    fn fixed_steps(eqn: &Hinted, dt: f64, steps: usize) -> (Vec<f64>, Counters) {
+        let y0: Vec<f64> = (0..eqn.n).map(|i| 1.0 + 0.1 * i as f64).collect();
+        let mut integrator = Ros34Pw2::new(&y0, dt, 1e30, &vec![1e30; eqn.n]);
+        let mut counters = Counters::default();
+        integrator
+            .integrate(eqn, 0.0, dt * steps as f64, steps, &mut counters, |_| {})
+            .expect("integrates");
+        (integrator.state().to_vec(), counters)
+    }
+
+    #[test]
+    fn the_structured_integration_equals_the_dense_one() {
+        // a stable arrowhead: 4 blocks of 5 and a border of 2, with a stiff diagonal
+        let (mut a, n) = arrowhead(5, 4, 2, 11);
+        for i in 0..n {
+            a[i * n + i] -= 50.0 * (1.0 + i as f64);
+        }
+        let dense = Hinted {
+            a: a.clone(),
+            n,
+            hint: None,
+        };
+        let arrow = Hinted {
+            a,
+            n,
+            hint: Some((5, 4)),
+        };
+        let (y_dense, c_dense) = fixed_steps(&dense, 1e-2, 20);
+        let (y_arrow, c_arrow) = fixed_steps(&arrow, 1e-2, 20);
+        for (u, v) in y_arrow.iter().zip(&y_dense) {
+            assert!((u - v).abs() <= 1e-12 * (1.0 + v.abs()), "{u} vs {v}");
+        }
+        assert_eq!(c_arrow.steps, c_dense.steps);
+        assert_eq!(c_arrow.dense_fallbacks, 0, "{c_arrow:?}");
+    }
+
+    #[test]
+    fn a_zero_block_pivot_falls_back_to_the_dense_lu() {
+        // two blocks of one state and a border of one. With a_00 = 1 / (gamma dt) the block
+        // pivot 1 - dt gamma a_00 is zero, while the border row of that column is not: the
+        // structured factorisation refuses, the dense one pivots on the border row.
+        let dt = 1e-2;
+        let n = 3;
+        let a = vec![
+            1.0 / (GAMMA * dt),
+            0.0,
+            -20.0, // column 0
+            0.0,
+            -3.0,
+            5.0, // column 1
+            -4.0,
+            2.0,
+            -30.0, // column 2
+        ];
+        let (mut lu, mut piv) = (
+            a.iter().map(|v| -dt * GAMMA * v).collect::<Vec<_>>(),
+            vec![0; n],
+        );
+        for i in 0..n {
+            lu[i * n + i] += 1.0;
+        }
+        assert!(!arrow_lu_factor(&mut lu, &mut piv, n, 1, 2));
+        let dense = Hinted {
+            a: a.clone(),
+            n,
+            hint: None,
+        };
+        let arrow = Hinted {
+            a,
+            n,
+            hint: Some((1, 2)),
+        };
+        let (y_dense, _) = fixed_steps(&dense, dt, 1);
+        let (y_arrow, counters) = fixed_steps(&arrow, dt, 1);
+        assert_eq!(counters.dense_fallbacks, 1, "{counters:?}");
+        assert_eq!(y_arrow, y_dense);
     }
 
     #[test]

@@ -812,6 +812,11 @@ impl rosenbrock::Equations for PlantEquations {
             *j *= s;
         }
     }
+    /// A cylinder's five states couple to another's only through the pump's two (and the
+    /// rigid load's velocities, which the entry-by-entry check then finds).
+    fn blocks(&self) -> Option<(usize, usize)> {
+        Some((crate::model::CYLINDER_STATES, self.model.actuator_count()))
+    }
 }
 
 /// A solver state for `method` at time `t` from the equations' `initial` vector.
