@@ -257,48 +257,49 @@ impl Mpc {
         check_shape("model_b", b, n, m)?;
         check_matrix_finite("model_a", a)?;
         check_matrix_finite("model_b", b)?;
-        for j in 0..n {
-            for i in 0..n {
-                if !self.problem.a_mask[i + j * n] && a[(i, j)] != 0.0 {
-                    return Err(Error::OutsidePattern {
-                        field: "model_a",
-                        row: i,
-                        col: j,
-                        value: a[(i, j)],
-                    });
-                }
-            }
-        }
-        for j in 0..m {
-            for i in 0..n {
-                if !self.problem.b_mask[i + j * n] && b[(i, j)] != 0.0 {
-                    return Err(Error::OutsidePattern {
-                        field: "model_b",
-                        row: i,
-                        col: j,
-                        value: b[(i, j)],
-                    });
-                }
-            }
-        }
+        // Column-major slices: the same arithmetic as indexing entry by entry, without the
+        // bounds checks (this runs for every stage of every step).
+        let pattern = |field: &'static str, mask: &[bool], values: &[f64]| match mask
+            .iter()
+            .zip(values)
+            .position(|(&allowed, &v)| !allowed && v != 0.0)
+        {
+            Some(index) => Err(Error::OutsidePattern {
+                field,
+                row: index % n,
+                col: index / n,
+                value: values[index],
+            }),
+            None => Ok(()),
+        };
+        pattern("model_a", &self.problem.a_mask, a.as_slice())?;
+        pattern("model_b", &self.problem.b_mask, b.as_slice())?;
         let state_scale = &self.problem.state_scale;
         let input_scale = &self.problem.input_scale;
         // Only a real change counts: the sparse backends then skip their matrix update.
         let mut changed = false;
-        let scaled_a = &mut self.data.a[stage];
-        for j in 0..n {
-            for i in 0..n {
-                let value = a[(i, j)] * state_scale[j] / state_scale[i];
-                changed |= scaled_a[(i, j)] != value;
-                scaled_a[(i, j)] = value;
+        let scaled_a = self.data.a[stage].as_mut_slice();
+        for ((target, column), &scale_j) in scaled_a
+            .chunks_exact_mut(n)
+            .zip(a.as_slice().chunks_exact(n))
+            .zip(state_scale.iter())
+        {
+            for ((t, &v), &scale_i) in target.iter_mut().zip(column).zip(state_scale.iter()) {
+                let value = v * scale_j / scale_i;
+                changed |= *t != value;
+                *t = value;
             }
         }
-        let scaled_b = &mut self.data.b[stage];
-        for j in 0..m {
-            for i in 0..n {
-                let value = b[(i, j)] * input_scale[j] / state_scale[i];
-                changed |= scaled_b[(i, j)] != value;
-                scaled_b[(i, j)] = value;
+        let scaled_b = self.data.b[stage].as_mut_slice();
+        for ((target, column), &scale_j) in scaled_b
+            .chunks_exact_mut(n)
+            .zip(b.as_slice().chunks_exact(n))
+            .zip(input_scale.iter())
+        {
+            for ((t, &v), &scale_i) in target.iter_mut().zip(column).zip(state_scale.iter()) {
+                let value = v * scale_j / scale_i;
+                changed |= *t != value;
+                *t = value;
             }
         }
         self.data.model_changed |= changed;
@@ -834,10 +835,15 @@ impl Mpc {
         let data = &self.data;
         let scaled = &self.scaled;
         let quadratic = |weight: &DMatrix<f64>, x: &[f64], r: &[f64]| {
+            // the same order of terms as entry by entry; the weight's zeros add nothing
+            let (n, values) = (x.len(), weight.as_slice());
             let mut total = 0.0;
-            for i in 0..x.len() {
-                for j in 0..x.len() {
-                    total += (x[i] - r[i]) * weight[(i, j)] * (x[j] - r[j]);
+            for i in 0..n {
+                for j in 0..n {
+                    let w = values[i + j * n];
+                    if w != 0.0 {
+                        total += (x[i] - r[i]) * w * (x[j] - r[j]);
+                    }
                 }
             }
             total

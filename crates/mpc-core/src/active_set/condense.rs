@@ -35,6 +35,8 @@ pub(crate) struct Condensed {
     work_state: DVector<f64>,
     work_weighted: DVector<f64>,
     work_gradient: DVector<f64>,
+    /// Per column of the current `Gamma_k`: the states it reaches, one bit each.
+    supports: Vec<u64>,
 }
 
 impl Condensed {
@@ -55,6 +57,7 @@ impl Condensed {
             work_state: DVector::zeros(n),
             work_weighted: DVector::zeros(n),
             work_gradient: DVector::zeros(variables),
+            supports: vec![0; variables],
         }
     }
 
@@ -106,10 +109,29 @@ impl Condensed {
                     }
                 }
             }
+            // Which states each column reaches (decoupled subsystems, such as one cylinder's
+            // states and its input, give columns with disjoint supports): a dot product of
+            // disjoint supports is zero and is skipped, which leaves H bit for bit the same.
+            let support = |column: &[f64]| {
+                if n > 64 {
+                    return u64::MAX;
+                }
+                column.iter().enumerate().fold(
+                    0_u64,
+                    |bits, (r, &v)| if v != 0.0 { bits | 1 << r } else { bits },
+                )
+            };
+            for (j, bits) in self.supports[..columns].iter_mut().enumerate() {
+                *bits = support(&gamma[j * n..(j + 1) * n]);
+            }
             let factor = self.factor.as_mut_slice();
             for j in 0..columns {
                 let weighted_column = &weighted[j * n..(j + 1) * n];
+                let weighted_support = support(weighted_column);
                 for i in j..columns {
+                    if self.supports[i] & weighted_support == 0 {
+                        continue;
+                    }
                     let column = &gamma[i * n..(i + 1) * n];
                     factor[i + j * size] += 2.0 * dense::dot(column, weighted_column);
                 }
@@ -130,7 +152,12 @@ impl Condensed {
                 }
             }
         }
-        if !dense::cholesky(&mut self.factor) {
+        let factored = if size <= 64 {
+            cholesky_by_supports(&mut self.factor, &mut self.supports)
+        } else {
+            dense::cholesky(&mut self.factor)
+        };
+        if !factored {
             return false;
         }
         let factor = self.factor.as_slice();
@@ -242,5 +269,96 @@ impl Condensed {
                 }
             }
         }
+    }
+}
+
+/// [`dense::cholesky`] for at most 64 variables, skipping the products that are zero because
+/// the two rows of `L` share no nonzero column (one bit per column in `bits`, one word per
+/// row). Decoupled subsystems make most of them zero: four cylinders leave a quarter. The
+/// terms that remain are subtracted in the same order, so the factor is bit for bit that of
+/// [`dense::cholesky`] (up to the sign of a zero).
+fn cholesky_by_supports(a: &mut DMatrix<f64>, bits: &mut [u64]) -> bool {
+    let size = a.nrows();
+    debug_assert!(size <= 64 && bits.len() >= size);
+    let values = a.as_mut_slice();
+    bits[..size].fill(0);
+    for j in 0..size {
+        let mut diagonal = values[j + j * size];
+        let mut row = bits[j];
+        while row != 0 {
+            let k = row.trailing_zeros() as usize;
+            let l = values[j + k * size];
+            diagonal -= l * l;
+            row &= row - 1;
+        }
+        if !(diagonal > 0.0 && diagonal.is_finite()) {
+            return false;
+        }
+        let diagonal = diagonal.sqrt();
+        values[j + j * size] = diagonal;
+        for i in j + 1..size {
+            let mut sum = values[i + j * size];
+            let mut shared = bits[i] & bits[j];
+            while shared != 0 {
+                let k = shared.trailing_zeros() as usize;
+                sum -= values[i + k * size] * values[j + k * size];
+                shared &= shared - 1;
+            }
+            let l = sum / diagonal;
+            values[i + j * size] = l;
+            if l != 0.0 {
+                bits[i] |= 1 << j;
+            }
+        }
+    }
+    true
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cholesky_by_supports_is_the_dense_factor_bit_for_bit() {
+        // block-sparse SPD matrices: variables interleaved over `groups` decoupled subsystems
+        // (as stage-major inputs of independent cylinders are), coupled within each group
+        let mut state = 12345_u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for (size, groups) in [(40, 4), (12, 3), (7, 1), (64, 8), (30, 30)] {
+            let mut b = DMatrix::<f64>::zeros(size, size);
+            for i in 0..size {
+                for j in 0..size {
+                    if i % groups == j % groups {
+                        b[(i, j)] = next();
+                    }
+                }
+            }
+            let mut h = &b * b.transpose();
+            for i in 0..size {
+                h[(i, i)] += 1.0;
+            }
+            let mut dense_factor = h.clone();
+            assert!(dense::cholesky(&mut dense_factor));
+            let mut by_supports = h.clone();
+            let mut bits = vec![0; size];
+            assert!(cholesky_by_supports(&mut by_supports, &mut bits));
+            for j in 0..size {
+                for i in j..size {
+                    assert_eq!(
+                        by_supports[(i, j)].to_bits() & !(1 << 63),
+                        dense_factor[(i, j)].to_bits() & !(1 << 63),
+                        "{size}/{groups} ({i}, {j})"
+                    );
+                }
+            }
+        }
+        // not positive definite: refused as by the dense factor
+        let mut indefinite = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
+        assert!(!cholesky_by_supports(&mut indefinite, &mut [0; 2]));
     }
 }
