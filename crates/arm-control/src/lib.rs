@@ -67,7 +67,7 @@ pub use controller::{CartesianController, Controller, StepReport};
 pub use error::{Error, Result};
 pub use machine::{MachineModel, valve_capacity};
 pub use measurement::{Measurement, OperatorCommand, SensorSpec, ValveCommand};
-pub use unified::{ControllerKind, UnifiedController, UnifiedSettings};
+pub use unified::{ControllerKind, SelectedController, UnifiedController, UnifiedSettings};
 
 pub use arm_kinematics;
 pub use hydro_model;

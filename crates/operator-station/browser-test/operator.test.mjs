@@ -7,7 +7,8 @@
 // each move against the integral of the command the server reports it held; checks that
 // releasing holds the arm, that a fault button produces a supervisor event on the page, that a
 // second page is refused, that the keyboard and the on-screen stick drive through the same
-// function, and that a dropped connection is shown as neutral; saves a screenshot.
+// function, that the controller in use is shown and a live switch to the unified MPC drives (and
+// refuses the CLIK switch), and that a dropped connection is shown as neutral; saves a screenshot.
 import { test } from 'node:test';
 import assert from 'node:assert/strict';
 import { spawn } from 'node:child_process';
@@ -160,6 +161,29 @@ test('the operator station drives, holds, shows faults, refuses a second page', 
     mkdirSync(path.dirname(screenshot), { recursive: true });
     await page.screenshot({ path: screenshot });
     console.log(`screenshot: ${screenshot}`);
+
+    // The controller the scenario selects (noise.ron: the cascade) is shown on the page; the
+    // select switches to the unified MPC live, which then drives a move as the cascade did; the
+    // CLIK switch is off limits under it (disabled, and refused by the server with one line);
+    // the select switches back.
+    assert.equal((await status(page)).hello.settings.controller, 'cascade');
+    assert.match(await page.textContent('#controller-name'), /cascade/);
+    await page.selectOption('#controller', 'unified');
+    await page.waitForFunction(() => window.operatorStatus().frame.settings.controller === 'unified', null, { timeout: 20000 });
+    assert.match(await page.textContent('#controller-name'), /unified MPC/);
+    assert.ok(await page.isDisabled('#clik'), 'the CLIK switch is enabled under the unified MPC');
+    await waitSim(page, 1.0);
+    const left = await move(page, { x: -1, z: 0, pitch: 0 });
+    console.log(`unified, left: moved (${(left.moved[0] * 1000).toFixed(1)}, ${(left.moved[1] * 1000).toFixed(1)}) mm, commanded (${(left.commanded[0] * 1000).toFixed(1)}, ${(left.commanded[1] * 1000).toFixed(1)}) mm`);
+    assert.ok(left.commanded[0] < -0.2, `the left move commanded only ${left.commanded[0]} m`);
+    assert.ok(Math.abs(left.moved[0] - left.commanded[0]) < tolerance(left.commanded[0]), `x moved ${left.moved[0]} m for ${left.commanded[0]} m commanded`);
+    assert.ok(Math.abs(left.moved[1]) < tolerance(0), `z moved ${left.moved[1]} m on a move left`);
+    await page.evaluate(() => window.operatorSend({ type: 'clik', enabled: false }));
+    await page.waitForFunction(() => /switch to the cascade first/.test(window.operatorStatus().message), null, { timeout: 10000 });
+    await page.selectOption('#controller', 'cascade');
+    await page.waitForFunction(() => window.operatorStatus().frame.settings.controller === 'cascade', null, { timeout: 20000 });
+    assert.ok(!(await page.isDisabled('#clik')), 'the CLIK switch stays disabled under the cascade');
+    assert.match(await page.textContent('#controller-name'), /cascade/);
 
     // A bad message gets a clear line on the page, and the server goes on.
     await page.evaluate(() => window.operatorSend({ type: 'input', x: NaN, z: 0, pitch: 0 }));

@@ -63,6 +63,23 @@ pub enum ClientMessage {
     },
     /// Start over: the machine back at its start, the recording cleared.
     Restart,
+    // Issue 16: the controller the scenario selects, and a live switch between them.
+    /// Switch the controller: the CLIK-QP + MPC cascade or the unified task-space MPC, rebuilt
+    /// at the machine's current state.
+    Controller {
+        /// Which one.
+        controller: ControllerChoice,
+    },
+}
+
+/// The controllers the page offers (the scenario's `controller` field, issue 16).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ControllerChoice {
+    /// The CLIK-QP + cylinder MPC cascade of thesis section 3.5.
+    Cascade,
+    /// The unified task-space MPC (docs/unified-mpc.md).
+    Unified,
 }
 
 /// The estimators the page offers.
@@ -208,6 +225,8 @@ pub struct Settings {
     pub null_space: bool,
     /// Estimator.
     pub estimator: EstimatorChoice,
+    /// Which controller runs (issue 16): the scenario's `controller` field until switched.
+    pub controller: ControllerChoice,
 }
 
 /// What the page needs once: the machine's geometry and limits.
@@ -392,6 +411,17 @@ mod tests {
             Ok(ClientMessage::Mode {
                 mode: ControlMode::ToolFrame
             })
+        );
+        assert_eq!(
+            ClientMessage::parse(r#"{"type":"controller","controller":"unified"}"#),
+            Ok(ClientMessage::Controller {
+                controller: ControllerChoice::Unified
+            })
+        );
+        let m = refused(r#"{"type":"controller","controller":"pid"}"#);
+        assert!(
+            m.contains("pid") && m.contains("cascade") && m.contains("unified"),
+            "{m}"
         );
         assert_eq!(
             ClientMessage::parse(r#"{"type":"estimator","estimator":"kalman"}"#),

@@ -1,21 +1,27 @@
 //! One operator session: the closed loop of sim-harness stepped one control interval at a time
 //! with the operator's live command, and its recording.
 //!
-//! A [`Session`] owns a [`SimulatedMachine`], a [`CartesianController`] and a
-//! [`closed_loop::Stepper`], the same per-interval step that `closed_loop::run_with` uses for a
+//! A [`Session`] owns a [`SimulatedMachine`], a [`SelectedController`] and a
+//! [`Stepper`] (`sim_harness::closed_loop`), the same per-interval step that `closed_loop::run_with` uses for a
 //! scripted run, so a live session and the replay of its recording cannot diverge. It holds the
 //! command of the sticks (neutral, zero, until the page sends one, and again when every input
 //! is released or the page is gone); [`Session::step`] runs one interval with it and records it.
 //! Switches rebuild the controller at the current state; fault buttons inject a fault at the
-//! next interval through the machine's fault injector. [`Session::scenario`] is the session as a
+//! next interval through the machine's fault injector. The controller is the one the scenario's
+//! `controller` field selects (the CLIK-QP + MPC cascade or the unified task-space MPC of
+//! issue 16, [`SelectedController`]); the page shows which, and can switch between them live
+//! (rebuilt at the current state, as any switch); the CLIK switch is refused while the unified
+//! MPC runs (it has no CLIK). [`Session::scenario`] is the session as a
 //! scenario: its operator segments (one per run of equal commands) and the injected faults,
 //! which `cargo xtask square --scenario FILE` replays.
 
 use std::path::{Path, PathBuf};
 
 use nalgebra::{Vector3, Vector4};
-use sim_harness::arm_control::{CartesianController, Controller, ControllerConfig};
-use sim_harness::closed_loop::{self, Stepper};
+use sim_harness::arm_control::{
+    Controller, ControllerConfig, ControllerKind, SelectedController, UnifiedSettings,
+};
+use sim_harness::closed_loop::Stepper;
 use sim_harness::fault::{Fault, FaultKind};
 use sim_harness::ik_qp::ControlMode;
 use sim_harness::operator::{OperatorScript, Segment};
@@ -23,7 +29,8 @@ use sim_harness::plant::SimulatedMachine;
 use sim_harness::scenario::{MAX_STEPS, Scenario, Setup};
 
 use crate::protocol::{
-    ClientMessage, Drawing, EstimatorChoice, FaultButton, Frame, Hello, ServerMessage, Settings,
+    ClientMessage, ControllerChoice, Drawing, EstimatorChoice, FaultButton, Frame, Hello,
+    ServerMessage, Settings,
 };
 
 /// The command of a stick at full deflection: 0.1 m/s in x and z (the speed of the thesis's
@@ -62,8 +69,11 @@ pub struct Session {
     setup: Setup,
     base: PathBuf,
     machine: SimulatedMachine,
-    controller: CartesianController,
+    controller: SelectedController,
     config: ControllerConfig,
+    /// The unified MPC's settings a switch to it uses: the scenario's, or the defaults when the
+    /// scenario runs the cascade.
+    unified: UnifiedSettings,
     stepper: Stepper,
     command: Vector3<f64>,
     commands: Vec<[f64; 3]>,
@@ -89,9 +99,16 @@ impl Session {
             }]);
         }
         let mut machine = SimulatedMachine::new(&setup)?;
-        let controller = closed_loop::controller(&setup, &mut machine)?;
-        let stepper = Stepper::new(&setup)?;
         let config = setup.scenario.controller_config();
+        let mut controller = SelectedController::new(
+            config.clone(),
+            &setup.scenario.controller,
+            &setup.robot,
+            &setup.nominal_hydraulics,
+        )?;
+        controller.reset_at(&machine.first_measurement(), &setup.initial_lengths)?;
+        let unified = controller.unified_settings().cloned().unwrap_or_default();
+        let stepper = Stepper::new(&setup)?;
         let estimator = match config.estimator {
             sim_harness::arm_control::estimator::EstimatorKind::FiniteDifference => {
                 EstimatorChoice::FiniteDifference
@@ -103,6 +120,7 @@ impl Session {
             machine,
             controller,
             config,
+            unified,
             stepper,
             command: Vector3::zeros(),
             commands: Vec::new(),
@@ -169,6 +187,15 @@ impl Session {
             clik: self.config.ik.clik.enabled,
             null_space: self.config.ik.null_space.enabled,
             estimator: self.estimator,
+            controller: self.controller_choice(),
+        }
+    }
+
+    /// Which controller runs.
+    pub fn controller_choice(&self) -> ControllerChoice {
+        match self.controller {
+            SelectedController::Cascade(_) => ControllerChoice::Cascade,
+            SelectedController::Unified(_) => ControllerChoice::Unified,
         }
     }
 
@@ -293,6 +320,11 @@ impl Session {
                 notice(format!("control mode {mode:?}"))
             }
             ClientMessage::Clik { enabled } => {
+                if self.controller_choice() == ControllerChoice::Unified {
+                    return Ok(ServerMessage::Error {
+                        message: "CLIK is the cascade's task-space feedback; the unified MPC has none to switch (its integral action is the flow-disturbance estimate): switch to the cascade first".into(),
+                    });
+                }
                 let mut config = self.config.clone();
                 config.ik.clik.enabled = *enabled;
                 self.rebuild(config)?;
@@ -331,6 +363,26 @@ impl Session {
                 })
             }
             ClientMessage::Restart => notice("restart is the server's".into()),
+            ClientMessage::Controller { controller } => {
+                if *controller == self.controller_choice() {
+                    return notice(format!(
+                        "the {} controller runs already",
+                        self.controller.name()
+                    ));
+                }
+                let kind = match controller {
+                    ControllerChoice::Cascade => ControllerKind::Cascade,
+                    ControllerChoice::Unified => ControllerKind::Unified(self.unified.clone()),
+                };
+                self.rebuild_as(self.config.clone(), &kind)?;
+                notice(format!(
+                    "controller: {}",
+                    match controller {
+                        ControllerChoice::Cascade => "the CLIK-QP + MPC cascade",
+                        ControllerChoice::Unified => "the unified task-space MPC",
+                    }
+                ))
+            }
         }
     }
 
@@ -353,13 +405,20 @@ impl Session {
 
     /// A new controller with `config`, started at the machine's current state: its references
     /// at the true lengths (a simulation knows them), the null-space target kept.
-    fn rebuild(&mut self, mut config: ControllerConfig) -> Result<()> {
+    fn rebuild(&mut self, config: ControllerConfig) -> Result<()> {
+        let kind = self.controller.kind();
+        self.rebuild_as(config, &kind)
+    }
+
+    /// [`Session::rebuild`] with the controller `kind` (the cascade or the unified MPC).
+    fn rebuild_as(&mut self, mut config: ControllerConfig, kind: &ControllerKind) -> Result<()> {
         config.ik.mode = self.controller.mode();
         if config.ik.null_space.desired_lengths.is_none() {
             config.ik.null_space.desired_lengths = Some(self.controller.desired_lengths());
         }
-        let mut controller = CartesianController::new(
+        let mut controller = SelectedController::new(
             config.clone(),
+            kind,
             &self.setup.robot,
             &self.setup.nominal_hydraulics,
         )?;

@@ -121,6 +121,7 @@ function pollGamepad() {
 
 // ---------------------------------------------------------------- switches and buttons
 document.getElementById('mode').addEventListener('change', (e) => send({ type: 'mode', mode: e.target.value }));
+document.getElementById('controller').addEventListener('change', (e) => send({ type: 'controller', controller: e.target.value }));
 document.getElementById('clik').addEventListener('change', (e) => send({ type: 'clik', enabled: e.target.checked }));
 document.getElementById('null_space').addEventListener('change', (e) => send({ type: 'null_space', enabled: e.target.checked }));
 document.getElementById('estimator').addEventListener('change', (e) => send({ type: 'estimator', estimator: e.target.value }));
@@ -183,6 +184,7 @@ function receive(m) {
       state.history.push(m);
       while (state.history.length && state.history[0].t < m.t - HISTORY_S) state.history.shift();
       for (const ev of m.events) addEvent(ev, m.fault_active);
+      showController(m.settings);
       if (state.connected) {
         const moving = m.command.some((v) => v !== 0);
         setStatus(m.safe_stop ? 'SAFE STOP' : (moving ? 'driving' : 'connected, neutral'), m.safe_stop ? 'bad' : 'ok');
@@ -210,6 +212,21 @@ function syncSwitches(s) {
   document.getElementById('clik').checked = s.clik;
   document.getElementById('null_space').checked = s.null_space;
   document.getElementById('estimator').value = s.estimator;
+  document.getElementById('controller').value = s.controller;
+  showController(s);
+}
+
+// Which controller runs, from every frame (a refused switch leaves the select as it was): its
+// name in the header, and the CLIK switch off limits while the unified MPC runs (it has no CLIK).
+const CONTROLLER_NAMES = { cascade: 'controller: CLIK-QP + MPC cascade', unified: 'controller: unified MPC' };
+function showController(s) {
+  if (!s || !s.controller) return;
+  const name = document.getElementById('controller-name');
+  const text = CONTROLLER_NAMES[s.controller] || `controller: ${s.controller}`;
+  if (name.textContent !== text) name.textContent = text;
+  const select = document.getElementById('controller');
+  if (document.activeElement !== select && select.value !== s.controller) select.value = s.controller;
+  document.getElementById('clik').disabled = s.controller === 'unified';
 }
 
 function addEvent(text, fault) {

@@ -4,7 +4,9 @@
 
 use std::path::{Path, PathBuf};
 
-use operator_station::protocol::{ClientMessage, FaultButton, Frame, ServerMessage};
+use operator_station::protocol::{
+    ClientMessage, ControllerChoice, FaultButton, Frame, ServerMessage,
+};
 use operator_station::{FULL_SPEED, Session};
 use sim_harness::closed_loop;
 use sim_harness::scenario::Setup;
@@ -229,4 +231,167 @@ fn the_kalman_filter_switched_in_while_driving_still_drives() {
         "held {} m off its reference",
         last.error_m
     );
+}
+
+// Issue 16: the controller the scenario's `controller` field selects.
+
+#[test]
+fn a_unified_scenario_runs_the_unified_controller_and_replays_as_it() {
+    // unified.ron selects the unified MPC: the session runs it and says so, and the recording,
+    // replayed by the scripted loop (which builds the controller the scenario names), gives the
+    // same path to far below the integrator's tolerance. The cascade, given the same sticks,
+    // moves the tool differently, so the agreement is the unified controller's.
+    let mut s = session("unified");
+    assert_eq!(
+        s.hello().expect("hello").settings.controller,
+        ControllerChoice::Unified
+    );
+    let dir = temp_dir("unified");
+    let mut frames = Vec::new();
+    let script = |s: &mut Session, frames: &mut Vec<Frame>| {
+        run(s, 10, frames);
+        s.input(1.0, 0.0, 0.0).expect("valid");
+        run(s, 60, frames);
+        s.input(0.0, 1.0, 0.3).expect("valid");
+        run(s, 40, frames);
+        s.release();
+        run(s, 30, frames);
+    };
+    script(&mut s, &mut frames);
+    assert!(
+        frames
+            .iter()
+            .all(|f| f.settings.controller == ControllerChoice::Unified)
+    );
+    let path = s.save(&dir, "unified_session").expect("saved");
+    let setup = Setup::load(&path).expect("the saved scenario loads");
+    assert!(matches!(
+        setup.scenario.controller,
+        sim_harness::arm_control::ControllerKind::Unified(_)
+    ));
+    let result = closed_loop::run(&setup, &mut |_| {}).expect("replay runs");
+    assert_eq!(result.records.len(), frames.len());
+    let mut worst: f64 = 0.0;
+    for (live, replay) in frames.iter().zip(&result.records) {
+        for j in 0..3 {
+            worst = worst.max((live.pose[j] - replay.pose[j]).abs());
+        }
+    }
+    assert!(worst < 1e-9, "live and replayed paths differ by {worst}");
+
+    let mut cascade = session("nominal");
+    assert_eq!(
+        cascade.hello().expect("hello").settings.controller,
+        ControllerChoice::Cascade
+    );
+    let mut cascade_frames = Vec::new();
+    script(&mut cascade, &mut cascade_frames);
+    let apart = frames
+        .iter()
+        .zip(&cascade_frames)
+        .map(|(u, c)| (u.pose[0] - c.pose[0]).hypot(u.pose[1] - c.pose[1]))
+        .fold(0.0, f64::max);
+    eprintln!("unified and cascade paths differ by up to {apart:e} m");
+    assert!(
+        apart > 1e-4,
+        "the unified and cascade sessions moved alike ({apart} m)"
+    );
+    // And it drives the sticks' path: 1.2 s right at 0.1 m/s is 0.12 m, then 0.8 s up is 0.08 m.
+    let (first, last) = (frames[9].pose, frames[frames.len() - 1].pose);
+    let (dx, dz) = (last[0] - first[0], last[1] - first[1]);
+    assert!(
+        (dx - 0.12).abs() < 0.01,
+        "the unified session moved {dx} m right for 0.12 m"
+    );
+    assert!(
+        (dz - 0.08).abs() < 0.01,
+        "the unified session moved {dz} m up for 0.08 m"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn the_controller_switches_live_and_clik_is_refused_under_the_unified_mpc() {
+    let mut s = session("nominal");
+    let dir = temp_dir("controller-switch");
+    let mut frames = Vec::new();
+    run(&mut s, 5, &mut frames);
+    assert_eq!(frames[4].settings.controller, ControllerChoice::Cascade);
+    let answer = s
+        .apply(
+            &ClientMessage::Controller {
+                controller: ControllerChoice::Unified,
+            },
+            &dir,
+        )
+        .expect("switch to the unified MPC");
+    assert!(
+        matches!(answer, ServerMessage::Notice { ref message } if message.contains("unified task-space MPC")),
+        "{answer:?}"
+    );
+    // Under the unified MPC the CLIK switch is refused with one line, and nothing changes.
+    let answer = s
+        .apply(&ClientMessage::Clik { enabled: false }, &dir)
+        .expect("answered");
+    match answer {
+        ServerMessage::Error { message } => {
+            assert!(message.contains("switch to the cascade first"), "{message}")
+        }
+        other => panic!("CLIK switched under the unified MPC: {other:?}"),
+    }
+    // It drives: 1 s up at 0.1 m/s, and holds on release.
+    s.input(0.0, 1.0, 0.0).expect("valid");
+    run(&mut s, 50, &mut frames);
+    s.release();
+    run(&mut s, 50, &mut frames);
+    let last = &frames[frames.len() - 1];
+    assert_eq!(last.settings.controller, ControllerChoice::Unified);
+    assert!(
+        last.settings.clik,
+        "the refused CLIK switch changed the setting"
+    );
+    let dz = last.pose[1] - frames[4].pose[1];
+    assert!(
+        (dz - 0.1).abs() < 0.01,
+        "moved {dz} m up under the unified MPC"
+    );
+    assert!(
+        last.error_m < 0.005,
+        "held {} m off its reference",
+        last.error_m
+    );
+    // The same switch again is a notice, not a rebuild; back to the cascade, which drives too.
+    let answer = s
+        .apply(
+            &ClientMessage::Controller {
+                controller: ControllerChoice::Unified,
+            },
+            &dir,
+        )
+        .expect("answered");
+    assert!(
+        matches!(answer, ServerMessage::Notice { ref message } if message.contains("runs already"))
+    );
+    s.apply(
+        &ClientMessage::Controller {
+            controller: ControllerChoice::Cascade,
+        },
+        &dir,
+    )
+    .expect("back to the cascade");
+    let before = frames[frames.len() - 1].pose;
+    s.input(1.0, 0.0, 0.0).expect("valid");
+    run(&mut s, 50, &mut frames);
+    s.release();
+    run(&mut s, 50, &mut frames);
+    let last = &frames[frames.len() - 1];
+    assert_eq!(last.settings.controller, ControllerChoice::Cascade);
+    let dx = last.pose[0] - before[0];
+    assert!(
+        (dx - 0.1).abs() < 0.01,
+        "moved {dx} m right after switching back"
+    );
+    let e = s.save(&dir, "switched").expect_err("refused").to_string();
+    assert!(e.contains("switched at t = 0.10 s"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
 }

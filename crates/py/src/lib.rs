@@ -18,8 +18,10 @@
 //!   (`MpcResult`: first input, plan, status, iterations, time, and the admissible fallback when
 //!   the step failed), `export_qp` and `reference_solution` (the condensed QP and its exact,
 //!   KKT-certified optimum).
-//! - [`machine::PyController`] (`CartesianController`): `arm-control`'s
-//!   [`arm_control::CartesianController`] (thesis section 3.5) built from a scenario file;
+//! - [`machine::PyController`] (`CartesianController`): the controller a scenario file's
+//!   `controller` field names ([`arm_control::SelectedController`]): `arm-control`'s
+//!   [`arm_control::CartesianController`] (thesis section 3.5, the default) or
+//!   [`arm_control::UnifiedController`] (issue 16), `kind` saying which;
 //!   `step(t, measurement, command)`, its `report` and `events`.
 //! - [`machine::PyMachine`] (`SimulatedMachine`): `sim-harness`'s
 //!   [`sim_harness::plant::SimulatedMachine`] built from the RON files; `set_inputs`,

@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 
 use arm_control::supervisor::{Event, Mode};
-use arm_control::{CartesianController, Controller, Measurement, OperatorCommand, StepReport};
+use arm_control::{Controller, Measurement, OperatorCommand, SelectedController, StepReport};
 use numpy::PyArray1;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -138,20 +138,22 @@ fn report_dict<'py>(py: Python<'py>, r: &StepReport) -> PyResult<Bound<'py, PyDi
     Ok(d)
 }
 
-/// The cartesian controller of thesis section 3.5 (supervisor, estimator, CLIK-QP, MPC):
-/// arm-control's `CartesianController`.
+/// The cartesian controller of a scenario: the one its `controller` field names, the cascade of
+/// thesis section 3.5 (supervisor, estimator, CLIK-QP, MPC: arm-control's
+/// `CartesianController`, the default) or the unified task-space MPC of issue 16 (supervisor,
+/// estimator, one MPC: arm-control's `UnifiedController`); `kind` says which.
 ///
 /// CartesianController(scenario): the controller a scenario file (RON, e.g.
-/// scenarios/square/noise.ron) configures, for the robot and nominal hydraulics it names.
-/// Start it with reset(measurement), then call step(t, measurement, command) once per control
-/// interval.
+/// scenarios/square/noise.ron, scenarios/square/unified.ron) configures, for the robot and
+/// nominal hydraulics it names. Start it with reset(measurement), then call
+/// step(t, measurement, command) once per control interval.
 #[pyclass(
     name = "CartesianController",
     module = "hydraulic_arm_control",
     unsendable
 )]
 pub struct PyController {
-    controller: CartesianController,
+    controller: SelectedController,
     interval: f64,
 }
 
@@ -160,8 +162,9 @@ impl PyController {
     #[new]
     fn new(scenario: PathBuf) -> PyResult<Self> {
         let setup = setup(scenario)?;
-        let controller = CartesianController::new(
+        let controller = SelectedController::new(
             setup.scenario.controller_config(),
+            &setup.scenario.controller,
             &setup.robot,
             &setup.nominal_hydraulics,
         )
@@ -176,6 +179,13 @@ impl PyController {
     #[getter]
     fn control_interval(&self) -> f64 {
         self.interval
+    }
+
+    /// Which controller the scenario named: 'cascade' (CLIK-QP + MPC) or 'unified' (the
+    /// unified task-space MPC).
+    #[getter]
+    fn kind(&self) -> &'static str {
+        self.controller.name()
     }
 
     /// reset(measurement, ik_lengths=None): starts (again) at the measured state of a machine

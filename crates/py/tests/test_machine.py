@@ -76,3 +76,35 @@ def test_plain_lengths_are_a_measurement_and_shapes_are_checked(root):
         machine.advance(-0.02)
     with pytest.raises(ValueError, match="h: NaN is not a finite number"):
         machine.advance(float("nan"))
+
+
+@pytest.mark.parametrize("name, kind", [("nominal", "cascade"), ("unified", "unified")])
+def test_the_controller_is_the_one_the_scenario_names(root, name, kind):
+    """Issue 16: `CartesianController(scenario)` builds the controller of the scenario's
+    `controller` field and says which; a Python loop with it gives the valve commands of the
+    Rust closed loop (which builds the same) step for step."""
+    scenario = root / f"scenarios/square/{name}.ron"
+    trajectory, _ = hac.run_scenario(scenario)
+    machine = hac.SimulatedMachine(scenario)
+    controller = hac.CartesianController(scenario)
+    assert controller.kind == kind
+    h = controller.control_interval
+    controller.reset(machine.first_measurement(), ik_lengths=machine.initial_lengths)
+    for k in range(STEPS):
+        flows = controller.step(k * h, machine.measure(), machine.operator_command())
+        np.testing.assert_array_equal(
+            flows, [trajectory[f"flow_reference{i}_m3_s"][k] for i in range(1, 5)], err_msg=f"step {k}")
+        machine.set_inputs(flows)
+        machine.advance(h)
+    assert controller.report["mpc_solved"] and not controller.report["safe_stop"]
+
+
+def test_the_unified_and_the_cascade_scenario_command_differently(root):
+    """unified.ron differs from nominal.ron only in its `controller` field: the commands of the
+    two Rust runs differ, so the step-for-step equality above tells the two controllers apart."""
+    unified, _ = hac.run_scenario(root / "scenarios/square/unified.ron")
+    cascade, _ = hac.run_scenario(root / "scenarios/square/nominal.ron")
+    differ = max(
+        np.abs(unified[f"flow_reference{i}_m3_s"][:STEPS] - cascade[f"flow_reference{i}_m3_s"][:STEPS]).max()
+        for i in range(1, 5))
+    assert differ > 1e-6  # m^3/s: 0.06 L/min

@@ -36,6 +36,7 @@
 
 pub mod config;
 pub mod model;
+pub mod selected;
 
 use std::time::Instant;
 
@@ -48,6 +49,7 @@ use nalgebra::{Vector3, Vector4};
 
 pub use config::{ControllerKind, UnifiedSettings};
 pub use model::{Linearisation, NX, ONE, POSE, TaskModel};
+pub use selected::SelectedController;
 
 use crate::config::ControllerConfig;
 use crate::controller::{Controller, StepReport};
@@ -299,6 +301,17 @@ impl<K: CylinderKinematics> UnifiedController<K> {
     /// The integrated task reference x_ref for the next step \[m, m, rad\].
     pub fn reference(&self) -> &Vector3<f64> {
         &self.reference
+    }
+
+    /// The control mode (thesis section 3.5): how the operator's command maps to the task
+    /// reference (pitch held, pitch free, or the command in the tool frame).
+    pub fn mode(&self) -> ControlMode {
+        self.config.ik.mode
+    }
+
+    /// Switches the control mode from the next step on (the task reference stays where it is).
+    pub fn set_mode(&mut self, mode: ControlMode) {
+        self.config.ik.mode = mode;
     }
 
     /// Starts at `measurement`, with the task reference and the null-space target (unless
