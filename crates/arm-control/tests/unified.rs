@@ -418,3 +418,80 @@ fn a_constant_flow_bias_leaves_no_steady_error() {
         "without the disturbance model {error_without} m, with {error} m"
     );
 }
+
+/// The stand-in machine (with the flow offset `bias` as in [`biased_run`]) under the unified
+/// controller of `settings`: every valve command sent, and the final tool error against the
+/// controller's reference \[m\].
+fn run_with_settings(settings: UnifiedSettings, bias: [f64; 4]) -> (Vec<[f64; 4]>, f64) {
+    let robot = Robot::default_machine();
+    let mut controller =
+        UnifiedController::new(config(), settings, &robot, &hydraulics()).expect("controller");
+    let mut plant = StandIn::at(robot.home_lengths().into());
+    controller.reset(&plant.measure()).expect("starts");
+    let mut sent = Vec::new();
+    for k in 0..(6.0 / H) as usize {
+        let t = k as f64 * H;
+        let velocity = if t < 1.0 { [0.05, 0.03, 0.0] } else { [0.0; 3] };
+        let flows = *controller.step(t, &plant.measure(), &OperatorCommand { velocity });
+        assert!(common::admissible_flows(&controller, &flows.flows));
+        sent.push(flows.flows);
+        plant.run(&flows, H);
+        for i in 0..4 {
+            let area = plant.models[i].scheduled_area(bias[i]);
+            plant.lengths[i] += H * bias[i] / area;
+        }
+    }
+    let pose = robot
+        .evaluate(&Vector4::from(plant.lengths))
+        .expect("inside")
+        .pose;
+    (sent, (controller.reference() - pose).xy().norm())
+}
+
+#[test]
+fn open_loop_the_measurement_feeds_nothing_back() {
+    // `open_loop`: every QP starts from the model's own prediction. On the stand-in (which is
+    // the model) the prediction is the measurement up to the integration, so it tracks as the
+    // closed loop; under a flow bias it sends exactly the commands of the unbiased run (the
+    // measurement reaches no command) and the tool drifts by the integrated bias, which the
+    // closed loop with its disturbance model removes.
+    let open = UnifiedSettings {
+        open_loop: true,
+        disturbance_gain: 0.0,
+        ..UnifiedSettings::default()
+    };
+    let bias = [-2.0e-5, 1.5e-5, -1.0e-5, 1.0e-5];
+    let (free, free_error) = run_with_settings(open.clone(), [0.0; 4]);
+    let (biased, biased_error) = run_with_settings(open, bias);
+    assert_eq!(
+        free, biased,
+        "the open loop's commands depend on the measurement"
+    );
+    let (_, closed_error) = run_with_settings(UnifiedSettings::default(), bias);
+    eprintln!(
+        "open loop: {free_error:e} m without bias, {biased_error:e} m with; closed loop {closed_error:e} m"
+    );
+    assert!(free_error < 1e-3, "open loop without bias: {free_error} m");
+    // 6 s of a 0.6-1.3 mm/s drift per cylinder: millimetres at the tool.
+    assert!(
+        biased_error > 1e-3,
+        "open loop under bias: {biased_error} m"
+    );
+    assert!(biased_error > 10.0 * closed_error.max(1e-5));
+    // The open loop needs the disturbance model off, and says so.
+    let e = UnifiedController::new(
+        config(),
+        UnifiedSettings {
+            open_loop: true,
+            ..UnifiedSettings::default()
+        },
+        &Robot::default_machine(),
+        &hydraulics(),
+    )
+    .expect_err("refused")
+    .to_string();
+    assert!(
+        e.contains("controller.disturbance_gain") && e.contains("open_loop"),
+        "{e}"
+    );
+}

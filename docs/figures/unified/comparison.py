@@ -5,7 +5,9 @@ import json, csv, sys
 root, out_csv = sys.argv[1], sys.argv[2]
 pairs = [("nominal", "unified"), ("noise", "unified_noise"),
          ("large_model_error", "unified_large_model_error"),
-         ("reversal", "unified_reversal"), ("cartesian_limit", "unified_cartesian_limit")]
+         ("reversal", "unified_reversal"), ("cartesian_limit", "unified_cartesian_limit"),
+         ("open_loop_ik", "unified_open_loop_ik"),
+         ("large_model_error_open_loop", "unified_large_model_error_open_loop")]
 fields = ["path", "controller", "case", "completed", "max_error_x_mm", "max_error_z_mm",
           "rms_error_x_mm", "rms_error_z_mm", "max_pitch_error_mrad", "max_x_beyond_limit_mm",
           "max_sum_flows_l_min", "flow_reference_total_variation_l_min",

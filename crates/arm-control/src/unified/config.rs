@@ -52,6 +52,15 @@ pub struct UnifiedSettings {
     pub disturbance_gain: f64,
     /// Largest estimated flow offset, as a fraction of each valve's flow limit \[-\]. Default 0.3.
     pub disturbance_limit: f64,
+    // Issue 16, the open-loop comparison.
+    /// The unified counterpart of the cascade's open-loop IK (`ik.clik.enabled: false`, thesis
+    /// section 4.2.2): every QP starts from the lengths the controller's own model predicted
+    /// for this step (from the last start state and the command sent) instead of the measured
+    /// ones, so the measured pose feeds nothing back; the measurement still goes to the
+    /// supervisor, and a restart after a safe stop starts again at the measured lengths. The
+    /// disturbance model, whose input is the measured prediction error, must then be off
+    /// (`disturbance_gain: 0`). Default false (docs/unified-mpc.md argues the choice).
+    pub open_loop: bool,
 }
 
 impl Default for UnifiedSettings {
@@ -62,6 +71,7 @@ impl Default for UnifiedSettings {
             flow_weight: 0.0,
             disturbance_gain: 0.05,
             disturbance_limit: 0.3,
+            open_loop: false,
         }
     }
 }
@@ -100,6 +110,13 @@ impl UnifiedSettings {
             if !(v.is_finite() && (0.0..=1.0).contains(&v)) {
                 return Err(Error::invalid(field, v, "a number in [0, 1]"));
             }
+        }
+        if self.open_loop && self.disturbance_gain != 0.0 {
+            return Err(Error::invalid(
+                "controller.disturbance_gain",
+                self.disturbance_gain,
+                "0 with `open_loop: true` (the open loop measures no prediction error to estimate a disturbance from)",
+            ));
         }
         Ok(())
     }

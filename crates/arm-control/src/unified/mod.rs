@@ -372,9 +372,15 @@ impl<K: CylinderKinematics> UnifiedController<K> {
     /// the model's own valve (the flows are not measured: the model's valve lag driven by the
     /// commands sent carries them without the noise of a differentiated length, and the
     /// disturbance w takes up what it misses), a flow into an end stop set to zero there.
+    ///
+    /// Open loop ([`UnifiedSettings::open_loop`]): the lengths are the model's prediction for
+    /// this step, while there is one (the measured lengths at the start and after a stop).
     fn start_state(&self) -> (Vector4<f64>, Vector4<f64>) {
         let mut flows = self.valve_flows;
-        let mut lengths = self.estimate.lengths;
+        let mut lengths = match (self.settings.open_loop, self.predicted) {
+            (true, Some(predicted)) => predicted,
+            _ => self.estimate.lengths,
+        };
         for i in 0..N {
             let (min, max) = (self.machine.stroke_min[i], self.machine.stroke_max[i]);
             lengths[i] = lengths[i].clamp(min, max);
