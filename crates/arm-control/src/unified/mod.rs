@@ -160,6 +160,8 @@ pub struct UnifiedController<K: CylinderKinematics = Robot> {
     x0: Vec<f64>,
     bar_lengths: Vec<Vector4<f64>>,
     bar_flows: Vec<Vector4<f64>>,
+    /// The last QP's solver iterations (0 when no QP ran).
+    qp_iterations: u32,
 }
 
 impl UnifiedController<Robot> {
@@ -263,6 +265,7 @@ impl<K: CylinderKinematics> UnifiedController<K> {
             x0: vec![0.0; NX],
             bar_lengths: vec![middle; horizon + 1],
             bar_flows: vec![Vector4::zeros(); horizon + 1],
+            qp_iterations: 0,
             machine,
             config,
         })
@@ -296,6 +299,12 @@ impl<K: CylinderKinematics> UnifiedController<K> {
     /// The estimated flow offset of each cylinder \[m^3/s\] (the integral action).
     pub fn disturbance(&self) -> &Vector4<f64> {
         &self.disturbance
+    }
+
+    /// The solver iterations of the last step's QP (0 when none ran: stopped, or the data
+    /// refused); for the time-per-step analysis (docs/unified-mpc.md).
+    pub fn qp_iterations(&self) -> u32 {
+        self.qp_iterations
     }
 
     /// The integrated task reference x_ref for the next step \[m, m, rad\].
@@ -612,6 +621,7 @@ impl<K: CylinderKinematics> Controller for UnifiedController<K> {
         // 4. The QP.
         let mpc_start = Instant::now();
         let mut first_pattern = 0;
+        self.qp_iterations = 0;
         let (mpc_solved, mpc_slack) = match (&start, stopped) {
             (_, true) => (true, 0.0),
             (Ok(start), false) => {
@@ -623,6 +633,7 @@ impl<K: CylinderKinematics> Controller for UnifiedController<K> {
                             self.mpc
                                 .solve_into(&self.x0, &self.applied, &mut self.next_input);
                         self.applied = self.next_input;
+                        self.qp_iterations = info.iterations;
                         (info.error.is_none(), info.max_slack)
                     }
                     Err(_) => {
