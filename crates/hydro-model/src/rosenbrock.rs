@@ -597,40 +597,7 @@ fn arrow_lu_factor(
         }
     }
     // the border's Schur complement, densely, rows swapped across every column
-    for col in border..n {
-        let (mut best, mut best_abs) = (col, a[col * n + col].abs());
-        for row in col + 1..n {
-            if a[col * n + row].abs() > best_abs {
-                best = row;
-                best_abs = a[col * n + row].abs();
-            }
-        }
-        if !(best_abs.is_finite() && best_abs > 0.0) {
-            return false;
-        }
-        pivots[col] = best;
-        if best != col {
-            for column in a.chunks_exact_mut(n) {
-                column.swap(col, best);
-            }
-        }
-        let (left, right) = a.split_at_mut((col + 1) * n);
-        let pivot_column = &mut left[col * n..];
-        let inv = 1.0 / pivot_column[col];
-        for v in &mut pivot_column[col + 1..] {
-            *v *= inv;
-        }
-        let multipliers = &pivot_column[col + 1..];
-        for column in right.chunks_exact_mut(n) {
-            let factor = column[col];
-            if factor != 0.0 {
-                for (v, m) in column[col + 1..].iter_mut().zip(multipliers) {
-                    *v -= m * factor;
-                }
-            }
-        }
-    }
-    true
+    dense_lu_columns(a, pivots, n, border)
 }
 
 /// Solves `A x = b` in place with the factors of [`arrow_lu_factor`], touching only the
@@ -839,7 +806,14 @@ impl<const S: usize, const B: usize> FixedArrow<S, B> {
 /// In-place LU factorisation with partial pivoting of the column-major `a` (n x n); `false` if
 /// a pivot is zero or not finite.
 fn lu_factor(a: &mut [f64], pivots: &mut [usize], n: usize) -> bool {
-    for col in 0..n {
+    dense_lu_columns(a, pivots, n, 0)
+}
+
+/// Gaussian elimination with partial pivoting of columns `from..n` of the column-major `a`
+/// (rows `from..n`; interchanges swap whole rows); `false` if a pivot is zero or not finite.
+/// The dense LU is `from = 0`; the arrowhead's border block is `from` = its first border state.
+fn dense_lu_columns(a: &mut [f64], pivots: &mut [usize], n: usize, from: usize) -> bool {
+    for col in from..n {
         let (mut best, mut best_abs) = (col, a[col * n + col].abs());
         for (row, v) in a[col * n + col + 1..(col + 1) * n].iter().enumerate() {
             if v.abs() > best_abs {
