@@ -31,7 +31,7 @@ pub struct Args {
     /// The same square with the Kalman filter.
     #[arg(long, default_value = "scenarios/square/noise_kalman.ron")]
     kalman: PathBuf,
-    /// Rate penalties S of the sweep (repeatable) [1]. Default: 1e7, 1e6 (the scenarios'), 1e5,
+    /// Rate penalties S of the sweep (repeatable) \[1\]. Default: 1e7, 1e6 (the scenarios'), 1e5,
     /// 1e4, 1e3, 0.
     #[arg(long = "rate-weight", value_parser = crate::args::non_negative)]
     rate_weights: Vec<f64>,
