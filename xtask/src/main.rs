@@ -30,6 +30,16 @@ mod text;
 mod tipping;
 mod workspace;
 
+/// The workspace root as compiled in (the parent of this crate's manifest directory), where the
+/// commands look for their default scenario files and write their default `target/` folders.
+pub(crate) fn workspace_root() -> std::path::PathBuf {
+    let manifest = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    manifest.parent().map_or_else(
+        || std::path::PathBuf::from("."),
+        std::path::Path::to_path_buf,
+    )
+}
+
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
 /// Hydraulic manipulator: cartesian control by CLIK-QP and MPC, after the thesis in `docs/`.

@@ -19,6 +19,7 @@
 //! Everything here is wiring: the method and the file formats live in the `sensitivity` crate,
 //! the hydraulic model in `sim_harness::study`.
 
+use crate::workspace_root;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -219,12 +220,6 @@ pub fn run(args: Args) -> Result<()> {
         Some(Action::Analyze(a)) => analyze_files(&a),
         None => study(&args.study),
     }
-}
-
-fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .map_or_else(|| PathBuf::from("."), Path::to_path_buf)
 }
 
 impl ModelArgs {

@@ -12,6 +12,7 @@
 //!
 //! Wiring only: the study is `sim_harness::study`.
 
+use crate::workspace_root;
 use std::fmt::Write as _;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -58,12 +59,6 @@ const DEFAULT_POINTS: usize = 3;
 
 /// The columns of `plausibility.csv` (one row per run).
 const PLAUSIBILITY_COLUMNS: usize = 12;
-
-fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .map_or_else(|| PathBuf::from("."), Path::to_path_buf)
-}
 
 /// Runs the OAT study and writes its files.
 pub fn run(args: Args) -> Result<()> {

@@ -26,6 +26,7 @@
 //! field), its scenario's length checked against `--max-steps`, the number of runs against
 //! `--max-runs` and the files against `--max-output-mb`, before anything runs.
 
+use crate::workspace_root;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -84,12 +85,6 @@ pub struct Args {
     pub max_input_mb: usize,
     #[command(flatten)]
     pub output: OutputLimit,
-}
-
-fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .map_or_else(|| PathBuf::from("."), Path::to_path_buf)
 }
 
 /// The files a whole study writes (the Morris figures and data by their patterns).

@@ -11,6 +11,7 @@
 //! (settings, points, gain checks, the rho = 1 boundary per point, the checks, timing) and
 //! `stability_map.png`.
 
+use crate::workspace_root;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -42,12 +43,6 @@ pub struct Args {
     /// Output folder [default: target/stability].
     #[arg(long)]
     pub out: Option<PathBuf>,
-}
-
-fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .map_or_else(|| PathBuf::from("."), Path::to_path_buf)
 }
 
 /// Runs `cargo xtask stability ...`.
@@ -82,45 +77,47 @@ pub fn run(args: Args) -> Result<()> {
     Ok(())
 }
 
-/// For each tau ratio, the area ratios between grid neighbours where rho crosses 1
-/// (interpolated in log rho over log area), for one point and leakage 0.
-fn boundary(result: &StabilityMap, point: usize) -> Vec<(f64, f64)> {
-    let leak0 = result.settings.leakages[0];
-    let mut out = Vec::new();
-    for &tau in &result.tau_ratios {
-        let row: Vec<(f64, f64)> = result
-            .grid
-            .iter()
-            .filter(|g| g.point == point && g.error.leakage == leak0 && g.error.tau_ratio == tau)
-            .map(|g| (g.error.area_ratio, g.spectrum.radius))
-            .collect();
-        for w in row.windows(2) {
-            let ((a0, r0), (a1, r1)) = (w[0], w[1]);
-            if (r0 - 1.0) * (r1 - 1.0) < 0.0 {
-                let f = (r0.ln()) / (r0.ln() - r1.ln());
-                out.push((tau, (a0.ln() + f * (a1.ln() - a0.ln())).exp()));
-            }
-        }
-    }
-    out
+/// Which ratio varies along a line of the grid (the other is held).
+#[derive(Debug, Clone, Copy)]
+enum Along {
+    /// Lines of constant tau ratio, the area ratio varying.
+    Area,
+    /// Lines of constant area ratio, the tau ratio varying.
+    Tau,
 }
 
-/// For each area ratio, the tau ratios where rho crosses 1 (the boundary along tau).
-fn boundary_tau(result: &StabilityMap, point: usize) -> Vec<(f64, f64)> {
+/// The `(tau ratio, area ratio)` points between grid neighbours along `along` where rho
+/// crosses 1 (interpolated in log rho over the log of the varying ratio), for one point and
+/// leakage 0.
+fn boundary(result: &StabilityMap, point: usize, along: Along) -> Vec<(f64, f64)> {
     let leak0 = result.settings.leakages[0];
+    let lines = match along {
+        Along::Area => &result.tau_ratios,
+        Along::Tau => &result.area_ratios,
+    };
     let mut out = Vec::new();
-    for &area in &result.area_ratios {
+    for &held in lines {
         let row: Vec<(f64, f64)> = result
             .grid
             .iter()
-            .filter(|g| g.point == point && g.error.leakage == leak0 && g.error.area_ratio == area)
-            .map(|g| (g.error.tau_ratio, g.spectrum.radius))
+            .filter(|g| g.point == point && g.error.leakage == leak0)
+            .filter_map(|g| {
+                let (held_value, varying) = match along {
+                    Along::Area => (g.error.tau_ratio, g.error.area_ratio),
+                    Along::Tau => (g.error.area_ratio, g.error.tau_ratio),
+                };
+                (held_value == held).then_some((varying, g.spectrum.radius))
+            })
             .collect();
         for w in row.windows(2) {
-            let ((t0, r0), (t1, r1)) = (w[0], w[1]);
+            let ((v0, r0), (v1, r1)) = (w[0], w[1]);
             if (r0 - 1.0) * (r1 - 1.0) < 0.0 {
                 let f = (r0.ln()) / (r0.ln() - r1.ln());
-                out.push(((t0.ln() + f * (t1.ln() - t0.ln())).exp(), area));
+                let crossing = (v0.ln() + f * (v1.ln() - v0.ln())).exp();
+                out.push(match along {
+                    Along::Area => (held, crossing),
+                    Along::Tau => (crossing, held),
+                });
             }
         }
     }
@@ -175,8 +172,8 @@ fn write(out: &OutputDir, scenario: &Path, result: &StabilityMap, wall: f64) -> 
         .map(|p| {
             json!({
                 "point": result.points[p].name,
-                "along_area": boundary(result, p),
-                "along_tau": boundary_tau(result, p),
+                "along_area": boundary(result, p, Along::Area),
+                "along_tau": boundary(result, p, Along::Tau),
             })
         })
         .collect();
@@ -217,9 +214,9 @@ fn plot(out: &OutputDir, result: &StabilityMap) -> Result<()> {
                 unstable.push(xy);
             }
         }
-        let mut edge: Vec<(f64, f64)> = boundary(result, p)
+        let mut edge: Vec<(f64, f64)> = boundary(result, p, Along::Area)
             .into_iter()
-            .chain(boundary_tau(result, p))
+            .chain(boundary(result, p, Along::Tau))
             .map(|(t, a)| (t.log2(), a.log2()))
             .collect();
         edge.sort_by(|a, b| a.1.total_cmp(&b.1));
@@ -310,7 +307,7 @@ fn plot(out: &OutputDir, result: &StabilityMap) -> Result<()> {
 fn print_summary(result: &StabilityMap, wall: f64) {
     for (p, point) in result.points.iter().enumerate() {
         let check = &result.gain_checks[p];
-        let edge = boundary_tau(result, p);
+        let edge = boundary(result, p, Along::Tau);
         println!(
             "{}: MPC gain vs solver {:.1e} (relative, {} points); rho = 1 at tau ratio {}",
             point.name,

@@ -3,6 +3,7 @@
 //! first-order model. Writes `step.csv` (SI units), `step_position.png` (the thesis's Figure
 //! 4.9, with the valve flows), `step_pressures.png` and `summary.json` into the output folder.
 
+use crate::workspace_root;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -45,12 +46,6 @@ const FILES: [&str; 4] = [
 
 /// The columns of `step.csv`.
 const CSV_COLUMNS: usize = 13;
-
-fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .map_or_else(|| PathBuf::from("."), Path::to_path_buf)
-}
 
 /// Loads a step-test file (a regular file of bounded size) with `max_samples` in place of the
 /// file's limit on the samples of a run, if given. When the limit is what refuses the file, the
