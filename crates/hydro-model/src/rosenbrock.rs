@@ -350,13 +350,7 @@ impl Ros34Pw2 {
             self.factored_h = f64::NAN;
         }
         if self.factored_h != h {
-            // I - h gamma J
-            for (w, j) in self.lu.iter_mut().zip(&self.jac) {
-                *w = -h * GAMMA * j;
-            }
-            for i in 0..n {
-                self.lu[i * n + i] += 1.0;
-            }
+            iteration_matrix(&mut self.lu, &self.jac, h, n);
             counters.factorisations += 1;
             self.lu_layout = self.jac_layout;
             if let Layout::Arrow { size, count } = self.jac_layout
@@ -365,12 +359,7 @@ impl Ros34Pw2 {
                 // a block pivot too small (or zero): start again, densely
                 counters.dense_fallbacks += 1;
                 self.lu_layout = Layout::Dense;
-                for (w, j) in self.lu.iter_mut().zip(&self.jac) {
-                    *w = -h * GAMMA * j;
-                }
-                for i in 0..n {
-                    self.lu[i * n + i] += 1.0;
-                }
+                iteration_matrix(&mut self.lu, &self.jac, h, n);
             }
             if self.lu_layout == Layout::Dense && !lu_factor(&mut self.lu, &mut self.pivots, n) {
                 self.factored_h = f64::NAN;
@@ -451,6 +440,16 @@ impl Ros34Pw2 {
             norm += (err / scale).powi(2);
         }
         (norm / n as f64).sqrt()
+    }
+}
+
+/// `I - h gamma J` into `out` (column-major, n x n).
+fn iteration_matrix(out: &mut [f64], jac: &[f64], h: f64, n: usize) {
+    for (w, j) in out.iter_mut().zip(jac) {
+        *w = -h * GAMMA * j;
+    }
+    for i in 0..n {
+        out[i * n + i] += 1.0;
     }
 }
 
