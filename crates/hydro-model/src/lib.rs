@@ -74,6 +74,8 @@
 //! state, regularisations) are argued in `docs/hydraulics.md`.
 
 #[cfg(feature = "simulator")]
+mod arrowhead;
+#[cfg(feature = "simulator")]
 pub mod energy;
 pub mod error;
 pub mod first_order;

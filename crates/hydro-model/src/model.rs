@@ -517,6 +517,7 @@ impl HydraulicModel {
 
     /// Valve flows, load pressure and spool reference of cylinder `i` (eqs 3.6-3.10); the
     /// feed-forward sees the pressures with the reading errors `offsets`.
+    #[inline(always)]
     fn algebra(
         &self,
         i: usize,
@@ -657,6 +658,7 @@ impl HydraulicModel {
 
     /// End-stop force on the piston and its derivatives in (x_c, v_c); see
     /// [`crate::params::EndStopParameters`].
+    #[inline(always)]
     fn end_stop(c: &CylinderConstants, x: f64, v: f64) -> (f64, f64, f64) {
         let (mut force, mut d_x, mut d_v) = (0.0, 0.0, 0.0);
         let lower = -x;

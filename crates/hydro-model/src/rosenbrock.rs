@@ -29,9 +29,11 @@
 //! couple to the others only through the pump's two): such a Jacobian, checked entry by entry,
 //! is factorised by elimination within its blocks ([`Layout::Arrow`]), about a tenth of the
 //! dense LU's work, and solved over its pattern only (docs/hydraulics.md, "The arrowhead
-//! factorisation").
+//! factorisation"); the plant's own sizes in the packed form of [`crate::arrowhead`].
 //!
 //! [`IntegrationMethod::Ros34Pw2`]: crate::IntegrationMethod::Ros34Pw2
+
+use crate::arrowhead::PackedArrow;
 
 /// gamma, the diagonal of the method.
 const GAMMA: f64 = 4.358_665_215_084_59e-1;
@@ -184,6 +186,12 @@ pub(crate) struct Ros34Pw2 {
     lu: Vec<f64>,
     pivots: Vec<usize>,
     lu_layout: Layout,
+    /// The plant-sized arrowhead ([`PLANT_BLOCK`], [`PLANT_BORDER`]) in packed form: the
+    /// Jacobian (valid while `jac_layout` is that arrowhead) and the LU factors (valid while
+    /// `lu_packed`); allocated at the first such Jacobian.
+    packed: Option<Box<(PlantArrow, PlantArrow)>>,
+    jac_packed: bool,
+    lu_packed: bool,
     k: [Vec<f64>; 4],
     stage: Vec<f64>,
     sum: Vec<f64>,
@@ -214,6 +222,9 @@ impl Ros34Pw2 {
             lu: vec![0.0; n * n],
             pivots: vec![0; n],
             lu_layout: Layout::Dense,
+            packed: None,
+            jac_packed: false,
+            lu_packed: false,
             k: [zeros(), zeros(), zeros(), zeros()],
             stage: zeros(),
             sum: zeros(),
@@ -340,8 +351,22 @@ impl Ros34Pw2 {
             // W-method may use (or none: J = 0, explicit stages, small steps).
             eqn.jacobian(&self.y, &mut self.lu);
             if self.lu.iter().all(|v| v.is_finite()) {
-                self.jac.copy_from_slice(&self.lu);
+                // the LU buffer is formed anew before its next use (factored_h is reset)
+                std::mem::swap(&mut self.jac, &mut self.lu);
                 self.jac_layout = layout_of(&self.jac, n, eqn.blocks());
+                self.jac_packed = false;
+                if let Layout::Arrow { size, count } = self.jac_layout
+                    && size == PLANT_BLOCK
+                    && n == size * count + PLANT_BORDER
+                {
+                    let packed = self.packed.get_or_insert_with(|| {
+                        Box::new((PlantArrow::new(count), PlantArrow::new(count)))
+                    });
+                    if packed.0.order() != n {
+                        **packed = (PlantArrow::new(count), PlantArrow::new(count));
+                    }
+                    self.jac_packed = packed.0.pack(&self.jac);
+                }
                 self.jacobian_current = true;
             } else {
                 self.last_failure = "a non-finite Jacobian entry";
@@ -350,22 +375,35 @@ impl Ros34Pw2 {
             self.factored_h = f64::NAN;
         }
         if self.factored_h != h {
-            iteration_matrix(&mut self.lu, &self.jac, h, n);
             counters.factorisations += 1;
             self.lu_layout = self.jac_layout;
-            if let Layout::Arrow { size, count } = self.jac_layout
-                && !arrow_lu_factor(&mut self.lu, &mut self.pivots, n, size, count)
-            {
+            self.lu_packed = false;
+            let structured = match (self.jac_layout, self.packed.as_deref_mut()) {
+                (Layout::Arrow { .. }, Some((jac, lu))) if self.jac_packed => {
+                    // the plant's arrowhead, formed and factorised in packed form
+                    lu.set_iteration_matrix(jac, h, GAMMA);
+                    self.lu_packed = lu.factor(PIVOT_THRESHOLD);
+                    self.lu_packed
+                }
+                (Layout::Arrow { size, count }, _) => {
+                    iteration_matrix(&mut self.lu, &self.jac, h, n);
+                    arrow_lu_factor(&mut self.lu, &mut self.pivots, n, size, count)
+                }
+                (Layout::Dense, _) => true,
+            };
+            if !structured {
                 // a block pivot too small (or zero): start again, densely
                 counters.dense_fallbacks += 1;
                 self.lu_layout = Layout::Dense;
-                iteration_matrix(&mut self.lu, &self.jac, h, n);
             }
-            if self.lu_layout == Layout::Dense && !lu_factor(&mut self.lu, &mut self.pivots, n) {
-                self.factored_h = f64::NAN;
-                self.jacobian_valid = false;
-                self.last_failure = "a singular iteration matrix";
-                return f64::INFINITY;
+            if self.lu_layout == Layout::Dense {
+                iteration_matrix(&mut self.lu, &self.jac, h, n);
+                if !lu_factor(&mut self.lu, &mut self.pivots, n) {
+                    self.factored_h = f64::NAN;
+                    self.jacobian_valid = false;
+                    self.last_failure = "a singular iteration matrix";
+                    return f64::INFINITY;
+                }
             }
             self.factored_h = h;
         }
@@ -388,34 +426,18 @@ impl Ros34Pw2 {
                 }
                 eqn.rhs(&self.stage, k);
                 // + J sum, accumulated column by column
-                match self.jac_layout {
-                    Layout::Arrow { size, count }
-                        if FixedArrow::<PLANT_BLOCK, PLANT_BORDER>::fits(n, size, count) =>
-                    {
-                        FixedArrow::<PLANT_BLOCK, PLANT_BORDER>::product(
-                            &self.jac, n, count, &self.sum, k,
-                        )
-                    }
-                    layout => add_jacobian_product(&self.jac, layout, n, &self.sum, k),
+                match self.packed.as_deref() {
+                    Some((jac, _)) if self.jac_packed => jac.add_product(&self.sum, k),
+                    _ => add_jacobian_product(&self.jac, self.jac_layout, n, &self.sum, k),
                 }
             }
             k.iter_mut().for_each(|x| *x *= h);
-            match self.lu_layout {
-                Layout::Dense => lu_solve(&self.lu, &self.pivots, n, k),
-                Layout::Arrow { size, count }
-                    if FixedArrow::<PLANT_BLOCK, PLANT_BORDER>::fits(n, size, count) =>
-                {
-                    FixedArrow::<PLANT_BLOCK, PLANT_BORDER>::solve(
-                        &self.lu,
-                        &self.pivots,
-                        n,
-                        count,
-                        k,
-                    )
-                }
-                Layout::Arrow { size, count } => {
+            match (self.lu_layout, self.packed.as_deref()) {
+                (Layout::Arrow { .. }, Some((_, lu))) if self.lu_packed => lu.solve(k),
+                (Layout::Arrow { size, count }, _) => {
                     arrow_lu_solve(&self.lu, &self.pivots, n, size, count, k)
                 }
+                (Layout::Dense, _) => lu_solve(&self.lu, &self.pivots, n, k),
             }
         }
         // y_1 = y + sum b k, error = sum (b - b_hat) k
@@ -668,139 +690,14 @@ fn arrow_lu_solve(
     }
 }
 
-/// The plant's arrowhead: a cylinder's five states, the pump's two. The integrator's hot loops
-/// are compiled for these sizes ([`FixedArrow`]); other arrowheads take the general loops.
+/// The plant's arrowhead: a cylinder's five states, the pump's two. Iteration matrices of this
+/// shape are formed, factorised and solved in the packed form of [`crate::arrowhead`]; other
+/// arrowheads take the general loops over the dense buffer.
 const PLANT_BLOCK: usize = 5;
 /// The plant's border: supply pressure and swash angle.
 const PLANT_BORDER: usize = 2;
-
-/// Loops of the arrowhead with its block size `S` and border `B` known at compile time, so
-/// that the short loops over a block's rows unroll (measured by instruction count on the
-/// four-cylinder benchmark second, the general loops' setup cost ate most of the saving).
-/// They read and write the same dense column-major buffers as the general ones.
-struct FixedArrow<const S: usize, const B: usize>;
-
-impl<const S: usize, const B: usize> FixedArrow<S, B> {
-    /// Whether an `n x n` arrowhead of `count` blocks of `size` has these sizes.
-    fn fits(n: usize, size: usize, count: usize) -> bool {
-        size == S && n == S * count + B
-    }
-
-    /// `k += J s` (see [`add_jacobian_product`]).
-    fn product(jac: &[f64], n: usize, count: usize, s: &[f64], k: &mut [f64]) {
-        let border = S * count;
-        if k.len() != n || s.len() != n || n != border + B {
-            return add_jacobian_product(jac, Layout::Arrow { size: S, count }, n, s, k);
-        }
-        let (head, tail) = k.split_at_mut(border);
-        let Ok(tail) = <&mut [f64; B]>::try_from(tail) else {
-            return;
-        };
-        for (block, rows) in head.chunks_exact_mut(S).enumerate() {
-            let o = block * S;
-            for c in 0..S {
-                let v = s[o + c];
-                if v == 0.0 {
-                    continue;
-                }
-                let column = &jac[(o + c) * n..(o + c + 1) * n];
-                for (x, j) in rows.iter_mut().zip(&column[o..o + S]) {
-                    *x += j * v;
-                }
-                for (x, j) in tail.iter_mut().zip(&column[border..]) {
-                    *x += j * v;
-                }
-            }
-        }
-        for c in 0..B {
-            let v = s[border + c];
-            if v == 0.0 {
-                continue;
-            }
-            let column = &jac[(border + c) * n..(border + c + 1) * n];
-            for (x, j) in head.iter_mut().zip(&column[..border]) {
-                *x += j * v;
-            }
-            for (x, j) in tail.iter_mut().zip(&column[border..]) {
-                *x += j * v;
-            }
-        }
-    }
-
-    /// Solves with the factors of [`arrow_lu_factor`] (see [`arrow_lu_solve`]).
-    fn solve(lu: &[f64], pivots: &[usize], n: usize, count: usize, b: &mut [f64]) {
-        let border = S * count;
-        if b.len() != n || n != border + B {
-            return arrow_lu_solve(lu, pivots, n, S, count, b);
-        }
-        for (col, &p) in pivots.iter().enumerate().take(n) {
-            b.swap(col, p);
-        }
-        let (head, tail) = b.split_at_mut(border);
-        let Ok(tail) = <&mut [f64; B]>::try_from(tail) else {
-            return;
-        };
-        // L, block by block, then the border's
-        for (block, y) in head.chunks_exact_mut(S).enumerate() {
-            let o = block * S;
-            for c in 0..S {
-                let v = y[c];
-                if v == 0.0 {
-                    continue;
-                }
-                let column = &lu[(o + c) * n..(o + c + 1) * n];
-                let (Ok(block), Ok(lower)) = (
-                    <&[f64; S]>::try_from(&column[o..o + S]),
-                    <&[f64; B]>::try_from(&column[border..]),
-                ) else {
-                    return;
-                };
-                for r in c + 1..S {
-                    y[r] -= block[r] * v;
-                }
-                for r in 0..B {
-                    tail[r] -= lower[r] * v;
-                }
-            }
-        }
-        for c in 0..B {
-            let v = tail[c];
-            let column = &lu[(border + c) * n + border..(border + c + 1) * n];
-            for r in c + 1..B {
-                tail[r] -= column[r] * v;
-            }
-        }
-        // U: the border's, whose columns reach every block row, then block by block
-        for c in (0..B).rev() {
-            let column = &lu[(border + c) * n..(border + c + 1) * n];
-            tail[c] /= column[border + c];
-            let v = tail[c];
-            if v == 0.0 {
-                continue;
-            }
-            for r in 0..c {
-                tail[r] -= column[border + r] * v;
-            }
-            for (x, u) in head.iter_mut().zip(&column[..border]) {
-                *x -= u * v;
-            }
-        }
-        for (block, y) in head.chunks_exact_mut(S).enumerate() {
-            let o = block * S;
-            for c in (0..S).rev() {
-                let Ok(column) = <&[f64; S]>::try_from(&lu[(o + c) * n + o..(o + c) * n + o + S])
-                else {
-                    return;
-                };
-                y[c] /= column[c];
-                let v = y[c];
-                for r in 0..c {
-                    y[r] -= column[r] * v;
-                }
-            }
-        }
-    }
-}
+/// The packed arrowhead of the plant's sizes.
+type PlantArrow = PackedArrow<PLANT_BLOCK, PLANT_BORDER>;
 
 /// In-place LU factorisation with partial pivoting of the column-major `a` (n x n); `false` if
 /// a pivot is zero or not finite.
@@ -1059,7 +956,7 @@ mod tests {
 
     #[test]
     fn arrowhead_lu_solves_as_the_dense_lu_does() {
-        let (mut fallbacks, mut fixed_checked) = (0, 0);
+        let (mut fallbacks, mut fixed_checked, mut packed_solved) = (0, 0, 0);
         for seed in 0..400 {
             let (size, count, extra) = (
                 1 + seed as usize % 6,
@@ -1082,16 +979,36 @@ mod tests {
             }
             let mut arrow = b.clone();
             arrow_lu_solve(&lu, &piv, n, size, count, &mut arrow);
-            if FixedArrow::<5, 2>::fits(n, size, count) {
-                // the plant's sizes: the loops compiled for them agree with the general ones
+            if size == PLANT_BLOCK && n == size * count + PLANT_BORDER {
+                // the plant's sizes: the packed form gives bit for bit the general loops'
+                // product, iteration matrix, factors (or the same refusal) and solution
                 fixed_checked += 1;
-                let mut fixed = b.clone();
-                FixedArrow::<5, 2>::solve(&lu, &piv, n, count, &mut fixed);
+                let mut jac = PlantArrow::new(count);
+                assert!(jac.pack(&a));
                 let mut product = vec![0.0; n];
-                FixedArrow::<5, 2>::product(&a, n, count, &x, &mut product);
+                jac.add_product(&x, &mut product);
+                let h = 0.05 + (seed % 7) as f64;
+                let (mut general, mut general_piv) = (vec![0.0; n * n], vec![0; n]);
+                iteration_matrix(&mut general, &a, h, n);
+                let general_ok = arrow_lu_factor(&mut general, &mut general_piv, n, size, count);
+                let mut packed = PlantArrow::new(count);
+                packed.set_iteration_matrix(&jac, h, GAMMA);
+                assert_eq!(packed.factor(PIVOT_THRESHOLD), general_ok, "seed {seed}");
+                if general_ok {
+                    packed_solved += 1;
+                    let (mut by_general, mut by_packed) = (b.clone(), b.clone());
+                    arrow_lu_solve(&general, &general_piv, n, size, count, &mut by_general);
+                    packed.solve(&mut by_packed);
+                    for i in 0..n {
+                        assert_eq!(
+                            by_packed[i].to_bits(),
+                            by_general[i].to_bits(),
+                            "{seed} {i}"
+                        );
+                    }
+                }
                 for i in 0..n {
-                    assert!((fixed[i] - arrow[i]).abs() <= 1e-13 * (1.0 + arrow[i].abs()));
-                    assert!((product[i] - b[i]).abs() <= 1e-14 * (1.0 + b[i].abs()));
+                    assert_eq!(product[i].to_bits(), b[i].to_bits(), "seed {seed}, {i}");
                 }
             }
             // the factors are those of a dense LU with these interchanges: the dense solve
@@ -1108,6 +1025,7 @@ mod tests {
         // random blocks are sometimes badly pivoted against their border rows
         assert!(fallbacks < 120, "{fallbacks} of 400 fell back");
         assert!(fixed_checked >= 15, "{fixed_checked}");
+        assert!(packed_solved >= 10, "{packed_solved}");
     }
 
     #[test]
