@@ -224,6 +224,12 @@ impl<const S: usize, const B: usize> PackedArrow<S, B> {
 
     /// Solves `A x = b` in place with the factors of [`Self::factor`]. `b` must have the
     /// matrix's order (otherwise it is left as it is).
+    ///
+    /// Two passes over the blocks: the interchanges and `L` block by block (the border rows
+    /// accumulating every block's part in block order), the border's `L` and `U`, then each
+    /// block's share of the border columns of `U` (last border column first) and its own `U`.
+    /// Each entry sees the same operations in the same order as the column-by-column loops on
+    /// the dense buffer.
     pub(crate) fn solve(&self, b: &mut [f64]) {
         let border = S * self.blocks.len();
         if b.len() != border + B {
@@ -233,18 +239,14 @@ impl<const S: usize, const B: usize> PackedArrow<S, B> {
         let Ok(tail) = <&mut [f64; B]>::try_from(tail) else {
             return;
         };
-        // the interchanges (block by block, then the border's), and L block by block
-        for (block, y) in self.blocks.iter().zip(head.chunks_exact_mut(S)) {
-            let y = fixed::<S>(y);
-            for (c, &p) in block.pivots.iter().enumerate() {
-                y.swap(c, p);
-            }
-        }
         for (c, &p) in self.corner_pivots.iter().enumerate() {
             tail.swap(c, p);
         }
         for (block, y) in self.blocks.iter().zip(head.chunks_exact_mut(S)) {
             let y = fixed::<S>(y);
+            for (c, &p) in block.pivots.iter().enumerate() {
+                y.swap(c, p);
+            }
             for c in 0..S {
                 let v = y[c];
                 if v == 0.0 {
@@ -264,7 +266,6 @@ impl<const S: usize, const B: usize> PackedArrow<S, B> {
                 tail[r] -= self.corner[c][r] * v;
             }
         }
-        // U: the border's, whose columns reach every block row, then block by block
         for c in (0..B).rev() {
             tail[c] /= self.corner[c][c];
             let v = tail[c];
@@ -274,15 +275,19 @@ impl<const S: usize, const B: usize> PackedArrow<S, B> {
             for r in 0..c {
                 tail[r] -= self.corner[c][r] * v;
             }
-            for (block, y) in self.blocks.iter().zip(head.chunks_exact_mut(S)) {
-                let y = fixed::<S>(y);
+        }
+        let tail = *tail;
+        for (block, y) in self.blocks.iter().zip(head.chunks_exact_mut(S)) {
+            let y = fixed::<S>(y);
+            for c in (0..B).rev() {
+                let v = tail[c];
+                if v == 0.0 {
+                    continue;
+                }
                 for r in 0..S {
                     y[r] -= block.up[c][r] * v;
                 }
             }
-        }
-        for (block, y) in self.blocks.iter().zip(head.chunks_exact_mut(S)) {
-            let y = fixed::<S>(y);
             for c in (0..S).rev() {
                 y[c] /= block.diag[c][c];
                 let v = y[c];
@@ -294,7 +299,9 @@ impl<const S: usize, const B: usize> PackedArrow<S, B> {
     }
 
     /// `k += A s` for the matrix (not factorised). `s` and `k` must have the matrix's order
-    /// (otherwise `k` is left as it is).
+    /// (otherwise `k` is left as it is). One pass over the blocks: each block's rows take
+    /// their block's columns, then the border columns; the border rows take every block's
+    /// part in block order, then the corner's (the dense loops' order for every entry).
     pub(crate) fn add_product(&self, s: &[f64], k: &mut [f64]) {
         let border = S * self.blocks.len();
         if k.len() != border + B || s.len() != border + B {
@@ -305,6 +312,9 @@ impl<const S: usize, const B: usize> PackedArrow<S, B> {
             return;
         };
         let (s_head, s_tail) = s.split_at(border);
+        let Ok(s_tail) = <&[f64; B]>::try_from(s_tail) else {
+            return;
+        };
         for ((block, rows), values) in self
             .blocks
             .iter()
@@ -324,17 +334,20 @@ impl<const S: usize, const B: usize> PackedArrow<S, B> {
                     tail[r] += block.low[c][r] * v;
                 }
             }
+            for c in 0..B {
+                let v = s_tail[c];
+                if v == 0.0 {
+                    continue;
+                }
+                for r in 0..S {
+                    rows[r] += block.up[c][r] * v;
+                }
+            }
         }
         for c in 0..B {
             let v = s_tail[c];
             if v == 0.0 {
                 continue;
-            }
-            for (block, rows) in self.blocks.iter().zip(head.chunks_exact_mut(S)) {
-                let rows = fixed::<S>(rows);
-                for r in 0..S {
-                    rows[r] += block.up[c][r] * v;
-                }
             }
             for r in 0..B {
                 tail[r] += self.corner[c][r] * v;

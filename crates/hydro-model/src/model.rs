@@ -704,34 +704,43 @@ impl HydraulicModel {
 
     /// The sensed load pressure P_LS and the cylinder that sets it (None: the tank).
     fn load_sense(&self, algebra: &[CylinderAlgebra]) -> (f64, Option<usize>) {
-        let mut best = match self.pump.rule {
-            LoadSensing::WorkingPort => (self.pump.tank_pressure, None),
-            LoadSensing::MaxChamber => (f64::NEG_INFINITY, None),
-        };
+        let mut best = self.load_sense_start();
         for (i, a) in algebra.iter().enumerate() {
-            if a.load_pressure > best.0 {
-                best = (a.load_pressure, Some(i));
-            }
+            Self::load_sense_step(&mut best, i, a.load_pressure);
         }
         best
+    }
+
+    /// [`Self::load_sense`] before the first cylinder.
+    fn load_sense_start(&self) -> (f64, Option<usize>) {
+        match self.pump.rule {
+            LoadSensing::WorkingPort => (self.pump.tank_pressure, None),
+            LoadSensing::MaxChamber => (f64::NEG_INFINITY, None),
+        }
+    }
+
+    /// [`Self::load_sense`]'s step for cylinder `i` with load pressure `p`.
+    fn load_sense_step(best: &mut (f64, Option<usize>), i: usize, p: f64) {
+        if p > best.0 {
+            *best = (p, Some(i));
+        }
     }
 
     /// Right-hand side `dx/dt = f(x, u)` of eqs 3.1-3.17 (with the regularisations of this
     /// crate), written into `dx`. `x` and `dx` have [`Self::state_len`] entries;
     /// `scratch` needs [`Self::actuator_count`] entries and is overwritten.
     pub fn rhs(&self, x: &[f64], inputs: &Inputs, dx: &mut [f64], scratch: &mut Scratch) {
-        let n = self.cylinders.len();
-        for i in 0..n {
-            scratch.algebra[i] =
-                self.algebra(i, x, inputs.valve_commands[i], &inputs.pressure_offsets[i]);
-        }
         let coupled = inputs.has_load();
         let law = &self.pump.bulk_modulus;
         let pt = self.pump.tank_pressure;
         let mut system_flow = 0.0;
+        // the cylinders' algebra is used where it is computed (kept in registers, without
+        // its derivatives), the load-sensing maximum taken as it goes
+        let mut load_sense = self.load_sense_start();
         for (i, c) in self.cylinders.iter().enumerate() {
             let b = CYLINDER_STATES * i;
-            let a = &scratch.algebra[i];
+            let a = &self.algebra(i, x, inputs.valve_commands[i], &inputs.pressure_offsets[i]);
+            Self::load_sense_step(&mut load_sense, i, a.load_pressure);
             let (pos, vel) = (x[b + POSITION], x[b + VELOCITY]);
             let (p1, p2, xv) = (x[b + CAP_PRESSURE], x[b + ROD_PRESSURE], x[b + SPOOL]);
             let (v1, _, v2, _) = Self::volumes(c, pos);
@@ -782,7 +791,7 @@ impl HydraulicModel {
         );
         let (ps, alpha) = (x[ps_index], x[alpha_index]);
         let p = &self.pump;
-        let (load, _) = self.load_sense(&scratch.algebra[..n]);
+        let (load, _) = load_sense;
         // eq 3.16 with a smooth saturation gate
         let raw_swash = (load + p.margin - ps) / (p.time_constant * p.margin);
         let (g_alpha, _) = if raw_swash > 0.0 {
