@@ -16,7 +16,9 @@ use crate::load::{check_load_mass, check_load_shape, cholesky, cholesky_solve, t
 use crate::params::{HydraulicParameters, LoadSensing, ValveControl};
 use serde::{Deserialize, Serialize};
 
-use crate::smooth::{check_root, gate, port_ramp, signed_root, smoothstep, soft_ramp};
+use crate::smooth::{
+    check_root, friction_tanh, gate, port_ramp, signed_root, smoothstep, soft_ramp,
+};
 
 /// The standard atmosphere \[Pa\]: the absolute pressure of the model's zero when no
 /// [`crate::params::EntrainedAirParameters::atmospheric_pressure`] is given.
@@ -752,7 +754,7 @@ impl HydraulicModel {
             // coupled solve below
             let force = p1 * c.cap_area
                 - p2 * c.rod_area
-                - c.coulomb * (c.k_tanh * vel).tanh()
+                - c.coulomb * friction_tanh(c.k_tanh * vel)
                 - c.viscous * vel
                 - inputs.external_forces[i]
                 + stop;
@@ -840,7 +842,7 @@ impl HydraulicModel {
             let leak = c.leakage * (p1 - p2);
             // velocity row
             set(b, b + VELOCITY, 1.0);
-            let sech2 = 1.0 - (c.k_tanh * vel).tanh().powi(2);
+            let sech2 = 1.0 - friction_tanh(c.k_tanh * vel).powi(2);
             let d_force_d_velocity = -c.coulomb * c.k_tanh * sech2 - c.viscous + stop_dv;
             if coupled {
                 // dF_i / d(x_c, v_c, P_C1, P_C2); the rows follow from the mass matrix below
