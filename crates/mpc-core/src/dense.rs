@@ -202,26 +202,35 @@ fn scale(values: &mut [f64], beta: f64) {
 
 /// In-place Cholesky factorisation `a = L L'` of a symmetric matrix (lower triangle used and
 /// overwritten by `L`). Returns `false` if `a` is not numerically positive definite.
-pub(crate) fn cholesky(a: &mut DMatrix<f64>) -> bool {
+///
+/// Left-looking by columns: column `j` takes `- L[i, k] L[j, k]` for `k = 0..j` in that order,
+/// each an update of a contiguous column (skipped where `L[j, k]` is zero), then is divided by
+/// its pivot. Every entry sees the operations of the dot-product form in the same order, so
+/// the factor is the same to the bit (up to the sign of a zero); the contiguous inner loop makes
+/// it 6 times faster at 80 variables and 12 times at 120 (`benches/factorisations.rs`).
+pub fn cholesky(a: &mut DMatrix<f64>) -> bool {
     let size = a.nrows();
     let values = a.as_mut_slice();
     for j in 0..size {
-        let mut diagonal = values[j + j * size];
+        let (done, rest) = values.split_at_mut(j * size);
+        let column = &mut rest[j..size];
         for k in 0..j {
-            let l = values[j + k * size];
-            diagonal -= l * l;
+            let l_jk = done[j + k * size];
+            if l_jk == 0.0 {
+                continue;
+            }
+            for (v, l_ik) in column.iter_mut().zip(&done[j + k * size..(k + 1) * size]) {
+                *v -= l_ik * l_jk;
+            }
         }
+        let diagonal = column[0];
         if !(diagonal > 0.0 && diagonal.is_finite()) {
             return false;
         }
         let diagonal = diagonal.sqrt();
-        values[j + j * size] = diagonal;
-        for i in j + 1..size {
-            let mut sum = values[i + j * size];
-            for k in 0..j {
-                sum -= values[i + k * size] * values[j + k * size];
-            }
-            values[i + j * size] = sum / diagonal;
+        column[0] = diagonal;
+        for v in &mut column[1..] {
+            *v /= diagonal;
         }
     }
     true

@@ -183,6 +183,14 @@ mod solution;
 #[cfg(any(feature = "clarabel", feature = "osqp"))]
 mod sparse_qp;
 
+/// The active set's dense kernels, for the benchmark that compares them with faer's
+/// (`benches/factorisations.rs`); not part of the crate's interface.
+#[doc(hidden)]
+pub mod kernels {
+    pub use crate::active_set::condense::cholesky_by_supports;
+    pub use crate::dense::cholesky;
+}
+
 pub use certify::{CertifiedSolution, KktCertificate, certify};
 pub use condensed_qp::{CondensedQp, RowKind};
 pub use config::{

@@ -186,39 +186,93 @@ fn controller(case: &RandomCase, settings: SolverSettings) -> Mpc {
     Mpc::new(config, settings).expect("valid configuration")
 }
 
+/// `case`'s controller in closed loop for eight steps (the model changing at steps 0, 3 and
+/// 6): every plan within 1e-9 of the input limit of the certified optimum.
+fn check_closed_loop(case: &RandomCase) -> Result<(), TestCaseError> {
+    let (n, m) = (case.n, case.m);
+    let at = |k: usize| case.values[k % case.values.len()];
+    let mut mpc = controller(case, active_set());
+    let input_scale = mpc
+        .config()
+        .input_limits
+        .as_ref()
+        .expect("valid test data")
+        .upper
+        .iter()
+        .fold(0.0f64, |acc, v| acc.max(*v));
+    let references: Vec<f64> = (0..case.horizon * n).map(|k| 4.0 * at(k + 19)).collect();
+    mpc.set_reference_trajectory(&references)
+        .expect("valid test data");
+    let mut x: Vec<f64> = (0..n).map(|i| 1.5 * at(i + 23)).collect();
+    let mut u_prev: Vec<f64> = (0..m).map(|i| 0.5 * at(i + 29)).collect();
+    for step in 0..8 {
+        // The model changes at steps 0, 3 and 6 (the kept factor is rebuilt then).
+        let (a, b) = model(case, step / 3);
+        mpc.set_model(&a, &b).expect("valid test data");
+        let qp = mpc.export_qp(&x, &u_prev).expect("valid test data");
+        let exact = qp
+            .certified_solution()
+            .map_err(|e| TestCaseError::fail(e.to_string()))?;
+        let scale = 1.0 + exact.multipliers.amax();
+        prop_assert!(
+            exact.certificate.holds(1e-9 * scale),
+            "{:?}",
+            exact.certificate
+        );
+        let solution = mpc
+            .solve(&x, &u_prev)
+            .map_err(|f| TestCaseError::fail(f.to_string()))?;
+        for k in 0..case.horizon {
+            for i in 0..m {
+                let expected = exact.z[k * m + i] * qp.variable_scale[k * m + i];
+                let error = (solution.input(k)[i] - expected).abs();
+                prop_assert!(
+                    error <= 1e-9 * input_scale,
+                    "step {step}, u_{k}[{i}]: {} vs {expected} ({error:e})",
+                    solution.input(k)[i]
+                );
+            }
+        }
+        let u = solution.first_input().to_vec();
+        let next = &a * DVector::from_column_slice(&x) + &b * DVector::from_column_slice(&u);
+        x = next.as_slice().to_vec();
+        u_prev = u;
+    }
+    Ok(())
+}
+
 proptest! {
     #![proptest_config(common::config(48))]
 
     #[test]
     fn random_closed_loops_match_the_certified_optimum(case in random_case()) {
-        let (n, m) = (case.n, case.m);
-        let at = |k: usize| case.values[k % case.values.len()];
-        let mut mpc = controller(&case, active_set());
-        let input_scale = mpc.config().input_limits.as_ref().expect("valid test data").upper.iter().fold(0.0f64, |acc, v| acc.max(*v));
-        let references: Vec<f64> = (0..case.horizon * n).map(|k| 4.0 * at(k + 19)).collect();
-        mpc.set_reference_trajectory(&references).expect("valid test data");
-        let mut x: Vec<f64> = (0..n).map(|i| 1.5 * at(i + 23)).collect();
-        let mut u_prev: Vec<f64> = (0..m).map(|i| 0.5 * at(i + 29)).collect();
-        for step in 0..8 {
-            // The model changes at steps 0, 3 and 6 (the kept factor is rebuilt then).
-            let (a, b) = model(&case, step / 3);
-            mpc.set_model(&a, &b).expect("valid test data");
-            let qp = mpc.export_qp(&x, &u_prev).expect("valid test data");
-            let exact = qp.certified_solution().map_err(|e| TestCaseError::fail(e.to_string()))?;
-            let scale = 1.0 + exact.multipliers.amax();
-            prop_assert!(exact.certificate.holds(1e-9 * scale), "{:?}", exact.certificate);
-            let solution = mpc.solve(&x, &u_prev).map_err(|f| TestCaseError::fail(f.to_string()))?;
-            for k in 0..case.horizon {
-                for i in 0..m {
-                    let expected = exact.z[k * m + i] * qp.variable_scale[k * m + i];
-                    let error = (solution.input(k)[i] - expected).abs();
-                    prop_assert!(error <= 1e-9 * input_scale, "step {step}, u_{k}[{i}]: {} vs {expected} ({error:e})", solution.input(k)[i]);
-                }
-            }
-            let u = solution.first_input().to_vec();
-            let next = &a * DVector::from_column_slice(&x) + &b * DVector::from_column_slice(&u);
-            x = next.as_slice().to_vec();
-            u_prev = u;
+        check_closed_loop(&case)?;
+    }
+}
+
+#[test]
+fn problems_beyond_64_variables_match_the_certified_optimum() {
+    // More than 64 variables: the condensed Hessian is factorised densely (faer's Cholesky
+    // with the default features), not by supports
+    for (seed, (n, m, horizon)) in [(4, 3, 25), (3, 4, 20), (2, 4, 17), (1, 3, 23)]
+        .into_iter()
+        .enumerate()
+    {
+        assert!(m * horizon > 64);
+        let values = (0..64)
+            .map(|k| ((k * 37 + seed * 11) as f64 * 0.61).sin())
+            .collect();
+        let case = RandomCase {
+            n,
+            m,
+            horizon,
+            values,
+            total_fraction: 0.6,
+            move_weight: 0.3,
+            soft_inputs: seed == 1,
+        };
+        if let Err(e) = check_closed_loop(&case) {
+            panic!("{n} states, {m} inputs, N = {horizon}: {e}");
         }
     }
 }

@@ -8,7 +8,8 @@ mod hydraulic;
 
 use std::alloc::System;
 
-use mpc_core::{Backend, Mpc, SolverSettings};
+use mpc_core::nalgebra::DMatrix;
+use mpc_core::{Backend, Limits, Mpc, MpcConfig, SolverSettings, Weight};
 use stats_alloc::{INSTRUMENTED_SYSTEM, Region, StatsAlloc};
 
 #[global_allocator]
@@ -58,5 +59,41 @@ fn solving_allocates_nothing() {
             );
         }
         assert!(model_changes > 0, "no model change in the recorded steps");
+    }
+    // Beyond 64 variables the active set factorises the condensed Hessian densely (faer's
+    // Cholesky with the default features): no allocation there either, at a model change
+    let (n, m) = (3, 4);
+    let config = MpcConfig {
+        horizon: 20,
+        state_weight: Weight::Scalar(1.0),
+        input_weight: Weight::Scalar(0.01),
+        input_rate_weight: Weight::Scalar(0.1),
+        input_limits: Some(Limits::symmetric(&[0.5; 4])),
+        total_input_limit: Some(1.2),
+        ..MpcConfig::new(n, m)
+    };
+    let settings = SolverSettings {
+        backend: Backend::ActiveSet,
+        ..SolverSettings::default()
+    };
+    let mut mpc = Mpc::new(config, settings).expect("valid test data");
+    let mut u = vec![0.0; m];
+    let (mut x, u_prev) = (vec![0.8, -0.5, 0.3], vec![0.0; m]);
+    for step in 0..6 {
+        let a = DMatrix::from_fn(n, n, |i, j| {
+            f64::from(u8::from(i == j)) * 0.95 + 0.05 * ((i + 2 * j + step) as f64).sin()
+        });
+        let b = DMatrix::from_fn(n, m, |i, j| 0.1 * ((3 * i + j + step) as f64).cos());
+        mpc.set_model(&a, &b).expect("valid test data");
+        let region = Region::new(GLOBAL);
+        let info = mpc.solve_into(&x, &u_prev, &mut u);
+        let change = region.change();
+        assert!(info.is_solved(), "large step {step}: {:?}", info.error);
+        assert_eq!(
+            change.allocations + change.reallocations,
+            0,
+            "large step {step} allocated"
+        );
+        x.iter_mut().for_each(|v| *v *= 0.9);
     }
 }

@@ -277,7 +277,7 @@ impl Condensed {
 /// row). Decoupled subsystems make most of them zero: four cylinders leave a quarter. The
 /// terms that remain are subtracted in the same order, so the factor is bit for bit that of
 /// [`dense::cholesky`] (up to the sign of a zero).
-fn cholesky_by_supports(a: &mut DMatrix<f64>, bits: &mut [u64]) -> bool {
+pub fn cholesky_by_supports(a: &mut DMatrix<f64>, bits: &mut [u64]) -> bool {
     let size = a.nrows();
     debug_assert!(size <= 64 && bits.len() >= size);
     let values = a.as_mut_slice();

@@ -14,7 +14,7 @@
 //! set; [`ActiveSetSettings::max_iterations`](crate::ActiveSetSettings::max_iterations) limits
 //! them.
 
-mod condense;
+pub(crate) mod condense;
 mod dual;
 mod ldl;
 mod rows;
