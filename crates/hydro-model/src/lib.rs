@@ -88,6 +88,14 @@ pub mod model;
 pub mod params;
 #[cfg(feature = "simulator")]
 mod rosenbrock;
+
+/// The integrator's dense kernels, for the benchmark that compares them with faer's
+/// (`benches/factorisations.rs`); not part of the crate's interface.
+#[cfg(feature = "simulator")]
+#[doc(hidden)]
+pub mod kernels {
+    pub use crate::rosenbrock::{lu_factor, lu_solve};
+}
 #[cfg(feature = "simulator")]
 pub mod simulator;
 #[cfg(feature = "simulator")]

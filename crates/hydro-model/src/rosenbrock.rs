@@ -701,7 +701,7 @@ type PlantArrow = PackedArrow<PLANT_BLOCK, PLANT_BORDER>;
 
 /// In-place LU factorisation with partial pivoting of the column-major `a` (n x n); `false` if
 /// a pivot is zero or not finite.
-fn lu_factor(a: &mut [f64], pivots: &mut [usize], n: usize) -> bool {
+pub fn lu_factor(a: &mut [f64], pivots: &mut [usize], n: usize) -> bool {
     dense_lu_columns(a, pivots, n, 0)
 }
 
@@ -746,7 +746,7 @@ fn dense_lu_columns(a: &mut [f64], pivots: &mut [usize], n: usize, from: usize) 
 }
 
 /// Solves `A x = b` in place with the factors of [`lu_factor`].
-fn lu_solve(lu: &[f64], pivots: &[usize], n: usize, b: &mut [f64]) {
+pub fn lu_solve(lu: &[f64], pivots: &[usize], n: usize, b: &mut [f64]) {
     for (col, &p) in pivots.iter().enumerate().take(n) {
         b.swap(col, p);
     }
