@@ -19,9 +19,10 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::lu::partial_pivoting::{factor, solve};
 use faer::{Mat, MatRef, Par};
-use hydro_model::{
-    ActuatorParameters, HydraulicModel, HydraulicParameters, Inputs, kernels, model::Scratch,
-};
+use hydro_model::{HydraulicModel, Inputs, kernels, model::Scratch};
+
+#[path = "../tests/common/arm_like.rs"]
+mod arm_like;
 
 /// gamma of ROS34PW2.
 const GAMMA: f64 = 4.358_665_215_084_59e-1;
@@ -29,19 +30,7 @@ const GAMMA: f64 = 4.358_665_215_084_59e-1;
 /// The scaled iteration matrix (column-major) of the four-cylinder plant with an arm-like
 /// rigid load, at rest, for h = 1 ms.
 fn iteration_matrix() -> (Vec<f64>, usize) {
-    let params = HydraulicParameters {
-        actuators: [(7.85e-3, 0.6), (4.9e-3, 0.5), (3.1e-3, 0.45), (2.0e-3, 0.4)]
-            .iter()
-            .map(|&(area, stroke)| {
-                let mut a = ActuatorParameters::default();
-                a.cylinder.cap_area = area;
-                a.cylinder.rod_side_area = 0.6 * area;
-                a.cylinder.stroke = stroke;
-                a
-            })
-            .collect(),
-        ..HydraulicParameters::default()
-    };
+    let params = arm_like::four_cylinders();
     let model = HydraulicModel::new(params).expect("valid parameters");
     let n = model.state_len();
     let forces = [40e3, 15e3, -2e3, 3e3];
@@ -52,15 +41,7 @@ fn iteration_matrix() -> (Vec<f64>, usize) {
     let mut inputs = Inputs::zeros(4);
     inputs.external_forces.copy_from_slice(&forces);
     inputs.valve_commands = vec![3e-5, -2e-5, 1e-5, 2e-5];
-    let b = [
-        [30.0, 5.0, -3.0, 1.0],
-        [8.0, 20.0, 4.0, -2.0],
-        [-6.0, 7.0, 12.0, 3.0],
-        [2.0, -4.0, 6.0, 9.0],
-    ];
-    inputs.load_mass = (0..16)
-        .map(|e| (0..4).map(|k| b[e % 4][k] * b[e / 4][k]).sum::<f64>())
-        .collect();
+    inputs.load_mass = arm_like::arm_like_load().to_vec();
     let mut jac = vec![0.0; n * n];
     model.jacobian(&x, &inputs, &mut jac, &mut Scratch::new(4));
     let mut scales = vec![0.0; n];

@@ -11,10 +11,7 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use hydro_model::{
-    ActuatorParameters, HydraulicParameters, Observation, ObservationKind, Simulator,
-    SolverSettings,
-};
+use hydro_model::{HydraulicParameters, Observation, ObservationKind, Simulator, SolverSettings};
 
 /// The flow reference of eq 3.19 for the nominal valve.
 fn step_flow() -> f64 {
@@ -45,28 +42,13 @@ fn step_test(positions: &mut Vec<f64>) -> f64 {
     sim.state()[0]
 }
 
-/// Four differently sized cylinders (an arm-like set) on one pump.
+/// Four differently sized cylinders (an arm-like set) on one pump, with light (20 kg) pistons.
 fn four_cylinders() -> HydraulicParameters {
-    let geometry = [
-        (7.85e-3, 0.6),
-        (4.9e-3, 0.5),
-        (3.1e-3, 0.45),
-        (1.963e-3, 0.35),
-    ];
-    HydraulicParameters {
-        actuators: geometry
-            .iter()
-            .map(|&(area, stroke)| {
-                let mut a = ActuatorParameters::default();
-                a.cylinder.cap_area = area;
-                a.cylinder.rod_side_area = 0.6 * area;
-                a.cylinder.stroke = stroke;
-                a.cylinder.piston_mass = 20.0;
-                a
-            })
-            .collect(),
-        ..HydraulicParameters::default()
+    let mut params = arm_like::four_cylinders();
+    for a in &mut params.actuators {
+        a.cylinder.piston_mass = 20.0;
     }
+    params
 }
 
 /// 1 s in 50 intervals of 20 ms; every interval sets new flow references and gravity-like
@@ -111,23 +93,9 @@ fn four_cylinder_second(
     sim.state()[0]
 }
 
-/// A strongly coupled, symmetric positive definite load of about 1e3 kg per cylinder
-/// (column-major), like an arm's reflected inertia.
-fn arm_like_load() -> [f64; 16] {
-    let b = [
-        [30.0, 5.0, -3.0, 1.0],
-        [8.0, 20.0, 4.0, -2.0],
-        [-6.0, 7.0, 12.0, 3.0],
-        [2.0, -4.0, 6.0, 9.0],
-    ];
-    let mut m = [0.0; 16];
-    for i in 0..4 {
-        for j in 0..4 {
-            m[j * 4 + i] = (0..4).map(|k| b[i][k] * b[j][k]).sum::<f64>();
-        }
-    }
-    m
-}
+#[path = "../tests/common/arm_like.rs"]
+mod arm_like;
+use arm_like::arm_like_load;
 
 fn benches(c: &mut Criterion) {
     let mut group = c.benchmark_group("plant");

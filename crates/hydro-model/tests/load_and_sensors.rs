@@ -8,6 +8,10 @@ use hydro_model::{
     Simulator, SolverSettings, ValveControl,
 };
 
+#[path = "common/arm_like.rs"]
+mod arm_like;
+use arm_like::{arm_like_load, four_cylinders};
+
 /// Flow of the thesis's step test (eq 3.19): half opening at the nominal 20 bar margin.
 fn step_flow() -> f64 {
     0.5 * 0.004 * 0.67 * 2.5e-3 * (2.0 * 20e5 / 850.0f64).sqrt()
@@ -35,46 +39,6 @@ fn samples(sim: &mut Simulator, duration: f64, dt: f64) -> Vec<(f64, Vec<f64>)> 
     sim.advance_observed(duration, dt, &mut observe)
         .expect("integration");
     out
-}
-
-/// Four differently sized cylinders (an arm-like set) on one pump.
-fn four_cylinders() -> HydraulicParameters {
-    HydraulicParameters {
-        actuators: [
-            (7.85e-3, 0.6),
-            (4.9e-3, 0.5),
-            (3.1e-3, 0.45),
-            (1.963e-3, 0.35),
-        ]
-        .iter()
-        .map(|&(area, stroke)| {
-            let mut a = ActuatorParameters::default();
-            a.cylinder.cap_area = area;
-            a.cylinder.rod_side_area = 0.6 * area;
-            a.cylinder.stroke = stroke;
-            a
-        })
-        .collect(),
-        ..HydraulicParameters::default()
-    }
-}
-
-/// A reflected-inertia-like load for four cylinders: about 1e3 kg on the diagonal, strongly
-/// coupled (a rigid arm seen from its cylinders), symmetric positive definite.
-fn arm_like_load() -> [f64; 16] {
-    let b = [
-        [30.0, 5.0, -3.0, 1.0],
-        [8.0, 20.0, 4.0, -2.0],
-        [-6.0, 7.0, 12.0, 3.0],
-        [2.0, -4.0, 6.0, 9.0],
-    ];
-    let mut m = [0.0; 16];
-    for i in 0..4 {
-        for j in 0..4 {
-            m[j * 4 + i] = (0..4).map(|k| b[i][k] * b[j][k]).sum::<f64>();
-        }
-    }
-    m
 }
 
 #[test]
