@@ -6,10 +6,11 @@
 //! - `robustness [--problem FILE] [--r 50] [--samples 200] [--seed S] [--out DIR]` runs every
 //!   run with a progress bar and writes into `DIR` (default `target/robustness`): `design.csv`
 //!   (the Morris design's rows, then the Monte Carlo samples), `outputs.csv` (max_error and
-//!   rms_error \[m\], completed, safe_stops per run), `monte_carlo.csv` (the samples with their
-//!   outputs), the Morris files of `cargo xtask morris` (`elementary_effects.csv`,
-//!   `convergence.csv`, the mu*-sigma plane and the mu* convergence of every metric, PNG), the
-//!   Monte Carlo histograms of the errors (`histogram_<metric>.png`), the max error against the
+//!   rms_error \[m\], completed, safe_stops, pump_energy \[J\] per run), `monte_carlo.csv` (the
+//!   samples with their outputs), the Morris files of `cargo xtask morris`
+//!   (`elementary_effects.csv`, `convergence.csv`, the mu*-sigma plane and the mu* convergence
+//!   of every metric, PNG; the errors in mm, the energy in kJ), the Monte Carlo histograms of
+//!   the errors and the pump energy (`histogram_<metric>.png`), the max error against the
 //!   most influential parameters (`error_vs_parameters.png`), and `robustness.json` last: mu*,
 //!   sigma and the confidence of mu* per metric and parameter, the ranking by mu*, the Monte
 //!   Carlo quantiles, the probability of completing with its 95 % Wilson interval, and
@@ -273,20 +274,28 @@ fn remove_stale(out: &OutputDir) -> Result<()> {
     Ok(())
 }
 
-/// The unit of a metric in figures: the errors in mm.
+/// The unit of a metric in figures and reports: the errors in mm, the energy in kJ.
 fn plot_unit(metric: &str) -> &'static str {
     match metric {
         "max_error" | "rms_error" => "mm",
+        "pump_energy" => "kJ",
         other => metric_unit(other),
     }
 }
 
 /// The factor from SI to the figures' unit.
 fn plot_scale(metric: &str) -> f64 {
-    if plot_unit(metric) == "mm" { 1e3 } else { 1.0 }
+    match plot_unit(metric) {
+        "mm" => 1e3,
+        "kJ" => 1e-3,
+        _ => 1.0,
+    }
 }
 
-/// A copy of `analysis` with the errors in mm.
+/// The metrics with a Monte Carlo histogram.
+const HISTOGRAMS: [&str; 3] = ["max_error", "rms_error", "pump_energy"];
+
+/// A copy of `analysis` in the figures' units (errors in mm, energy in kJ).
 fn in_plot_units(analysis: &MorrisAnalysis) -> MorrisAnalysis {
     let mut scaled = analysis.clone();
     for metric in &mut scaled.metrics {
@@ -356,7 +365,7 @@ fn write_study(
     let mut figures = morris::write_figures(out.dir(), &in_plot_units(&analysis.morris), |m| {
         format!("{} per unit range", plot_unit(m))
     })?;
-    for metric in ["max_error", "rms_error"] {
+    for metric in HISTOGRAMS {
         let path = out.path(&format!("histogram_{metric}.png"));
         plot_histogram(&path, metric, &analysis.monte_carlo_outputs)?;
         figures.push(path);
@@ -395,7 +404,6 @@ fn write_study(
         "morris": analysis.morris.report(args.seed),
         "ranking_by_mu_star": rankings,
         "monte_carlo": analysis.monte_carlo,
-        "energy": "not measured: the summary has no pump energy yet (branch com-energy)",
         "timing": timing,
     });
     output::write_atomically(
@@ -449,14 +457,20 @@ fn print_summary(
         mc.completed,
         mc.samples - mc.failed_runs
     );
-    for d in mc.metrics.iter().filter(|d| plot_unit(&d.metric) == "mm") {
+    for d in mc
+        .metrics
+        .iter()
+        .filter(|d| HISTOGRAMS.contains(&d.metric.as_str()))
+    {
+        let s = plot_scale(&d.metric);
         println!(
-            "  {} [mm]: median {:.2}, 5-95 % {:.2}..{:.2}, max {:.2}",
+            "  {} [{}]: median {:.2}, 5-95 % {:.2}..{:.2}, max {:.2}",
             d.metric,
-            d.p50 * 1e3,
-            d.p05 * 1e3,
-            d.p95 * 1e3,
-            d.max * 1e3
+            plot_unit(&d.metric),
+            d.p50 * s,
+            d.p05 * s,
+            d.p95 * s,
+            d.max * s
         );
     }
     let t = &report["timing"];
@@ -475,7 +489,8 @@ fn print_summary(
     );
 }
 
-/// The Monte Carlo histogram of one error metric (mm), as steps over 20 equal bins.
+/// The Monte Carlo histogram of one metric (in the figures' unit), as steps over 20 equal
+/// bins.
 fn plot_histogram(path: &Path, metric: &str, outputs: &Table) -> Result<()> {
     let scale = plot_scale(metric);
     let values: Vec<f64> = outputs
@@ -640,10 +655,34 @@ mod tests {
                 .map(Vec::len),
             Some(4)
         );
+        // The pump energy is a metric like the others: ranked, its Monte Carlo distribution
+        // (SI: J) and its figures.
+        assert_eq!(
+            whole["ranking_by_mu_star"]["pump_energy"]
+                .as_array()
+                .map(Vec::len),
+            Some(4)
+        );
+        let energy = whole["monte_carlo"]["metrics"]
+            .as_array()
+            .and_then(|m| m.iter().find(|d| d["metric"] == "pump_energy"))
+            .expect("the energy's distribution");
+        assert!(energy["p50"].as_f64().is_some_and(|e| e > 1e3), "{energy}");
+        let header = String::from_utf8(read("whole", "outputs.csv")?)?;
+        assert!(
+            header
+                .lines()
+                .find(|l| !l.starts_with('#'))
+                .is_some_and(|l| l.ends_with(",pump_energy")),
+            "{header}"
+        );
         for name in [
             "mu_star_sigma_max_error.png",
+            "mu_star_sigma_pump_energy.png",
+            "convergence_pump_energy.png",
             "histogram_max_error.png",
             "histogram_rms_error.png",
+            "histogram_pump_energy.png",
             "error_vs_parameters.png",
         ] {
             assert!(

@@ -25,8 +25,11 @@
 //! Metrics of a run (SI): `max_error` \[m\], the largest distance in the x-z plane between the
 //! operator's reference and the tool; `rms_error` \[m\], its root mean square over the run;
 //! `completed` (1 or 0), whether the run reached the end of the script; `safe_stops`, the
-//! supervisor's safe stops. A run whose plant cannot be integrated (or whose setting the
-//! controller refuses) is a failed run: its row is NaN and its reason is kept.
+//! supervisor's safe stops; `pump_energy` \[J\], the hydraulic energy the pump delivered over
+//! the run, `int P_s Q_p dt` (the summary's [`crate::closed_loop::EnergySummary::pump_energy_j`],
+//! integrated by the plant over its own steps; a run that stopped early has the energy of the
+//! part it ran). A run whose plant cannot be integrated (or whose setting the controller
+//! refuses) is a failed run: its row is NaN and its reason is kept.
 //!
 //! The sensor noise keeps the scenario's seed in every run (common random numbers): the
 //! differences between runs are the parameters' doing, not the noise's draw.
@@ -52,7 +55,13 @@ use crate::plant::SimulatedMachine;
 use crate::scenario::Setup;
 
 /// The metrics of a run, in the order of [`MachineStudy::metrics`].
-pub const METRIC_NAMES: [&str; 4] = ["max_error", "rms_error", "completed", "safe_stops"];
+pub const METRIC_NAMES: [&str; 5] = [
+    "max_error",
+    "rms_error",
+    "completed",
+    "safe_stops",
+    "pump_energy",
+];
 
 /// The per-actuator Table 3.1 parameters, written `<name>.<i>` for cylinder i = 1..4.
 pub const ACTUATOR_PARAMETERS: [&str; 5] = ["tau_v", "c_v", "f_c", "c_l", "m_p"];
@@ -77,6 +86,7 @@ pub fn worker_threads() -> usize {
 pub fn metric_unit(metric: &str) -> &'static str {
     match metric {
         "max_error" | "rms_error" => "m",
+        "pump_energy" => "J",
         _ => "-",
     }
 }
@@ -261,7 +271,7 @@ impl MachineStudy {
 }
 
 /// [`METRIC_NAMES`] of a finished run.
-pub fn run_metrics(run: &RunResult) -> [f64; 4] {
+pub fn run_metrics(run: &RunResult) -> [f64; 5] {
     let mut max = 0.0_f64;
     let mut sum_sq = 0.0;
     for r in &run.records {
@@ -275,6 +285,7 @@ pub fn run_metrics(run: &RunResult) -> [f64; 4] {
         (sum_sq / n).sqrt(),
         if run.summary.completed { 1.0 } else { 0.0 },
         run.summary.safety.safe_stops as f64,
+        run.summary.energy.pump_energy_j,
     ]
 }
 

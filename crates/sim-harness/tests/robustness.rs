@@ -84,6 +84,21 @@ fn a_run_at_the_scenarios_own_values_is_the_scenarios_run() -> Result {
         metrics[1]
     );
     assert!(metrics[0] > 1e-4 && metrics[0] < 0.05, "{metrics:?}");
+    // The pump energy is the summary's, and that is int P_s Q_p dt: the rectangle rule on the
+    // supply pressure and pump flow sampled at the start of every interval (an independent
+    // sum over the records' states, not the plant's meter) agrees to a few per cent.
+    assert_eq!(metrics[4], s.energy.pump_energy_j);
+    let h = setup.scenario.control_interval_s;
+    let sampled: f64 = run
+        .records
+        .iter()
+        .map(|r| r.supply_pressure * r.pump_flow * h)
+        .sum();
+    assert!(
+        metrics[4] > 1e3 && (metrics[4] - sampled).abs() < 0.03 * sampled,
+        "meter {} J, sampled {sampled} J",
+        metrics[4]
+    );
     Ok(())
 }
 
@@ -122,6 +137,11 @@ fn outputs_are_bit_identical_for_any_thread_count_and_shards_stack() -> Result {
     let max_errors: Vec<f64> = (0..rows).map(|r| one.value(r, 0)).collect();
     assert!(max_errors.iter().all(|e| e.is_finite() && *e > 0.0));
     assert!(max_errors.windows(2).any(|w| w[0] != w[1]));
+    // And so does the energy (the leakage and the tool's mass change what the pump delivers).
+    let energies: Vec<f64> = (0..rows).map(|r| one.value(r, 4)).collect();
+    assert_eq!(one.names()[4], "pump_energy");
+    assert!(energies.iter().all(|e| e.is_finite() && *e > 0.0));
+    assert!(energies.windows(2).any(|w| w[0] != w[1]));
     // The analysis of the stacked outputs is the analysis of the whole.
     let settings = AnalysisSettings::default();
     assert_eq!(
