@@ -41,7 +41,8 @@
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
-use arm_control::{CartesianController, ControllerConfig};
+use arm_control::supervisor::{EventDetail, EventKind};
+use arm_control::{CartesianController, Controller, ControllerConfig};
 use arm_kinematics::Robot;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -49,8 +50,9 @@ use sensitivity::morris::{AnalysisSettings, MorrisAnalysis, MorrisDesign, Morris
 use sensitivity::{Evaluation, Parameter, ParameterSpace, Table};
 use serde::{Deserialize, Serialize};
 
-use crate::closed_loop::{self, RunResult};
+use crate::closed_loop::{self, RunResult, Stepper};
 use crate::error::{Error, Result};
+use crate::operator::Operator;
 use crate::plant::SimulatedMachine;
 use crate::scenario::Setup;
 
@@ -238,23 +240,34 @@ impl MachineStudy {
         Ok(setup)
     }
 
-    /// The closed-loop run at `point`: the machine of [`Self::setup_at`], the controller of
-    /// the scenario as loaded (nominal model and sensor data sheet).
-    pub fn run(&self, point: &[f64]) -> Result<RunResult> {
-        let setup = self.setup_at(point)?;
-        let mut machine = SimulatedMachine::new(&setup)?;
+    /// The machine of [`Self::setup_at`] and the controller of the scenario as loaded
+    /// (nominal model and sensor data sheet), started at the machine's first measurement.
+    fn start(&self, setup: &Setup) -> Result<(SimulatedMachine, CartesianController)> {
+        let mut machine = SimulatedMachine::new(setup)?;
         let mut controller = CartesianController::new(
             self.controller_config.clone(),
             &self.base.robot,
             &self.base.nominal_hydraulics,
         )?;
         controller.reset_at(&machine.first_measurement(), &setup.initial_lengths)?;
+        Ok((machine, controller))
+    }
+
+    /// The closed-loop run at `point` with everything recorded: the machine of
+    /// [`Self::setup_at`], the controller of the scenario as loaded (nominal model and sensor
+    /// data sheet).
+    pub fn run(&self, point: &[f64]) -> Result<RunResult> {
+        let setup = self.setup_at(point)?;
+        let (mut machine, mut controller) = self.start(&setup)?;
         closed_loop::run_with(&setup, &mut machine, &mut controller, &mut |_| {})
     }
 
-    /// The model of the study: [`METRIC_NAMES`] of the run at `point`.
+    /// The model of the study: [`METRIC_NAMES`] of the run at `point`, the same numbers bit
+    /// for bit as [`run_metrics`] of [`Self::run`] (see [`scored_run`]).
     pub fn metrics(&self, point: &[f64]) -> Result<Vec<f64>> {
-        Ok(run_metrics(&self.run(point)?).to_vec())
+        let setup = self.setup_at(point)?;
+        let (mut machine, mut controller) = self.start(&setup)?;
+        Ok(scored_run(&setup, &mut machine, &mut controller)?.to_vec())
     }
 
     /// Evaluates the rows `rows` of `inputs` on the current rayon pool (see
@@ -287,6 +300,64 @@ pub fn run_metrics(run: &RunResult) -> [f64; 5] {
         run.summary.safety.safe_stops as f64,
         run.summary.energy.pump_energy_j,
     ]
+}
+
+/// [`METRIC_NAMES`] of the closed-loop run of `setup` on `machine` with `controller`
+/// (started), accumulated interval by interval as [`closed_loop::run_with`] runs it (the same
+/// [`Stepper`], operator and stop rules): the same numbers, bit for bit, as [`run_metrics`] of
+/// that run's result, without what the study does not use: the records (about 0.6 kB per
+/// interval), the supervision log and the summary's other figures (contour errors, pressures,
+/// tipping margins, timing). The sums run in the records' order, so they round alike.
+///
+/// # Errors
+/// As [`closed_loop::run_with`].
+pub fn scored_run(
+    setup: &Setup,
+    machine: &mut SimulatedMachine,
+    controller: &mut dyn Controller,
+) -> Result<[f64; 5]> {
+    let scenario = &setup.scenario;
+    let h = scenario.control_interval_s;
+    let operator = Operator::new(&scenario.operator)?;
+    let steps = scenario.steps()?;
+    let mut stepper = Stepper::new(setup)?;
+    let (mut max, mut sum_sq, mut energy) = (0.0_f64, 0.0, 0.0);
+    let mut intervals = 0usize;
+    // Safe stops as the summary counts them: a stop opens, the next resumption closes it.
+    let (mut safe_stops, mut stopped) = (0usize, false);
+    let mut stopped_early = false;
+    for k in 0..steps {
+        let t = k as f64 * h;
+        let interval = stepper.step(machine, controller, operator.command(t, h), None)?;
+        let r = &interval.record;
+        let e = (r.reference[0] - r.pose[0]).hypot(r.reference[1] - r.pose[1]);
+        max = max.max(e);
+        sum_sq += e * e;
+        energy += r.pump_energy_j;
+        intervals += 1;
+        for event in controller.events() {
+            match (event.kind, &event.detail) {
+                (EventKind::SafeStop, EventDetail::Stop(_)) => {
+                    safe_stops += 1;
+                    stopped = true;
+                }
+                (EventKind::Resumed, _) => stopped = false,
+                _ => {}
+            }
+        }
+        if interval.stop_reason.is_some() {
+            stopped_early = true;
+            break;
+        }
+    }
+    let completed = !stopped_early && intervals == steps && !stopped;
+    Ok([
+        max,
+        (sum_sq / intervals.max(1) as f64).sqrt(),
+        if completed { 1.0 } else { 0.0 },
+        safe_stops as f64,
+        energy,
+    ])
 }
 
 /// Sets one study parameter on `setup`.

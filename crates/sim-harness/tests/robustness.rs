@@ -142,6 +142,19 @@ fn outputs_are_bit_identical_for_any_thread_count_and_shards_stack() -> Result {
     assert_eq!(one.names()[4], "pump_energy");
     assert!(energies.iter().all(|e| e.is_finite() && *e > 0.0));
     assert!(energies.windows(2).any(|w| w[0] != w[1]));
+    // The study's lean runs (no records kept) give what the recorded runs give, bit for bit,
+    // at every point of the design, safe stops and unfinished runs included.
+    let mut stopped = 0;
+    for r in 0..rows {
+        let full = run_metrics(&study.run(design.inputs.row(r))?);
+        let lean: Vec<u64> = (0..5).map(|c| one.value(r, c).to_bits()).collect();
+        assert_eq!(lean, full.map(f64::to_bits).to_vec(), "run {r}");
+        stopped += usize::from(full[3] > 0.0 || full[2] == 0.0);
+    }
+    assert!(
+        stopped > 0,
+        "the design should reach the noise that trips a safe stop"
+    );
     // The analysis of the stacked outputs is the analysis of the whole.
     let settings = AnalysisSettings::default();
     assert_eq!(
