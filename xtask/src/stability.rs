@@ -7,8 +7,9 @@
 //! areas and the leakage in error over an N x N grid (and the leakage axis), searches the
 //! feasible initial error at the start pose, checks the eigenvalues against simulations of the
 //! same controller code, and writes into `DIR` (default `target/stability`):
-//! `stability_map.csv` (one row per grid point), `decay_checks.csv`, `stability.json`
-//! (settings, points, gain checks, the rho = 1 boundary per point, the checks, timing) and
+//! `stability_map.csv` (one row per grid point), `decay_checks.csv`, `growth_checks.csv` (the
+//! growth at unstable grid points against the spectral radius), `stability.json` (settings,
+//! points, gain checks, the rho = 1 boundary per point, the checks, timing) and
 //! `stability_map.png`.
 
 use crate::workspace_root;
@@ -168,6 +169,35 @@ fn write(out: &OutputDir, scenario: &Path, result: &StabilityMap, wall: f64) -> 
         )?;
     }
     write_atomically(&out.path("decay_checks.csv"), checks)?;
+    let mut growth = String::from(
+        "point,tau_ratio,area_ratio,leakage_m3_per_pa_s,spectral_radius,radius_at_kick,argument_at_kick_rad,measured_radius,measured_argument_rad,predicted_radius,predicted_argument_rad,measured_rate_vs_log_rho,measured_log_slope_factor,predicted_log_slope_factor,kick_step,window_from,window_to,linear_intervals,left_by\n",
+    );
+    for c in &result.growth_checks {
+        writeln!(
+            growth,
+            "{},{:e},{:e},{:e},{:.9},{:.9},{:.6},{:.9},{:.6},{:.9},{:.6},{:.4},{:.9},{:.9},{},{},{},{},\"{}\"",
+            c.point,
+            c.error.tau_ratio,
+            c.error.area_ratio,
+            c.error.leakage,
+            c.radius,
+            c.radius_at_kick,
+            c.argument_at_kick,
+            c.measured_eigenvalue.0,
+            c.measured_eigenvalue.1,
+            c.predicted_eigenvalue.0,
+            c.predicted_eigenvalue.1,
+            c.measured_eigenvalue.0.ln() / c.radius_at_kick.ln(),
+            c.measured_factor,
+            c.predicted_factor,
+            c.kick_step,
+            c.window.0,
+            c.window.1,
+            c.linear_intervals,
+            c.left_by.as_deref().unwrap_or("")
+        )?;
+    }
+    write_atomically(&out.path("growth_checks.csv"), growth)?;
     let boundaries: Vec<_> = (0..result.points.len())
         .map(|p| {
             json!({
@@ -187,6 +217,7 @@ fn write(out: &OutputDir, scenario: &Path, result: &StabilityMap, wall: f64) -> 
         "boundary_rho_1": boundaries,
         "leakage_radius_change": result.leakage_radius_change,
         "decay_checks": result.decay_checks,
+        "growth_checks": result.growth_checks,
         "grid": result.grid,
         "timing": { "wall_time_s": wall },
     });
@@ -279,6 +310,45 @@ fn plot(out: &OutputDir, result: &StabilityMap) -> Result<()> {
         .with(Series::points("a constraint active", pairs(true)).with_color(3))
         .with(Series::dashed("equal", vec![(lo, lo), (hi, hi)])),
     );
+    // The growth checks: the difference after the kick, measured and predicted, against rho^k.
+    let mut growth = Panel::new(
+        "growth at unstable points: |length difference| after the kick",
+        "intervals after the kick",
+        "log10 |difference| [m]",
+    );
+    for (n, c) in result.growth_checks.iter().enumerate() {
+        let label = format!("tau ratio {:.0}", c.error.tau_ratio);
+        let log = |v: &[f64]| -> Vec<(f64, f64)> {
+            v.iter()
+                .enumerate()
+                .map(|(j, d)| (j as f64, d.log10()))
+                .filter(|p| p.1.is_finite())
+                .collect()
+        };
+        growth = growth
+            .with(Series::line(format!("{label}: measured"), log(&c.series)).with_color(2 * n))
+            .with(
+                Series::dashed(format!("{label}: linear loop"), log(&c.predicted))
+                    .with_color(2 * n + 1),
+            );
+        // rho^k through the highest point of the window (an envelope of the oscillation).
+        let (k0, k1) = (c.window.0, c.window.1.min(c.series.len().saturating_sub(1)));
+        let rho = c.radius_at_kick.log10();
+        let top = (k0..=k1)
+            .map(|k| c.series[k].log10() - (k - k0) as f64 * rho)
+            .filter(|v| v.is_finite())
+            .fold(f64::NEG_INFINITY, f64::max);
+        if top.is_finite() && k1 > k0 {
+            growth = growth.with(
+                Series::dashed(
+                    format!("{label}: rho^k (rho {:.5})", c.radius_at_kick),
+                    vec![(k0 as f64, top), (k1 as f64, top + (k1 - k0) as f64 * rho)],
+                )
+                .with_color(6 + n),
+            );
+        }
+    }
+    panels.push(growth);
     // Feasibility at the start pose against tau ratio, per area ratio row (mm).
     let mut feasible = Panel::new(
         format!(
@@ -343,6 +413,24 @@ fn print_summary(result: &StabilityMap, wall: f64) {
             }
         }
     }
+    for c in &result.growth_checks {
+        println!(
+            "growth tau {:.3} A {:.3} at {}: rho {:.5} (at the kick {:.5}, argument {:.4}), measured {:.5} at {:.4} rad, linear prediction {:.5} at {:.4} rad, over intervals {}..{} after the kick ({})",
+            c.error.tau_ratio,
+            c.error.area_ratio,
+            c.point,
+            c.radius,
+            c.radius_at_kick,
+            c.argument_at_kick,
+            c.measured_eigenvalue.0,
+            c.measured_eigenvalue.1,
+            c.predicted_eigenvalue.0,
+            c.predicted_eigenvalue.1,
+            c.window.0,
+            c.window.1,
+            c.left_by.as_deref().unwrap_or("linear to the end")
+        );
+    }
     println!(
         "leakage changes rho by at most {:.1e}; {:.1} s",
         result.leakage_radius_change, wall
@@ -366,7 +454,7 @@ mod tests {
             feasibility_intervals: 50,
             ..MapSettings::default()
         };
-        let result = map(&analysis, &points[..1], &settings).expect("map");
+        let result = map(&analysis, &points, &settings).expect("map");
         for check in &result.gain_checks {
             assert!(check.max_relative_error < 1e-9, "{check:?}");
         }
@@ -392,5 +480,36 @@ mod tests {
             compared += 1;
         }
         assert!(compared >= 3, "{compared} unconstrained checks");
+
+        // At the unstable corner of the tau axis (64 times slower valve, rho 1.004), the
+        // controller's runs grow at the loop's rate. Tolerances: the growth rate ln|lambda| is
+        // 4e-3 per interval, so the decay checks' agreement of 0.12 % in the factor is 30 % of
+        // it; the fit's own bias on the exact linear prediction over the same window is a few
+        // per cent, and the loop changes with the pose over the window's 6 s of motion.
+        assert_eq!(result.growth_checks.len(), 1, "{:?}", result.growth_checks);
+        let g = &result.growth_checks[0];
+        assert_eq!(g.error.tau_ratio, 64.0);
+        assert!(
+            g.radius > 1.0 && (g.radius_at_kick - g.radius).abs() < 0.01 * (g.radius - 1.0) + 1e-4,
+            "{g:?}"
+        );
+        assert!(
+            g.window.1 - g.window.0 >= sim_harness::stability::MIN_GROWTH_WINDOW,
+            "{g:?}"
+        );
+        let rate = |r: f64| r.ln() / g.radius_at_kick.ln();
+        let (measured, argument) = g.measured_eigenvalue;
+        assert!(measured > 1.0, "the difference grows: {g:?}");
+        assert!(
+            (rate(measured) - 1.0).abs() < 0.3,
+            "measured rate {}: {g:?}",
+            rate(measured)
+        );
+        assert!((rate(g.predicted_eigenvalue.0) - 1.0).abs() < 0.1, "{g:?}");
+        assert!((argument / g.argument_at_kick - 1.0).abs() < 0.1, "{g:?}");
+        // Sample by sample the runs follow the linear loop while it holds.
+        let last = g.window.1;
+        let ratio = g.series[last] / g.predicted[last];
+        assert!((0.5..2.0).contains(&ratio), "{ratio}: {g:?}");
     }
 }
