@@ -58,8 +58,9 @@ pub struct Args {
     /// Morris trajectories r (r (k + 1) closed-loop runs).
     #[arg(long, default_value_t = 50, value_parser = args::count::<1>)]
     pub r: usize,
-    /// Monte Carlo samples (closed-loop runs at points drawn uniformly in the unit cube).
-    #[arg(long, default_value_t = 200, value_parser = args::count::<1>)]
+    /// Monte Carlo samples (closed-loop runs at points drawn uniformly in the unit cube; 0:
+    /// the Morris study alone).
+    #[arg(long, default_value_t = 200, value_parser = args::count::<0>)]
     pub samples: usize,
     /// Seed of the Morris design and of the bootstrap; the Monte Carlo samples use seed + 1.
     #[arg(long, default_value_t = DEFAULT_SEED, value_parser = args::seed)]
@@ -449,6 +450,29 @@ fn print_summary(
             top.join(", ")
         );
     }
+    if mc.samples == 0 {
+        println!("  Monte Carlo: no samples (--samples 0)");
+    } else {
+        print_monte_carlo(mc);
+    }
+    let t = &report["timing"];
+    if let Some(rate) = t["runs_per_s"].as_f64() {
+        println!(
+            "  {:.2} runs/s on {} threads; wall time {:.1} s",
+            rate,
+            t["threads"],
+            t["wall_time_s"].as_f64().unwrap_or(f64::NAN)
+        );
+    }
+    println!(
+        "  -> {} (robustness.json, {} figures)",
+        out.display(),
+        figures.len()
+    );
+}
+
+/// The Monte Carlo lines of the printed summary (the errors in mm, the energy in kJ).
+fn print_monte_carlo(mc: &sim_harness::robustness::MonteCarloSummary) {
     println!(
         "  P(complete) = {:.3} (95 % {:.3}..{:.3}, {} of {})",
         mc.p_complete,
@@ -473,20 +497,6 @@ fn print_summary(
             d.max * s
         );
     }
-    let t = &report["timing"];
-    if let Some(rate) = t["runs_per_s"].as_f64() {
-        println!(
-            "  {:.2} runs/s on {} threads; wall time {:.1} s",
-            rate,
-            t["threads"],
-            t["wall_time_s"].as_f64().unwrap_or(f64::NAN)
-        );
-    }
-    println!(
-        "  -> {} (robustness.json, {} figures)",
-        out.display(),
-        figures.len()
-    );
 }
 
 /// The Monte Carlo histogram of one metric (in the figures' unit), as steps over 20 equal
@@ -690,6 +700,22 @@ mod tests {
                 "{name}"
             );
         }
+        // A Morris study alone (--samples 0): the design's rows only, an empty Monte Carlo.
+        let morris_only = Args {
+            samples: 0,
+            ..args(None, vec![], dir.join("morris_only"))
+        };
+        run(morris_only)?;
+        let alone = without_timing(&dir.join("morris_only/robustness.json"))?;
+        assert_eq!(
+            (alone["runs"].as_u64(), alone["morris_runs"].as_u64()),
+            (Some(10), Some(10))
+        );
+        assert_eq!(alone["monte_carlo"]["samples"], 0);
+        assert_eq!(
+            alone["morris"], whole["morris"],
+            "the Morris part does not depend on the samples"
+        );
         // A missing shard is refused, naming it.
         let e = run(args(None, shards[..2].to_vec(), dir.join("bad")))
             .expect_err("a shard missing")
