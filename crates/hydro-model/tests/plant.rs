@@ -1,6 +1,9 @@
 //! Behaviour of the integrated plant against independent truth: closed forms, steady-state
 //! balances, volume conservation, limits.
 
+#[path = "common/arm_like.rs"]
+mod arm_like;
+
 use hydro_model::model::{CAP_PRESSURE, POSITION, ROD_PRESSURE, SPOOL, VELOCITY};
 use hydro_model::{
     ActuatorParameters, CylinderOutputs, Error, HydraulicModel, HydraulicParameters, Inputs,
@@ -605,21 +608,7 @@ fn square_like(settings: SolverSettings, seconds: f64) -> Vec<[f64; 4]> {
         ..HydraulicParameters::default()
     };
     let forces = [11.7e3, 6.0e3, -1.5e3, 1.2e3];
-    let load = {
-        let b = [
-            [30.0, 5.0, -3.0, 1.0],
-            [8.0, 20.0, 4.0, -2.0],
-            [-6.0, 7.0, 12.0, 3.0],
-            [2.0, -4.0, 6.0, 9.0],
-        ];
-        let mut m = [0.0; 16];
-        for i in 0..4 {
-            for j in 0..4 {
-                m[j * 4 + i] = (0..4).map(|k| b[i][k] * b[j][k]).sum::<f64>();
-            }
-        }
-        m
-    };
+    let load = arm_like::arm_like_load();
     let legs = [
         [6e-5, -4e-5, 3e-5, -2e-5],
         [-3e-5, 5e-5, 4e-5, 1e-5],

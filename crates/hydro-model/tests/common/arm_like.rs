@@ -1,6 +1,9 @@
 //! The arm-like four-cylinder set and rigid load that the plant's tests and benchmarks share
-//! (included with `#[path]` by `tests/load_and_sensors.rs`, `benches/plant.rs` and
+//! (included with `#[path]` by `tests/load_and_sensors.rs`, `tests/plant.rs`, `benches/plant.rs` and
 //! `benches/factorisations.rs`).
+
+// Each includer uses what it needs.
+#![allow(dead_code)]
 
 use hydro_model::{ActuatorParameters, HydraulicParameters};
 
