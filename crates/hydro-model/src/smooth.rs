@@ -100,7 +100,8 @@ pub fn gate(distance: f64, band: f64) -> (f64, f64) {
 /// `|x| >= 19.5`, where `tanh` rounds to it; `f64::tanh` below 5. The two formulas differ
 /// there by a few units in the last place of a term below 9.1e-5, which can move the result
 /// (within 1e-4 of 1) by one ulp: in none of 300 000 random points of [5, 19.5] did it (from
-/// 3 on, 8 did). With k_tanh = 1e3 s/m, `|x| >= 5` is a piston faster than 5 mm/s, where the
+/// 3 on, 8 did), but over the millions of calls of a robustness study it does now and then
+/// (8 of its 1400 runs moved; docs/hydraulics.md). With k_tanh = 1e3 s/m, `|x| >= 5` is a piston faster than 5 mm/s, where the
 /// friction has saturated: most calls of a moving arm.
 pub fn friction_tanh(x: f64) -> f64 {
     let a = x.abs();
