@@ -58,6 +58,21 @@ fn hessian(horizon: usize) -> DMatrix<f64> {
     })
 }
 
+/// `h` copied into `l` and factorised there by faer (`false`: not positive definite).
+fn faer_cholesky(h: &DMatrix<f64>, l: &mut Mat<f64>, buffer: &mut MemBuffer) -> bool {
+    let size = h.nrows();
+    l.as_mut()
+        .copy_from(MatRef::from_column_major_slice(h.as_slice(), size, size));
+    factor::cholesky_in_place(
+        l.as_mut(),
+        Default::default(),
+        Par::Seq,
+        MemStack::new(buffer),
+        Default::default(),
+    )
+    .is_ok()
+}
+
 fn benches(c: &mut Criterion) {
     let mut group = c.benchmark_group("factorisations");
     for horizon in [10, 20, 30] {
@@ -93,17 +108,10 @@ fn bench_horizon(
     }
     dense.copy_from(&h);
     assert!(kernels::cholesky(&mut dense));
-    faer_l
-        .as_mut()
-        .copy_from(MatRef::from_column_major_slice(h.as_slice(), size, size));
-    factor::cholesky_in_place(
-        faer_l.as_mut(),
-        Default::default(),
-        Par::Seq,
-        MemStack::new(&mut buffer),
-        Default::default(),
-    )
-    .expect("positive definite");
+    assert!(
+        faer_cholesky(&h, &mut faer_l, &mut buffer),
+        "positive definite"
+    );
     let na = h.clone().cholesky().expect("positive definite");
     let mut worst: f64 = 0.0;
     let mut differs_from_dense = 0;
@@ -140,23 +148,7 @@ fn bench_horizon(
         })
     });
     group.bench_function(format!("faer_chol_{size}"), |b| {
-        b.iter(|| {
-            faer_l.as_mut().copy_from(MatRef::from_column_major_slice(
-                black_box(h.as_slice()),
-                size,
-                size,
-            ));
-            black_box(
-                factor::cholesky_in_place(
-                    faer_l.as_mut(),
-                    Default::default(),
-                    Par::Seq,
-                    MemStack::new(&mut buffer),
-                    Default::default(),
-                )
-                .is_ok(),
-            )
-        })
+        b.iter(|| black_box(faer_cholesky(black_box(&h), &mut faer_l, &mut buffer)))
     });
     group.bench_function(format!("nalgebra_chol_{size}"), |b| {
         b.iter(|| black_box(black_box(&h).clone().cholesky().is_some()))
