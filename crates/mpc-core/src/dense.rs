@@ -207,7 +207,8 @@ fn scale(values: &mut [f64], beta: f64) {
 /// each an update of a contiguous column (skipped where `L[j, k]` is zero), then is divided by
 /// its pivot. Every entry sees the operations of the dot-product form in the same order, so
 /// the factor is the same to the bit (up to the sign of a zero); the contiguous inner loop makes
-/// it 6 times faster at 80 variables and 12 times at 120 (`benches/factorisations.rs`).
+/// it 6 times faster at 80 variables and 12 times at 120, measured in one run
+/// (`benches/factorisations.rs`, mpc-core's README).
 pub fn cholesky(a: &mut DMatrix<f64>) -> bool {
     let size = a.nrows();
     let values = a.as_mut_slice();
