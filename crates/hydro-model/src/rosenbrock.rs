@@ -187,11 +187,9 @@ pub(crate) struct Ros34Pw2 {
     pivots: Vec<usize>,
     lu_layout: Layout,
     /// The plant-sized arrowhead ([`PLANT_BLOCK`], [`PLANT_BORDER`]) in packed form: the
-    /// Jacobian (valid while `jac_layout` is that arrowhead) and the LU factors (valid while
-    /// `lu_packed`); allocated at the first such Jacobian.
+    /// Jacobian (valid while `jac_layout` is that arrowhead, see [`plant_arrow`]) and the LU
+    /// factors (valid while `lu_layout` is); allocated at the first such Jacobian.
     packed: Option<Box<(PlantArrow, PlantArrow)>>,
-    jac_packed: bool,
-    lu_packed: bool,
     k: [Vec<f64>; 4],
     stage: Vec<f64>,
     sum: Vec<f64>,
@@ -223,8 +221,6 @@ impl Ros34Pw2 {
             pivots: vec![0; n],
             lu_layout: Layout::Dense,
             packed: None,
-            jac_packed: false,
-            lu_packed: false,
             k: [zeros(), zeros(), zeros(), zeros()],
             stage: zeros(),
             sum: zeros(),
@@ -354,18 +350,14 @@ impl Ros34Pw2 {
                 // the LU buffer is formed anew before its next use (factored_h is reset)
                 std::mem::swap(&mut self.jac, &mut self.lu);
                 self.jac_layout = layout_of(&self.jac, n, eqn.blocks());
-                self.jac_packed = false;
-                if let Layout::Arrow { size, count } = self.jac_layout
-                    && size == PLANT_BLOCK
-                    && n == size * count + PLANT_BORDER
-                {
+                if let Some(count) = plant_arrow(self.jac_layout, n) {
+                    // n is the integrator's, so the count never changes once allocated
                     let packed = self.packed.get_or_insert_with(|| {
                         Box::new((PlantArrow::new(count), PlantArrow::new(count)))
                     });
-                    if packed.0.order() != n {
-                        **packed = (PlantArrow::new(count), PlantArrow::new(count));
+                    if !packed.0.pack(&self.jac) {
+                        self.jac_layout = Layout::Dense;
                     }
-                    self.jac_packed = packed.0.pack(&self.jac);
                 }
                 self.jacobian_current = true;
             } else {
@@ -377,13 +369,12 @@ impl Ros34Pw2 {
         if self.factored_h != h {
             counters.factorisations += 1;
             self.lu_layout = self.jac_layout;
-            self.lu_packed = false;
+            let plant = plant_arrow(self.jac_layout, n).is_some();
             let structured = match (self.jac_layout, self.packed.as_deref_mut()) {
-                (Layout::Arrow { .. }, Some((jac, lu))) if self.jac_packed => {
+                (Layout::Arrow { .. }, Some((jac, lu))) if plant => {
                     // the plant's arrowhead, formed and factorised in packed form
                     lu.set_iteration_matrix(jac, h, GAMMA);
-                    self.lu_packed = lu.factor(PIVOT_THRESHOLD);
-                    self.lu_packed
+                    lu.factor(PIVOT_THRESHOLD)
                 }
                 (Layout::Arrow { size, count }, _) => {
                     iteration_matrix(&mut self.lu, &self.jac, h, n);
@@ -427,13 +418,19 @@ impl Ros34Pw2 {
                 eqn.rhs(&self.stage, k);
                 // + J sum, accumulated column by column
                 match self.packed.as_deref() {
-                    Some((jac, _)) if self.jac_packed => jac.add_product(&self.sum, k),
+                    Some((jac, _)) if plant_arrow(self.jac_layout, n).is_some() => {
+                        jac.add_product(&self.sum, k)
+                    }
                     _ => add_jacobian_product(&self.jac, self.jac_layout, n, &self.sum, k),
                 }
             }
             k.iter_mut().for_each(|x| *x *= h);
             match (self.lu_layout, self.packed.as_deref()) {
-                (Layout::Arrow { .. }, Some((_, lu))) if self.lu_packed => lu.solve(k),
+                (Layout::Arrow { .. }, Some((_, lu)))
+                    if plant_arrow(self.lu_layout, n).is_some() =>
+                {
+                    lu.solve(k)
+                }
                 (Layout::Arrow { size, count }, _) => {
                     arrow_lu_solve(&self.lu, &self.pivots, n, size, count, k)
                 }
@@ -698,6 +695,19 @@ const PLANT_BLOCK: usize = 5;
 const PLANT_BORDER: usize = 2;
 /// The packed arrowhead of the plant's sizes.
 type PlantArrow = PackedArrow<PLANT_BLOCK, PLANT_BORDER>;
+
+/// The block count if `layout` is the plant's arrowhead for `n` states (the packed form then
+/// holds the matrix of that layout), else `None`.
+fn plant_arrow(layout: Layout, n: usize) -> Option<usize> {
+    match layout {
+        Layout::Arrow { size, count }
+            if size == PLANT_BLOCK && n == size * count + PLANT_BORDER =>
+        {
+            Some(count)
+        }
+        _ => None,
+    }
+}
 
 /// In-place LU factorisation with partial pivoting of the column-major `a` (n x n); `false` if
 /// a pivot is zero or not finite.
