@@ -733,10 +733,7 @@ pub fn simulate_decay(
     let l0 = Vector4::from(point.lengths);
     let command = Vector3::from(point.command);
     let limits = analysis.limits();
-    // The loop analysed is CLIK + MPC: the supervisor's fault checks, which would stop an arm
-    // whose valves disagree with their model, are off in these runs (the guards stay on).
-    let mut quiet = analysis.clone();
-    quiet.config.supervisor.enabled = false;
+    let quiet = without_supervisor(analysis);
     let analysis = &quiet;
     let mut base = Loop::new(analysis, error, &l0, &l0)?;
     let mut kicked = Loop::new(analysis, error, &l0, &l0)?;
@@ -758,10 +755,7 @@ pub fn simulate_decay(
             let linear = analysis.linearise(&here, 0)?;
             radius_at_kick = linear.spectrum(error)?.radius;
             let m = linear.closed_loop(error)?;
-            let mut z = nalgebra::DVector::zeros(LOOP_STATES);
-            for i in 0..N {
-                z[IL + i] = kick[i];
-            }
+            let mut z = loop_state_of_kick(&kick);
             for _ in 0..=window.1 {
                 predicted.push(z.rows(IL, N).norm());
                 z = &m * z;
@@ -770,14 +764,7 @@ pub fn simulate_decay(
                 state.position += dl;
             }
         }
-        let d: f64 = base
-            .plant
-            .lengths()
-            .iter()
-            .zip(kicked.plant.lengths())
-            .map(|(a, b)| (a - b).powi(2))
-            .sum::<f64>()
-            .sqrt();
+        let d = length_difference(&base, &kicked);
         if k >= kick_step {
             series.push(d);
         }
@@ -907,8 +894,7 @@ pub fn simulate_growth(
     let l0 = Vector4::from(point.lengths);
     let command = Vector3::from(point.command);
     let limits = analysis.limits();
-    let mut quiet = analysis.clone();
-    quiet.config.supervisor.enabled = false;
+    let quiet = without_supervisor(analysis);
     let analysis = &quiet;
     // On the model's own plant up to the kick (the loop is stable there and settles on the
     // steady motion), then on the true one: a valve's time constant changes nothing at that
@@ -940,19 +926,7 @@ pub fn simulate_growth(
     for (state, dl) in kicked.plant.state.iter_mut().zip(kick_vector) {
         state.position += dl;
     }
-    let mut z = nalgebra::DVector::zeros(LOOP_STATES);
-    for i in 0..N {
-        z[IL + i] = kick_vector[i];
-    }
-    let difference = |a: &Loop, b: &Loop| -> f64 {
-        a.plant
-            .lengths()
-            .iter()
-            .zip(b.plant.lengths())
-            .map(|(x, y)| (x - y).powi(2))
-            .sum::<f64>()
-            .sqrt()
-    };
+    let mut z = loop_state_of_kick(&kick_vector);
     // The signs the linearisation assumed, of the flows and of the length increments.
     let same_signs = |run: &Loop, before: &[f64; N]| -> bool {
         let after = run.plant.lengths();
@@ -967,7 +941,7 @@ pub fn simulate_growth(
     let mut predicted_vectors: Vec<[f64; N]> = Vec::new();
     let mut left_by = None;
     for j in 0..=longest {
-        let d = difference(&base, &kicked);
+        let d = length_difference(&base, &kicked);
         series.push(d);
         predicted.push(z.rows(IL, N).norm());
         let (lb, lk) = (base.plant.lengths(), kicked.plant.lengths());
@@ -1002,26 +976,23 @@ pub fn simulate_growth(
     let linear_intervals = series.len() - 1;
     let end = linear_intervals;
     let long_enough = end >= skip + MIN_GROWTH_WINDOW;
-    let (measured_factor, predicted_factor) = if long_enough {
-        let fit = |v: &[f64]| {
-            let logs: Vec<f64> = v[skip..=end].iter().map(|d| d.ln()).collect();
-            least_squares_slope(&logs).exp()
-        };
-        (fit(&series), fit(&predicted))
-    } else {
-        (f64::NAN, f64::NAN)
-    };
     let nan = (f64::NAN, f64::NAN);
-    let measured_eigenvalue = if long_enough {
-        second_order_fit(&measured_vectors[skip..=end])
-    } else {
-        nan
-    };
-    let predicted_eigenvalue = if long_enough {
-        second_order_fit(&predicted_vectors[skip..=end])
-    } else {
-        nan
-    };
+    let ((measured_factor, predicted_factor), (measured_eigenvalue, predicted_eigenvalue)) =
+        if long_enough {
+            let fit = |v: &[f64]| {
+                let logs: Vec<f64> = v[skip..=end].iter().map(|d| d.ln()).collect();
+                least_squares_slope(&logs).exp()
+            };
+            (
+                (fit(&series), fit(&predicted)),
+                (
+                    second_order_fit(&measured_vectors[skip..=end]),
+                    second_order_fit(&predicted_vectors[skip..=end]),
+                ),
+            )
+        } else {
+            (nan, (nan, nan))
+        };
     let window = (skip, end);
     Ok(GrowthCheck {
         point: point.name.clone(),
@@ -1077,6 +1048,35 @@ fn second_order_fit(x: &[[f64; N]]) -> (f64, f64) {
         let r = (p1.abs() + disc.sqrt()) / 2.0;
         (r, if p1 < 0.0 { std::f64::consts::PI } else { 0.0 })
     }
+}
+
+/// The analysis with the supervisor off: the loop analysed is CLIK + MPC, and the supervisor's
+/// fault checks, which would stop an arm whose valves disagree with their model, are off in the
+/// simulation checks (the guards stay on).
+fn without_supervisor(analysis: &Analysis) -> Analysis {
+    let mut quiet = analysis.clone();
+    quiet.config.supervisor.enabled = false;
+    quiet
+}
+
+/// The linear loop's state for a kick of the true lengths by `kick` \[m\] (nothing else moved).
+fn loop_state_of_kick(kick: &[f64; N]) -> nalgebra::DVector<f64> {
+    let mut z = nalgebra::DVector::zeros(LOOP_STATES);
+    for i in 0..N {
+        z[IL + i] = kick[i];
+    }
+    z
+}
+
+/// The norm of the difference between two runs' true lengths \[m\].
+fn length_difference(a: &Loop, b: &Loop) -> f64 {
+    a.plant
+        .lengths()
+        .iter()
+        .zip(b.plant.lengths())
+        .map(|(x, y)| (x - y).powi(2))
+        .sum::<f64>()
+        .sqrt()
 }
 
 fn least_squares_slope(y: &[f64]) -> f64 {
