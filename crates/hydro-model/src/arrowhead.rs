@@ -1,12 +1,15 @@
 //! The plant's arrowhead iteration matrix in a packed form, for [`crate::rosenbrock`]'s hot
 //! loops: each cylinder's block with its border rows and columns in fixed-size arrays, so that
-//! the factorisation, the four solves and the three Jacobian products of every ROS34PW2 step
-//! run without index arithmetic or bounds checks on the 22 x 22 dense buffer.
+//! the factorisation and the four solves of every ROS34PW2 step run without index arithmetic
+//! or bounds checks on the 22 x 22 dense buffer.
 //!
 //! The arithmetic is that of the dense-buffer arrowhead routines in `rosenbrock.rs`
-//! (`arrow_lu_factor`, `FixedArrow::solve`, `FixedArrow::product`), operation for operation and
-//! in the same order, so the results are bit for bit the same (a test checks it); only the
-//! storage differs. Measured by instruction count on the four-cylinder benchmark second
+//! (`arrow_lu_factor`, `arrow_lu_solve`), operation for operation and in the same order, so
+//! the results are bit for bit the same (a test checks it); only the storage differs. The
+//! solves multiply by the reciprocals of `U`'s diagonal, which the factorisation keeps (both
+//! forms: a division costs several multiplications on this machine), apply each block's row
+//! interchanges as one gather, and keep the border rows in registers while the blocks add to
+//! them. Measured by instruction count and side by side on the four-cylinder benchmark second
 //! (docs/hydraulics.md, "The arrowhead factorisation").
 
 /// One diagonal block of `S` states with its part of the border (`B` states), column-major
@@ -18,8 +21,12 @@ struct Block<const S: usize, const B: usize> {
     diag: [[f64; S]; S],
     low: [[f64; B]; S],
     up: [[f64; S]; B],
-    /// Row interchanges of the block's elimination, as block-local row indices.
-    pivots: [usize; S],
+    /// The block's row interchanges composed: after them, block-local row `i` holds the
+    /// original row `order[i]`.
+    order: [usize; S],
+    /// After [`PackedArrow::factor`]: the reciprocals of `U`'s diagonal in this block (the
+    /// solves multiply by them).
+    inverse_pivots: [f64; S],
 }
 
 impl<const S: usize, const B: usize> Default for Block<S, B> {
@@ -28,7 +35,8 @@ impl<const S: usize, const B: usize> Default for Block<S, B> {
             diag: [[0.0; S]; S],
             low: [[0.0; B]; S],
             up: [[0.0; S]; B],
-            pivots: [0; S],
+            order: [0; S],
+            inverse_pivots: [0.0; S],
         }
     }
 }
@@ -42,8 +50,10 @@ pub(crate) struct PackedArrow<const S: usize, const B: usize> {
     blocks: Vec<Block<S, B>>,
     /// `corner[c][r]`: border row `r`, border column `c`.
     corner: [[f64; B]; B],
-    /// Row interchanges among the border rows (border-local indices).
-    corner_pivots: [usize; B],
+    /// The border rows' interchanges composed, as `Block::order` (border-local indices).
+    corner_order: [usize; B],
+    /// The reciprocals of `U`'s diagonal in the corner.
+    corner_inverse_pivots: [f64; B],
 }
 
 impl<const S: usize, const B: usize> PackedArrow<S, B> {
@@ -52,7 +62,8 @@ impl<const S: usize, const B: usize> PackedArrow<S, B> {
         Self {
             blocks: vec![Block::default(); count],
             corner: [[0.0; B]; B],
-            corner_pivots: [0; B],
+            corner_order: [0; B],
+            corner_inverse_pivots: [0.0; B],
         }
     }
 
@@ -126,6 +137,7 @@ impl<const S: usize, const B: usize> PackedArrow<S, B> {
     pub(crate) fn factor(&mut self, threshold: f64) -> bool {
         let corner = &mut self.corner;
         for block in &mut self.blocks {
+            block.order = std::array::from_fn(|i| i);
             for col in 0..S {
                 let (mut best, mut best_abs) = (col, block.diag[col][col].abs());
                 for row in col + 1..S {
@@ -139,8 +151,8 @@ impl<const S: usize, const B: usize> PackedArrow<S, B> {
                 if !(best_abs.is_finite() && best_abs > 0.0 && best_abs >= threshold * border_abs) {
                     return false;
                 }
-                block.pivots[col] = best;
                 if best != col {
+                    block.order.swap(col, best);
                     // the two rows are zero outside this block's and the border's columns
                     for c in 0..S {
                         block.diag[c].swap(col, best);
@@ -150,6 +162,7 @@ impl<const S: usize, const B: usize> PackedArrow<S, B> {
                     }
                 }
                 let inv = 1.0 / block.diag[col][col];
+                block.inverse_pivots[col] = inv;
                 for r in col + 1..S {
                     block.diag[col][r] *= inv;
                 }
@@ -182,6 +195,7 @@ impl<const S: usize, const B: usize> PackedArrow<S, B> {
             }
         }
         // the border's Schur complement, densely
+        self.corner_order = std::array::from_fn(|i| i);
         for col in 0..B {
             let (mut best, mut best_abs) = (col, corner[col][col].abs());
             for row in col + 1..B {
@@ -194,8 +208,8 @@ impl<const S: usize, const B: usize> PackedArrow<S, B> {
             if best_abs.is_nan() || best_abs <= 0.0 || best_abs.is_infinite() {
                 return false;
             }
-            self.corner_pivots[col] = best;
             if best != col {
+                self.corner_order.swap(col, best);
                 for block in &mut self.blocks {
                     for c in 0..S {
                         block.low[c].swap(col, best);
@@ -206,6 +220,7 @@ impl<const S: usize, const B: usize> PackedArrow<S, B> {
                 }
             }
             let inv = 1.0 / corner[col][col];
+            self.corner_inverse_pivots[col] = inv;
             for r in col + 1..B {
                 corner[col][r] *= inv;
             }
@@ -235,30 +250,26 @@ impl<const S: usize, const B: usize> PackedArrow<S, B> {
         if b.len() != border + B {
             return;
         }
-        let (head, tail) = b.split_at_mut(border);
-        let Ok(tail) = <&mut [f64; B]>::try_from(tail) else {
+        let (head, tail_slice) = b.split_at_mut(border);
+        let Ok(tail_ref) = <&mut [f64; B]>::try_from(tail_slice) else {
             return;
         };
-        for (c, &p) in self.corner_pivots.iter().enumerate() {
-            tail.swap(c, p);
-        }
+        // the border part in registers while every block adds to it
+        let mut tail: [f64; B] = std::array::from_fn(|i| tail_ref[self.corner_order[i] % B]);
         for (block, y) in self.blocks.iter().zip(head.chunks_exact_mut(S)) {
             let y = fixed::<S>(y);
-            for (c, &p) in block.pivots.iter().enumerate() {
-                y.swap(c, p);
-            }
+            // the interchanges as one gather (`order` holds indices below S)
+            let mut x: [f64; S] = std::array::from_fn(|i| y[block.order[i] % S]);
             for c in 0..S {
-                let v = y[c];
-                if v == 0.0 {
-                    continue;
-                }
+                let v = x[c];
                 for r in c + 1..S {
-                    y[r] -= block.diag[c][r] * v;
+                    x[r] -= block.diag[c][r] * v;
                 }
                 for r in 0..B {
                     tail[r] -= block.low[c][r] * v;
                 }
             }
+            y.copy_from_slice(&x);
         }
         for c in 0..B {
             let v = tail[c];
@@ -267,91 +278,29 @@ impl<const S: usize, const B: usize> PackedArrow<S, B> {
             }
         }
         for c in (0..B).rev() {
-            tail[c] /= self.corner[c][c];
+            tail[c] *= self.corner_inverse_pivots[c];
             let v = tail[c];
-            if v == 0.0 {
-                continue;
-            }
             for r in 0..c {
                 tail[r] -= self.corner[c][r] * v;
             }
         }
-        let tail = *tail;
+        *tail_ref = tail;
         for (block, y) in self.blocks.iter().zip(head.chunks_exact_mut(S)) {
-            let y = fixed::<S>(y);
+            let mut x = *fixed::<S>(y);
             for c in (0..B).rev() {
                 let v = tail[c];
-                if v == 0.0 {
-                    continue;
-                }
                 for r in 0..S {
-                    y[r] -= block.up[c][r] * v;
+                    x[r] -= block.up[c][r] * v;
                 }
             }
             for c in (0..S).rev() {
-                y[c] /= block.diag[c][c];
-                let v = y[c];
+                x[c] *= block.inverse_pivots[c];
+                let v = x[c];
                 for r in 0..c {
-                    y[r] -= block.diag[c][r] * v;
+                    x[r] -= block.diag[c][r] * v;
                 }
             }
-        }
-    }
-
-    /// `k += A s` for the matrix (not factorised). `s` and `k` must have the matrix's order
-    /// (otherwise `k` is left as it is). One pass over the blocks: each block's rows take
-    /// their block's columns, then the border columns; the border rows take every block's
-    /// part in block order, then the corner's (the dense loops' order for every entry).
-    pub(crate) fn add_product(&self, s: &[f64], k: &mut [f64]) {
-        let border = S * self.blocks.len();
-        if k.len() != border + B || s.len() != border + B {
-            return;
-        }
-        let (head, tail) = k.split_at_mut(border);
-        let Ok(tail) = <&mut [f64; B]>::try_from(tail) else {
-            return;
-        };
-        let (s_head, s_tail) = s.split_at(border);
-        let Ok(s_tail) = <&[f64; B]>::try_from(s_tail) else {
-            return;
-        };
-        for ((block, rows), values) in self
-            .blocks
-            .iter()
-            .zip(head.chunks_exact_mut(S))
-            .zip(s_head.chunks_exact(S))
-        {
-            let (rows, values) = (fixed::<S>(rows), fixed_ref::<S>(values));
-            for c in 0..S {
-                let v = values[c];
-                if v == 0.0 {
-                    continue;
-                }
-                for r in 0..S {
-                    rows[r] += block.diag[c][r] * v;
-                }
-                for r in 0..B {
-                    tail[r] += block.low[c][r] * v;
-                }
-            }
-            for c in 0..B {
-                let v = s_tail[c];
-                if v == 0.0 {
-                    continue;
-                }
-                for r in 0..S {
-                    rows[r] += block.up[c][r] * v;
-                }
-            }
-        }
-        for c in 0..B {
-            let v = s_tail[c];
-            if v == 0.0 {
-                continue;
-            }
-            for r in 0..B {
-                tail[r] += self.corner[c][r] * v;
-            }
+            y.copy_from_slice(&x);
         }
     }
 }
@@ -362,11 +311,4 @@ fn fixed<const N: usize>(chunk: &mut [f64]) -> &mut [f64; N] {
     chunk
         .try_into()
         .expect("chunks_exact_mut(N) yields chunks of N")
-}
-
-/// A chunk of `chunks_exact(N)` as the array it is.
-fn fixed_ref<const N: usize>(chunk: &[f64]) -> &[f64; N] {
-    chunk
-        .try_into()
-        .expect("chunks_exact(N) yields chunks of N")
 }

@@ -3,12 +3,20 @@
 //! A Rosenbrock-W method of Rang and Angermann (2005): four stages, order 3 with an embedded
 //! order-2 solution for the error estimate, L-stable and stiffly accurate. Each step solves
 //! four linear systems with one matrix, `I - h gamma J`, factorised once per step; there is no
-//! Newton iteration, so nothing can fail to converge. Written in the form of Hairer and Wanner
-//! (Solving ODEs II, section IV.7, eq 7.4) with the analytic Jacobian:
+//! Newton iteration, so nothing can fail to converge. The method of Hairer and Wanner (Solving
+//! ODEs II, section IV.7, eq 7.4) with the analytic Jacobian,
 //!
 //! ```text
 //! (I - h gamma J) k_i = h f(y + sum_{j<i} alpha_ij k_j) + h J sum_{j<i} gamma_ij k_j
 //! y_1 = y + sum_i b_i k_i,   error = sum_i (b_i - b_hat_i) k_i
+//! ```
+//!
+//! is computed in the variables `u_i = sum_{j<=i} gamma_ij k_j` of their eq 7.3', which need
+//! no product with `J` (three per step fewer; the same method, equal to rounding):
+//!
+//! ```text
+//! (I - h gamma J) u_i = h gamma f(y + sum_{j<i} a_ij u_j) + gamma sum_{j<i} c_ij u_j
+//! y_1 = y + sum_i m_i u_i,   error = sum_i (m_i - m_hat_i) u_i
 //! ```
 //!
 //! A W-method keeps its order with any matrix in place of `J`, so the Jacobian is evaluated
@@ -37,37 +45,41 @@ use crate::arrowhead::PackedArrow;
 
 /// gamma, the diagonal of the method.
 const GAMMA: f64 = 4.358_665_215_084_59e-1;
-/// alpha_ij (strictly lower triangular, row by row: 21, 31, 32, 41, 42, 43).
-const ALPHA: [f64; 6] = [
-    8.717_330_430_169_18e-1,
-    8.445_706_001_536_942e-1,
-    -1.129_906_423_648_419e-1,
-    0.0,
-    0.0,
+/// The method in the transformed variables `u_i = sum_{j<=i} gamma_ij k_j` (Hairer and Wanner
+/// IV.7, eq 7.3'), computed in exact rational arithmetic from Rang and Angermann's table
+/// (`alpha`, `gamma_ij`, `b`, `b_hat`; kept in the tests, which check these against it) and
+/// rounded once. `Gamma` is the lower triangle of `gamma_ij` with `gamma` on its diagonal;
+/// `a = alpha Gamma^-1`, row by row: 21, 31, 32, 41, 42, 43.
+const STAGE_A: [f64; 6] = [
+    2.0,
+    1.419_217_317_455_764_3,
+    -0.259_232_211_672_969_84,
+    4.184_760_482_319_16,
+    -0.285_192_017_355_495_93,
+    2.294_280_360_279_042,
+];
+/// `gamma c` with `c = diag(1 / gamma) - Gamma^-1` (strictly lower; row by row).
+const STAGE_C: [f64; 6] = [
+    -2.0,
+    -1.823_996_994_774_513_6,
+    0.124_305_652_566_720_08,
+    -2.775_676_116_302_469_7,
+    -2.961_983_662_554_789_3,
+    1.250_979_895_056_060_2,
+];
+/// `m = b Gamma^-1`: `y_1 = y + sum m_i u_i` (stiffly accurate: the last row of `a`, then 1).
+const SOLUTION_M: [f64; 4] = [
+    4.184_760_482_319_16,
+    -0.285_192_017_355_495_93,
+    2.294_280_360_279_041_4,
     1.0,
 ];
-/// gamma_ij below the diagonal (row by row: 21, 31, 32, 41, 42, 43).
-const GAMMA_LOWER: [f64; 6] = [
-    -8.717_330_430_169_18e-1,
-    -9.033_805_701_304_408e-1,
-    5.418_067_238_809_533e-2,
-    2.421_238_070_609_535e-1,
-    -1.223_250_583_904_515,
-    5.452_602_553_351_021e-1,
-];
-/// b_i, the order-3 weights (stiffly accurate: b_i = alpha_4i + gamma_4i).
-const B: [f64; 4] = [
-    2.421_238_070_609_535e-1,
-    -1.223_250_583_904_515,
-    1.545_260_255_335_102,
-    4.358_665_215_084_59e-1,
-];
-/// b_hat_i, the embedded order-2 weights.
-const B_HAT: [f64; 4] = [
-    3.781_090_314_581_937e-1,
-    -9.604_229_221_242_318e-2,
-    5.0e-1,
-    2.179_332_607_542_295e-1,
+/// `(b - b_hat) Gamma^-1`: the error estimate `sum (m_i - m_hat_i) u_i`.
+const ERROR_M: [f64; 4] = [
+    0.277_749_947_647_967_45,
+    -1.403_239_895_175_999_5,
+    1.772_630_127_667_550_7,
+    0.5,
 ];
 
 /// Safety factor of the step size control.
@@ -190,7 +202,8 @@ pub(crate) struct Ros34Pw2 {
     /// Jacobian (valid while `jac_layout` is that arrowhead, see [`plant_arrow`]) and the LU
     /// factors (valid while `lu_layout` is); allocated at the first such Jacobian.
     packed: Option<Box<(PlantArrow, PlantArrow)>>,
-    k: [Vec<f64>; 4],
+    /// The stages in the transformed variables `u_i`.
+    u: [Vec<f64>; 4],
     stage: Vec<f64>,
     sum: Vec<f64>,
     y_new: Vec<f64>,
@@ -221,7 +234,7 @@ impl Ros34Pw2 {
             pivots: vec![0; n],
             lu_layout: Layout::Dense,
             packed: None,
-            k: [zeros(), zeros(), zeros(), zeros()],
+            u: [zeros(), zeros(), zeros(), zeros()],
             stage: zeros(),
             sum: zeros(),
             y_new: zeros(),
@@ -398,52 +411,53 @@ impl Ros34Pw2 {
             }
             self.factored_h = h;
         }
+        // the stages in the transformed variables u_i = sum_{j<=i} gamma_ij k_j (Hairer and
+        // Wanner IV.7, eq 7.3'): (I - h gamma J) u_i = h gamma f(y + sum_{j<i} a_ij u_j)
+        // + gamma sum_{j<i} c_ij u_j, which needs no product with J
+        let hg = h * GAMMA;
         for stage in 0..4_usize {
             let row = stage * stage.saturating_sub(1) / 2; // offset of (stage, 0) in the tables
-            let (done, rest) = self.k.split_at_mut(stage);
-            let k = &mut rest[0];
+            let (done, rest) = self.u.split_at_mut(stage);
+            let u = &mut rest[0];
             if stage == 0 {
-                k.copy_from_slice(&self.f);
+                for (u, f) in u.iter_mut().zip(&self.f) {
+                    *u = hg * f;
+                }
             } else {
-                // stage state y + sum alpha k and the coupling sum gamma k
+                // stage state y + sum a u and the coupling gamma sum c u
                 self.stage.copy_from_slice(&self.y);
                 self.sum.fill(0.0);
-                for (j, kj) in done.iter().enumerate() {
-                    let (alpha, gamma) = (ALPHA[row + j], GAMMA_LOWER[row + j]);
-                    for ((st, su), v) in self.stage.iter_mut().zip(self.sum.iter_mut()).zip(kj) {
-                        *st += alpha * v;
-                        *su += gamma * v;
+                for (j, uj) in done.iter().enumerate() {
+                    let (a, c) = (STAGE_A[row + j], STAGE_C[row + j]);
+                    for ((st, su), v) in self.stage.iter_mut().zip(self.sum.iter_mut()).zip(uj) {
+                        *st += a * v;
+                        *su += c * v;
                     }
                 }
-                eqn.rhs(&self.stage, k);
-                // + J sum, accumulated column by column
-                match self.packed.as_deref() {
-                    Some((jac, _)) if plant_arrow(self.jac_layout, n).is_some() => {
-                        jac.add_product(&self.sum, k)
-                    }
-                    _ => add_jacobian_product(&self.jac, self.jac_layout, n, &self.sum, k),
+                eqn.rhs(&self.stage, u);
+                for (u, su) in u.iter_mut().zip(&self.sum) {
+                    *u = hg * *u + su;
                 }
             }
-            k.iter_mut().for_each(|x| *x *= h);
             match (self.lu_layout, self.packed.as_deref()) {
                 (Layout::Arrow { .. }, Some((_, lu)))
                     if plant_arrow(self.lu_layout, n).is_some() =>
                 {
-                    lu.solve(k)
+                    lu.solve(u)
                 }
                 (Layout::Arrow { size, count }, _) => {
-                    arrow_lu_solve(&self.lu, &self.pivots, n, size, count, k)
+                    arrow_lu_solve(&self.lu, &self.pivots, n, size, count, u)
                 }
-                (Layout::Dense, _) => lu_solve(&self.lu, &self.pivots, n, k),
+                (Layout::Dense, _) => lu_solve(&self.lu, &self.pivots, n, u),
             }
         }
-        // y_1 = y + sum b k, error = sum (b - b_hat) k
+        // y_1 = y + sum m u, error = sum (m - m_hat) u
         self.y_new.copy_from_slice(&self.y);
         self.sum.fill(0.0);
-        for (s, ks) in self.k.iter().enumerate() {
-            let (b, e) = (B[s], B[s] - B_HAT[s]);
-            for ((y1, err), v) in self.y_new.iter_mut().zip(self.sum.iter_mut()).zip(ks) {
-                *y1 += b * v;
+        for (s, us) in self.u.iter().enumerate() {
+            let (m, e) = (SOLUTION_M[s], ERROR_M[s]);
+            for ((y1, err), v) in self.y_new.iter_mut().zip(self.sum.iter_mut()).zip(us) {
+                *y1 += m * v;
                 *err += e * v;
             }
         }
@@ -509,43 +523,6 @@ fn layout_of(jac: &[f64], n: usize, hint: Option<(usize, usize)>) -> Layout {
         }
     }
     layout
-}
-
-/// `k += J s` for the column-major `jac` with the structure `layout`.
-fn add_jacobian_product(jac: &[f64], layout: Layout, n: usize, s: &[f64], k: &mut [f64]) {
-    let (size, border) = match layout {
-        Layout::Dense => (n, 0),
-        Layout::Arrow { size, count } => (size, size * count),
-    };
-    // block columns reach their own block's rows and the border rows
-    let (head, tail) = k.split_at_mut(border);
-    for (block, (columns, values)) in jac[..border * n]
-        .chunks_exact(size * n)
-        .zip(s[..border].chunks_exact(size))
-        .enumerate()
-    {
-        let rows = block * size..(block + 1) * size;
-        for (column, &v) in columns.chunks_exact(n).zip(values) {
-            if v == 0.0 {
-                continue;
-            }
-            for (x, j) in head[rows.clone()].iter_mut().zip(&column[rows.clone()]) {
-                *x += j * v;
-            }
-            for (x, j) in tail.iter_mut().zip(&column[border..]) {
-                *x += j * v;
-            }
-        }
-    }
-    // border columns reach every row
-    for (column, &v) in jac[border * n..].chunks_exact(n).zip(&s[border..]) {
-        if v == 0.0 {
-            continue;
-        }
-        for (x, j) in k.iter_mut().zip(column) {
-            *x += j * v;
-        }
-    }
 }
 
 /// In-place LU factorisation of the column-major arrowhead `a` (n x n; `count` diagonal
@@ -664,7 +641,7 @@ fn arrow_lu_solve(
     // U: a border column reaches every row above it, a block column its own block's
     for col in (border..n).rev() {
         let column = &lu[col * n..(col + 1) * n];
-        b[col] /= column[col];
+        b[col] *= 1.0 / column[col];
         let v = b[col];
         if v != 0.0 {
             for (x, u) in b[..col].iter_mut().zip(&column[..col]) {
@@ -676,7 +653,7 @@ fn arrow_lu_solve(
         let start = block * size;
         for col in (start..start + size).rev() {
             let column = &lu[col * n..(col + 1) * n];
-            b[col] /= column[col];
+            b[col] *= 1.0 / column[col];
             let v = b[col];
             if v != 0.0 {
                 for (x, u) in b[start..col].iter_mut().zip(&column[start..col]) {
@@ -782,6 +759,86 @@ pub fn lu_solve(lu: &[f64], pivots: &[usize], n: usize, b: &mut [f64]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// alpha_ij (strictly lower triangular, row by row: 21, 31, 32, 41, 42, 43).
+    const ALPHA: [f64; 6] = [
+        8.717_330_430_169_18e-1,
+        8.445_706_001_536_942e-1,
+        -1.129_906_423_648_419e-1,
+        0.0,
+        0.0,
+        1.0,
+    ];
+    /// gamma_ij below the diagonal (row by row: 21, 31, 32, 41, 42, 43).
+    const GAMMA_LOWER: [f64; 6] = [
+        -8.717_330_430_169_18e-1,
+        -9.033_805_701_304_408e-1,
+        5.418_067_238_809_533e-2,
+        2.421_238_070_609_535e-1,
+        -1.223_250_583_904_515,
+        5.452_602_553_351_021e-1,
+    ];
+    /// b_i, the order-3 weights (stiffly accurate: b_i = alpha_4i + gamma_4i).
+    const B: [f64; 4] = [
+        2.421_238_070_609_535e-1,
+        -1.223_250_583_904_515,
+        1.545_260_255_335_102,
+        4.358_665_215_084_59e-1,
+    ];
+    /// b_hat_i, the embedded order-2 weights.
+    const B_HAT: [f64; 4] = [
+        3.781_090_314_581_937e-1,
+        -9.604_229_221_242_318e-2,
+        5.0e-1,
+        2.179_332_607_542_295e-1,
+    ];
+
+    /// The transformed tables are `alpha Gamma^-1`, `diag(1 / gamma) - Gamma^-1` (times gamma),
+    /// `b Gamma^-1` and `(b - b_hat) Gamma^-1` of Rang and Angermann's table: multiplied back by
+    /// `Gamma` they give it again.
+    #[test]
+    fn transformed_tables_are_those_of_the_method() {
+        let lower = |t: &[f64; 6], i: usize, j: usize| t[i * (i - 1) / 2 + j];
+        // Gamma with gamma on its diagonal
+        let gamma = |i: usize, j: usize| match i.cmp(&j) {
+            std::cmp::Ordering::Equal => GAMMA,
+            std::cmp::Ordering::Greater => lower(&GAMMA_LOWER, i, j),
+            std::cmp::Ordering::Less => 0.0,
+        };
+        // Gamma^-1 = diag(1 / gamma) - c
+        let inverse = |i: usize, j: usize| match i.cmp(&j) {
+            std::cmp::Ordering::Equal => 1.0 / GAMMA,
+            std::cmp::Ordering::Greater => -lower(&STAGE_C, i, j) / GAMMA,
+            std::cmp::Ordering::Less => 0.0,
+        };
+        for i in 0..4 {
+            for j in 0..4 {
+                let identity: f64 = (0..4).map(|k| inverse(i, k) * gamma(k, j)).sum();
+                let expected = if i == j { 1.0 } else { 0.0 };
+                assert!(
+                    (identity - expected).abs() < 1e-14,
+                    "Gamma^-1 Gamma ({i}, {j})"
+                );
+            }
+        }
+        // a Gamma = alpha
+        for i in 1..4 {
+            for j in 0..i {
+                let back: f64 = (j..i).map(|k| lower(&STAGE_A, i, k) * gamma(k, j)).sum();
+                assert!(
+                    (back - lower(&ALPHA, i, j)).abs() < 1e-14,
+                    "alpha ({i}, {j})"
+                );
+            }
+        }
+        // m Gamma = b and (m - m_hat) Gamma = b - b_hat
+        for j in 0..4 {
+            let b: f64 = (j..4).map(|k| SOLUTION_M[k] * gamma(k, j)).sum();
+            assert!((b - B[j]).abs() < 1e-14, "b {j}");
+            let e: f64 = (j..4).map(|k| ERROR_M[k] * gamma(k, j)).sum();
+            assert!((e - (B[j] - B_HAT[j])).abs() < 1e-14, "b - b_hat {j}");
+        }
+    }
 
     /// y' = A y with a stiff, lightly damped oscillator and a slow mode.
     struct Linear {
@@ -975,13 +1032,9 @@ mod tests {
             );
             let (a, n) = arrowhead(size, count, extra, seed);
             let x: Vec<f64> = (0..n).map(|i| (i as f64 * 0.7).sin()).collect();
-            let mut b = vec![0.0; n];
-            add_jacobian_product(&a, Layout::Arrow { size, count }, n, &x, &mut b);
-            // the product over the pattern is the dense product
-            for (i, bi) in b.iter().enumerate() {
-                let dense: f64 = (0..n).map(|c| a[c * n + i] * x[c]).sum();
-                assert!((bi - dense).abs() <= 1e-14 * (1.0 + dense.abs()));
-            }
+            let b: Vec<f64> = (0..n)
+                .map(|i| (0..n).map(|c| a[c * n + i] * x[c]).sum())
+                .collect();
             let (mut lu, mut piv) = (a.clone(), vec![0; n]);
             if !arrow_lu_factor(&mut lu, &mut piv, n, size, count) {
                 fallbacks += 1;
@@ -991,12 +1044,10 @@ mod tests {
             arrow_lu_solve(&lu, &piv, n, size, count, &mut arrow);
             if size == PLANT_BLOCK && n == size * count + PLANT_BORDER {
                 // the plant's sizes: the packed form gives bit for bit the general loops'
-                // product, iteration matrix, factors (or the same refusal) and solution
+                // iteration matrix, factors (or the same refusal) and solution
                 fixed_checked += 1;
                 let mut jac = PlantArrow::new(count);
                 assert!(jac.pack(&a));
-                let mut product = vec![0.0; n];
-                jac.add_product(&x, &mut product);
                 let h = 0.05 + (seed % 7) as f64;
                 let (mut general, mut general_piv) = (vec![0.0; n * n], vec![0; n]);
                 iteration_matrix(&mut general, &a, h, n);
@@ -1016,9 +1067,6 @@ mod tests {
                             "{seed} {i}"
                         );
                     }
-                }
-                for i in 0..n {
-                    assert_eq!(product[i].to_bits(), b[i].to_bits(), "seed {seed}, {i}");
                 }
             }
             // the factors are those of a dense LU with these interchanges: the dense solve
