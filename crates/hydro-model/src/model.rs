@@ -176,6 +176,8 @@ struct CylinderConstants {
     dead_volume: f64,
     volume_floor: f64,
     mass: f64,
+    /// `1 / mass` (the right-hand side multiplies).
+    inverse_mass: f64,
     viscous: f64,
     coulomb: f64,
     k_tanh: f64,
@@ -185,6 +187,8 @@ struct CylinderConstants {
     stop_transition: f64,
     control: ValveControl,
     time_constant: f64,
+    /// `1 / time_constant`.
+    inverse_time_constant: f64,
     /// c_d w_a f sqrt(2 / rho): flow per metre of opening per sqrt(Pa), with the fault fraction.
     orifice_gain: f64,
     /// c_d w_a sqrt(2 / rho): the gain the feed-forward believes in.
@@ -758,7 +762,7 @@ impl HydraulicModel {
                 - c.viscous * vel
                 - inputs.external_forces[i]
                 + stop;
-            dx[b + VELOCITY] = force / c.mass;
+            dx[b + VELOCITY] = force * c.inverse_mass;
             if coupled {
                 scratch.forces[i] = force;
             }
@@ -777,7 +781,7 @@ impl HydraulicModel {
             dx[b + CAP_PRESSURE] = beta1 / v1 * net1;
             dx[b + ROD_PRESSURE] = beta2 / v2 * net2;
             // eq 3.5
-            dx[b + SPOOL] = (a.spool_reference - xv) / c.time_constant;
+            dx[b + SPOOL] = (a.spool_reference - xv) * c.inverse_time_constant;
             system_flow += a.supply_flow;
         }
         if coupled {
@@ -1332,6 +1336,7 @@ fn derive(params: &HydraulicParameters) -> (Vec<CylinderConstants>, PumpConstant
                 dead_volume: c.dead_volume,
                 volume_floor: 0.01 * c.dead_volume,
                 mass: c.piston_mass,
+                inverse_mass: 1.0 / c.piston_mass,
                 viscous: c.viscous_damping,
                 coulomb: c.coulomb_friction,
                 k_tanh: c.friction_smoothing,
@@ -1341,6 +1346,7 @@ fn derive(params: &HydraulicParameters) -> (Vec<CylinderConstants>, PumpConstant
                 stop_transition: c.end_stop.transition,
                 control: v.control,
                 time_constant: v.time_constant,
+                inverse_time_constant: 1.0 / v.time_constant,
                 orifice_gain: v.discharge_coefficient * v.area_gradient * v.area_fraction * root,
                 feed_forward_gain: v.discharge_coefficient * v.area_gradient * root,
                 area_ratio: c.area_ratio(),

@@ -211,6 +211,8 @@ struct PlantEquations {
     model: HydraulicModel,
     inputs: Inputs,
     scales: Vec<f64>,
+    /// `1 / scales`: the slope is scaled by one product per entry.
+    inverse_scales: Vec<f64>,
     /// `scales[col] / scales[row]` at `col * n + row`: the scaling of the Jacobian as one
     /// product per entry ([`IntegrationMethod::Ros34Pw2`] only; diffsol's path divides).
     jacobian_scales: Vec<f64>,
@@ -227,8 +229,8 @@ impl PlantEquations {
             *x = y * s;
         }
         self.model.rhs(x, &self.inputs, dx, scratch);
-        for ((o, d), s) in out.iter_mut().zip(dx.iter()).zip(&self.scales) {
-            *o = d / s;
+        for ((o, d), s) in out.iter_mut().zip(dx.iter()).zip(&self.inverse_scales) {
+            *o = d * s;
         }
     }
 
@@ -436,6 +438,7 @@ impl Simulator {
         let jacobian_scales = (0..n * n).map(|i| scales[i / n] / scales[i % n]).collect();
         let eqn = PlantEquations {
             jacobian_scales,
+            inverse_scales: scales.iter().map(|s| 1.0 / s).collect(),
             inputs: Inputs::zeros(actuators),
             initial: initial.iter().zip(&scales).map(|(x, s)| x / s).collect(),
             work: RefCell::new(Work {
