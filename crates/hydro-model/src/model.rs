@@ -522,9 +522,11 @@ impl HydraulicModel {
     }
 
     /// Valve flows, load pressure and spool reference of cylinder `i` (eqs 3.6-3.10); the
-    /// feed-forward sees the pressures with the reading errors `offsets`.
+    /// feed-forward sees the pressures with the reading errors `offsets`. With `DERIVATIVES`
+    /// false the partial derivatives stay zero and are not computed (the right-hand side's
+    /// case: the values are the same to the bit, without the divisions of the slopes).
     #[inline(always)]
-    fn algebra(
+    fn algebra<const DERIVATIVES: bool>(
         &self,
         i: usize,
         x: &[f64],
@@ -548,26 +550,30 @@ impl HydraulicModel {
             let (psi, dpsi) = check_root(ps - p1, c.transition, c.sqrt_transition);
             let (phi, dphi) = signed_root(p2 - pt, c.transition, c.sqrt_transition);
             a.cap_flow = k * opening * psi;
-            a.d_cap_flow[D_P1] = -k * opening * dpsi;
-            a.d_cap_flow[D_PS] = k * opening * dpsi;
-            a.d_cap_flow[D_XV] = k * psi;
             a.rod_flow = -ar * k * opening * phi;
-            a.d_rod_flow[D_P2] = -ar * k * opening * dphi;
-            a.d_rod_flow[D_XV] = -ar * k * phi;
             a.supply_flow = a.cap_flow;
-            a.d_supply_flow = a.d_cap_flow;
+            if DERIVATIVES {
+                a.d_cap_flow[D_P1] = -k * opening * dpsi;
+                a.d_cap_flow[D_PS] = k * opening * dpsi;
+                a.d_cap_flow[D_XV] = k * psi;
+                a.d_rod_flow[D_P2] = -ar * k * opening * dphi;
+                a.d_rod_flow[D_XV] = -ar * k * phi;
+                a.d_supply_flow = a.d_cap_flow;
+            }
         } else {
             let (phi, dphi) = signed_root(p1 - pt, c.transition, c.sqrt_transition);
             let (psi, dpsi) = check_root(ps - p2, c.transition, c.sqrt_transition);
             a.cap_flow = -k * opening * phi;
-            a.d_cap_flow[D_P1] = -k * opening * dphi;
-            a.d_cap_flow[D_XV] = k * phi;
             a.rod_flow = ar * k * opening * psi;
-            a.d_rod_flow[D_P2] = -ar * k * opening * dpsi;
-            a.d_rod_flow[D_PS] = ar * k * opening * dpsi;
-            a.d_rod_flow[D_XV] = -ar * k * psi;
             a.supply_flow = a.rod_flow;
-            a.d_supply_flow = a.d_rod_flow;
+            if DERIVATIVES {
+                a.d_cap_flow[D_P1] = -k * opening * dphi;
+                a.d_cap_flow[D_XV] = k * phi;
+                a.d_rod_flow[D_P2] = -ar * k * opening * dpsi;
+                a.d_rod_flow[D_PS] = ar * k * opening * dpsi;
+                a.d_rod_flow[D_XV] = -ar * k * psi;
+                a.d_supply_flow = a.d_rod_flow;
+            }
         }
 
         // Counterbalance valve: its opening scales the outflow of the chamber it holds (the
@@ -590,11 +596,13 @@ impl HydraulicModel {
             };
             if draining && *flow < 0.0 {
                 let q = *flow;
-                for d in d_flow.iter_mut() {
-                    *d *= w;
+                if DERIVATIVES {
+                    for d in d_flow.iter_mut() {
+                        *d *= w;
+                    }
+                    d_flow[load_index] += q * dw_load;
+                    d_flow[pilot_index] += q * dw_pilot;
                 }
-                d_flow[load_index] += q * dw_load;
-                d_flow[pilot_index] += q * dw_pilot;
                 *flow = q * w;
             }
         }
@@ -604,10 +612,14 @@ impl HydraulicModel {
             LoadSensing::MaxChamber => {
                 if p1 >= p2 {
                     a.load_pressure = p1;
-                    a.d_load_pressure[D_P1] = 1.0;
+                    if DERIVATIVES {
+                        a.d_load_pressure[D_P1] = 1.0;
+                    }
                 } else {
                     a.load_pressure = p2;
-                    a.d_load_pressure[D_P2] = 1.0;
+                    if DERIVATIVES {
+                        a.d_load_pressure[D_P2] = 1.0;
+                    }
                 }
             }
             LoadSensing::WorkingPort => {
@@ -618,8 +630,10 @@ impl HydraulicModel {
                 };
                 let (w, dw) = smoothstep(opening / c.load_sense_opening);
                 a.load_pressure = pt + w * (port - pt);
-                a.d_load_pressure[port_index] = w;
-                a.d_load_pressure[D_XV] = dw / c.load_sense_opening * direction * (port - pt);
+                if DERIVATIVES {
+                    a.d_load_pressure[port_index] = w;
+                    a.d_load_pressure[D_XV] = dw / c.load_sense_opening * direction * (port - pt);
+                }
             }
         }
 
@@ -651,7 +665,7 @@ impl HydraulicModel {
                     a.spool_reference = raw.signum() * c.max_opening;
                 } else {
                     a.spool_reference = raw;
-                    if drop > c.feed_forward_epsilon {
+                    if DERIVATIVES && drop > c.feed_forward_epsilon {
                         let d = -0.5 * raw / drop;
                         a.d_spool_reference[D_PS] = d;
                         a.d_spool_reference[chamber] = -d;
@@ -745,7 +759,8 @@ impl HydraulicModel {
         let mut load_sense = self.load_sense_start();
         for (i, c) in self.cylinders.iter().enumerate() {
             let b = CYLINDER_STATES * i;
-            let a = &self.algebra(i, x, inputs.valve_commands[i], &inputs.pressure_offsets[i]);
+            let a =
+                &self.algebra::<false>(i, x, inputs.valve_commands[i], &inputs.pressure_offsets[i]);
             Self::load_sense_step(&mut load_sense, i, a.load_pressure);
             let (pos, vel) = (x[b + POSITION], x[b + VELOCITY]);
             let (p1, p2, xv) = (x[b + CAP_PRESSURE], x[b + ROD_PRESSURE], x[b + SPOOL]);
@@ -826,7 +841,7 @@ impl HydraulicModel {
         let n = self.cylinders.len();
         for i in 0..n {
             scratch.algebra[i] =
-                self.algebra(i, x, inputs.valve_commands[i], &inputs.pressure_offsets[i]);
+                self.algebra::<true>(i, x, inputs.valve_commands[i], &inputs.pressure_offsets[i]);
         }
         let coupled = inputs.has_load();
         let law = &self.pump.bulk_modulus;
@@ -1023,7 +1038,8 @@ impl HydraulicModel {
         let n = self.cylinders.len();
         let mut system_flow = 0.0;
         for (i, c) in self.cylinders.iter().enumerate() {
-            let a = self.algebra(i, x, inputs.valve_commands[i], &inputs.pressure_offsets[i]);
+            let a =
+                self.algebra::<true>(i, x, inputs.valve_commands[i], &inputs.pressure_offsets[i]);
             scratch.algebra[i] = a;
             let b = CYLINDER_STATES * i;
             let (stop, _, _) = Self::end_stop(c, x[b + POSITION], x[b + VELOCITY]);
@@ -1434,6 +1450,30 @@ mod tests {
             &mut Scratch::new(model.actuator_count()),
         );
         let numeric = fd_jacobian(model, x, u);
+        // The right-hand side's algebra (no slopes) gives the Jacobian's values to the bit.
+        for i in 0..model.actuator_count() {
+            let (command, offsets) = (u.valve_commands[i], &u.pressure_offsets[i]);
+            let values = model.algebra::<false>(i, x, command, offsets);
+            let full = model.algebra::<true>(i, x, command, offsets);
+            for (name, v, f) in [
+                ("cap flow", values.cap_flow, full.cap_flow),
+                ("rod flow", values.rod_flow, full.rod_flow),
+                ("supply flow", values.supply_flow, full.supply_flow),
+                ("load pressure", values.load_pressure, full.load_pressure),
+                (
+                    "spool reference",
+                    values.spool_reference,
+                    full.spool_reference,
+                ),
+                (
+                    "counterbalance",
+                    values.counterbalance_opening,
+                    full.counterbalance_opening,
+                ),
+            ] {
+                prop_assert_eq!(v.to_bits(), f.to_bits(), "cylinder {}: {}", i, name);
+            }
+        }
         // Largest scaled entry per row sets the tolerance of that row.
         for row in 0..n {
             let row_max = (0..n)
@@ -1613,7 +1653,7 @@ mod tests {
             let mut scratch = Scratch::new(n);
             let mut loads = Vec::new();
             for i in 0..n {
-                let a = model.algebra(i, &x, u.valve_commands[i], &u.pressure_offsets[i]);
+                let a = model.algebra::<false>(i, &x, u.valve_commands[i], &u.pressure_offsets[i]);
                 prop_assume!(away(a.spool_reference.abs(), 4e-3, 4e-3));
                 loads.push(a.load_pressure);
             }
