@@ -5,7 +5,8 @@
 //!
 //! The arithmetic is that of the dense-buffer arrowhead routines in `rosenbrock.rs`
 //! (`arrow_lu_factor`, `arrow_lu_solve`), operation for operation and in the same order, so
-//! the results are bit for bit the same (a test checks it); only the storage differs. The
+//! the results are bit for bit the same (a test checks it; a zero's sign aside, see
+//! [`PackedArrow::solve`]); only the storage differs. The
 //! solves multiply by the reciprocals of `U`'s diagonal, which the factorisation keeps (both
 //! forms: a division costs several multiplications on this machine), apply each block's row
 //! interchanges as one gather, and keep the border rows in registers while the blocks add to
@@ -244,7 +245,8 @@ impl<const S: usize, const B: usize> PackedArrow<S, B> {
     /// accumulating every block's part in block order), the border's `L` and `U`, then each
     /// block's share of the border columns of `U` (last border column first) and its own `U`.
     /// Each entry sees the same operations in the same order as the column-by-column loops on
-    /// the dense buffer.
+    /// the dense buffer, but for one: those skip a column whose multiplier is zero, these
+    /// subtract its zero products (branch-free), which can only flip the sign of a zero entry.
     pub(crate) fn solve(&self, b: &mut [f64]) {
         let border = S * self.blocks.len();
         if b.len() != border + B {
