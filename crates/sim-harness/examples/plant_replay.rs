@@ -2,7 +2,7 @@
 //! docs/hydraulics.md "What the last digits do in the closed loop"): reads the flow references
 //! and external forces that a run of `SCENARIO` recorded in its `trajectory.csv` (one row per
 //! control interval, held over the interval that follows), feeds them open loop into the
-//! scenario's plant, started as the harness starts it, and compares the plant at the
+//! scenario's plant, started as the harness starts it (`plant::start_plant`), and compares the plant at the
 //! scenario's `plant_solver` (and at its relative tolerance scaled by 0.8 ... 1.2) with a tight
 //! reference plant (ESDIRK3(4) at rtol 1e-10) on the same inputs: the worst piston-position
 //! and chamber-pressure differences at the interval ends and the mean pressure difference.
@@ -15,8 +15,8 @@
 
 use std::path::Path;
 
-use sim_harness::hydro_model::params::ValveControl;
-use sim_harness::hydro_model::{IntegrationMethod, Preload, Simulator, SolverSettings};
+use sim_harness::hydro_model::{IntegrationMethod, SolverSettings};
+use sim_harness::plant::{plant_hydraulics, start_plant};
 use sim_harness::scenario::Setup;
 
 /// The inputs of one control interval.
@@ -69,23 +69,8 @@ fn replay(
     rows: &[Row],
     settings: SolverSettings,
 ) -> Result<Replayed, Box<dyn std::error::Error>> {
-    let mut params = setup.plant_hydraulics.clone();
-    for a in &mut params.actuators {
-        a.valve.control = ValveControl::Flow;
-    }
-    let l_min = setup.robot.cylinder_min();
-    let positions: Vec<f64> = (0..4)
-        .map(|i| setup.initial_lengths[i] - l_min[i])
-        .collect();
     let first = rows.first().ok_or("no rows")?;
-    let pressure = params.pump.tank_pressure;
-    let mut plant = Simulator::at_equilibrium(
-        params,
-        &positions,
-        &first.forces,
-        Preload::LowSide { pressure },
-        settings,
-    )?;
+    let mut plant = start_plant(setup, plant_hydraulics(setup), &first.forces, settings)?;
     let interval = setup.scenario.control_interval_s;
     let mut states = Vec::with_capacity(rows.len());
     for row in rows {

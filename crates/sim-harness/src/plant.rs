@@ -19,7 +19,10 @@
 use arm_control::{Measurement, OperatorCommand};
 use arm_dynamics::Dynamics;
 use arm_kinematics::Robot;
-use hydro_model::{Energies, EnergyMeter, Preload, PressureSensorOffsets, Simulator, ValveControl};
+use hydro_model::{
+    Energies, EnergyMeter, HydraulicParameters, Preload, PressureSensorOffsets, Simulator,
+    SolverSettings, ValveControl,
+};
 use nalgebra::{Matrix3x4, Vector3, Vector4};
 
 use crate::error::Result;
@@ -63,6 +66,47 @@ pub struct Truth {
     pub cavitating: bool,
 }
 
+/// The hydraulics of `setup`'s plant as the machine runs them: its valves flow controlled.
+pub fn plant_hydraulics(setup: &Setup) -> HydraulicParameters {
+    let mut params = setup.plant_hydraulics.clone();
+    for a in &mut params.actuators {
+        a.valve.control = ValveControl::Flow;
+    }
+    params
+}
+
+/// The plant `params` (from [`plant_hydraulics`]) at rest at `setup`'s initial lengths under
+/// the cylinder `forces` \[N\], its chambers sharing them as the scenario's [`PlantStart`]
+/// says, integrated with `settings`: the plant [`SimulatedMachine::new`] starts, for a caller
+/// that drives it without the machine around it.
+///
+/// # Errors
+/// Parameters or forces the simulator rejects, or a load the plant cannot hold at rest.
+pub fn start_plant(
+    setup: &Setup,
+    params: HydraulicParameters,
+    forces: &[f64],
+    settings: SolverSettings,
+) -> Result<Simulator> {
+    let l_min = setup.robot.cylinder_min();
+    let positions: Vec<f64> = (0..N)
+        .map(|i| setup.initial_lengths[i] - l_min[i])
+        .collect();
+    Ok(match setup.scenario.plant_start {
+        PlantStart::Equilibrium => {
+            let pressure = params.pump.tank_pressure;
+            Simulator::at_equilibrium(
+                params,
+                &positions,
+                forces,
+                Preload::LowSide { pressure },
+                settings,
+            )?
+        }
+        PlantStart::EqualPressures => Simulator::at_rest(params, &positions, forces, settings)?,
+    })
+}
+
 /// The plant, its loads, sensors and faults behind one type (see the module docs).
 #[derive(Debug)]
 pub struct SimulatedMachine {
@@ -96,10 +140,7 @@ impl SimulatedMachine {
     pub fn new(setup: &Setup) -> Result<Self> {
         let scenario = &setup.scenario;
         let robot = setup.robot.clone();
-        let mut plant_params = setup.plant_hydraulics.clone();
-        for a in &mut plant_params.actuators {
-            a.valve.control = ValveControl::Flow;
-        }
+        let plant_params = plant_hydraulics(setup);
         let dynamics = Dynamics::new(&robot);
         let l_min = robot.cylinder_min();
         let lengths = setup.initial_lengths;
@@ -112,25 +153,12 @@ impl SimulatedMachine {
         let jacobian = robot.evaluate(&lengths)?.cylinder_jacobian;
         let forces = dynamics.gravity_cylinder_forces(&lengths)?
             + injector.extra_forces(0, &jacobian, robot.gravity());
-        let positions: Vec<f64> = (0..N).map(|i| lengths[i] - l_min[i]).collect();
-        let plant = match scenario.plant_start {
-            PlantStart::Equilibrium => {
-                let pressure = plant_params.pump.tank_pressure;
-                Simulator::at_equilibrium(
-                    plant_params,
-                    &positions,
-                    forces.as_slice(),
-                    Preload::LowSide { pressure },
-                    scenario.plant_solver,
-                )?
-            }
-            PlantStart::EqualPressures => Simulator::at_rest(
-                plant_params,
-                &positions,
-                forces.as_slice(),
-                scenario.plant_solver,
-            )?,
-        };
+        let plant = start_plant(
+            setup,
+            plant_params,
+            forces.as_slice(),
+            scenario.plant_solver,
+        )?;
         let sensors = Sensors::new(&scenario.sensors)?;
         let controller_pressure_sensors = Sensors::new(&SensorNoise {
             seed: scenario.sensors.seed ^ 0x5AFE_5AFE_5AFE_5AFE,
