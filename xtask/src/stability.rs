@@ -151,15 +151,10 @@ fn write(out: &OutputDir, scenario: &Path, result: &StabilityMap, wall: f64) -> 
         "point,tau_ratio,area_ratio,leakage_m3_per_pa_s,spectral_radius,radius_at_kick,measured_factor,predicted_factor,measured_vs_predicted,constrained_intervals,window_from,window_to\n",
     );
     for c in &result.decay_checks {
+        write_check_point(&mut checks, &c.point, &c.error, c.radius, c.radius_at_kick)?;
         writeln!(
             checks,
-            "{},{:e},{:e},{:e},{:.9},{:.9},{:.9},{:.9},{:.3e},{},{},{}",
-            c.point,
-            c.error.tau_ratio,
-            c.error.area_ratio,
-            c.error.leakage,
-            c.radius,
-            c.radius_at_kick,
+            "{:.9},{:.9},{:.3e},{},{},{}",
             c.measured_factor,
             c.predicted_factor,
             (c.measured_factor - c.predicted_factor) / c.predicted_factor,
@@ -173,15 +168,10 @@ fn write(out: &OutputDir, scenario: &Path, result: &StabilityMap, wall: f64) -> 
         "point,tau_ratio,area_ratio,leakage_m3_per_pa_s,spectral_radius,radius_at_kick,argument_at_kick_rad,measured_radius,measured_argument_rad,predicted_radius,predicted_argument_rad,measured_rate_vs_log_rho,measured_log_slope_factor,predicted_log_slope_factor,kick_step,window_from,window_to,linear_intervals,left_by\n",
     );
     for c in &result.growth_checks {
+        write_check_point(&mut growth, &c.point, &c.error, c.radius, c.radius_at_kick)?;
         writeln!(
             growth,
-            "{},{:e},{:e},{:e},{:.9},{:.9},{:.6},{:.9},{:.6},{:.9},{:.6},{:.4},{:.9},{:.9},{},{},{},{},\"{}\"",
-            c.point,
-            c.error.tau_ratio,
-            c.error.area_ratio,
-            c.error.leakage,
-            c.radius,
-            c.radius_at_kick,
+            "{:.6},{:.9},{:.6},{:.9},{:.6},{:.4},{:.9},{:.9},{},{},{},{},\"{}\"",
             c.argument_at_kick,
             c.measured_eigenvalue.0,
             c.measured_eigenvalue.1,
@@ -226,6 +216,23 @@ fn write(out: &OutputDir, scenario: &Path, result: &StabilityMap, wall: f64) -> 
         serde_json::to_string_pretty(&json)?,
     )?;
     plot(out, result)
+}
+
+/// The columns a decay and a growth check's CSV row both open with: the check's point, its
+/// model error (tau ratio, area ratio, leakage), the spectral radius and the radius at the kick,
+/// each followed by a comma.
+fn write_check_point(
+    row: &mut String,
+    point: &str,
+    error: &sim_harness::stability::ModelError,
+    radius: f64,
+    radius_at_kick: f64,
+) -> std::fmt::Result {
+    write!(
+        row,
+        "{point},{:e},{:e},{:e},{radius:.9},{radius_at_kick:.9},",
+        error.tau_ratio, error.area_ratio, error.leakage
+    )
 }
 
 fn plot(out: &OutputDir, result: &StabilityMap) -> Result<()> {
