@@ -124,6 +124,7 @@ pub struct SimulatedMachine {
     solver_limits: Option<(Option<f64>, Option<u32>)>,
     meter: EnergyMeter,
     interval_energy: Energies,
+    tool_load: f64,
 }
 
 impl SimulatedMachine {
@@ -180,6 +181,7 @@ impl SimulatedMachine {
             solver_limits: None,
             meter,
             interval_energy: Energies::default(),
+            tool_load: 0.0,
         })
     }
 
@@ -202,6 +204,25 @@ impl SimulatedMachine {
     /// A fault whose values are invalid (the field named).
     pub fn inject(&mut self, fault: &crate::fault::Fault) -> Result<()> {
         self.injector.push(fault)
+    }
+
+    /// Hangs a payload of `mass_kg` \[kg\] on the tool point from the next [`Self::apply`] on,
+    /// in place of the previous one (zero: none, the start): its weight adds
+    /// F = J_bar^T (0, m g, 0) to the cylinder forces, as a `ToolLoad` fault does (the machine
+    /// FMU's tool-load input).
+    ///
+    /// # Errors
+    /// A mass that is negative or not finite, named.
+    pub fn set_tool_load(&mut self, mass_kg: f64) -> Result<()> {
+        if !(mass_kg.is_finite() && mass_kg >= 0.0) {
+            return Err(crate::error::Error::invalid(
+                "tool_load",
+                mass_kg,
+                "a finite mass >= 0 kg",
+            ));
+        }
+        self.tool_load = mass_kg;
+        Ok(())
     }
 
     /// The plant.
@@ -323,6 +344,13 @@ impl SimulatedMachine {
         self.forces +=
             self.injector
                 .extra_forces(k, &truth.cylinder_jacobian, self.robot.gravity());
+        if self.tool_load != 0.0 {
+            self.forces += crate::fault::payload_cylinder_forces(
+                &truth.cylinder_jacobian,
+                self.tool_load,
+                self.robot.gravity(),
+            );
+        }
         self.plant.set_inputs(flows, self.forces.as_slice())?;
         Ok(self.forces)
     }
