@@ -97,6 +97,7 @@ const LAYERS: &[(&str, &[&str])] = &[
     (
         "xtask",
         &[
+            "arm-control-ffi",
             "config-io",
             "mpc-core",
             "operator-station",
@@ -104,6 +105,14 @@ const LAYERS: &[(&str, &[&str])] = &[
             "sim-harness",
         ],
     ),
+    // The controller as a C library (crates/arm-control-ffi) and as an FMU: nothing that
+    // simulates (a machine's ECU links them); the machine FMU sits on the simulator. The FMI
+    // glue (crates/fmi2) knows nothing of the project. No row allows the FMUs: nothing depends
+    // on them.
+    ("arm-control-ffi", &["arm-control", "config-io"]),
+    ("fmi2", &[]),
+    ("fmu-controller", &["arm-control-ffi", "config-io", "fmi2"]),
+    ("fmu-machine", &["fmi2", "sim-harness"]),
     // The Python module (crates/py): a top layer like xtask; no row allows it, so nothing
     // depends on it.
     (
@@ -170,6 +179,7 @@ const EMBEDDED: &[(&str, &[&str])] = &[
             "thiserror",
         ],
     ),
+    ("arm-control-ffi", &["arm-control", "config-io", "serde"]),
 ];
 
 #[test]
@@ -191,11 +201,18 @@ fn embedded_crates_depend_only_on_their_allow_list() {
 
 #[test]
 fn the_controller_pulls_in_nothing_that_simulates() {
+    // The controller, its C library and its FMU.
+    for package in ["arm-control", "arm-control-ffi", "fmu-controller"] {
+        controller_tree_holds_nothing_that_simulates(package);
+    }
+}
+
+fn controller_tree_holds_nothing_that_simulates(package: &str) {
     let output = Command::new(env!("CARGO"))
         .args([
             "tree",
             "-p",
-            "arm-control",
+            package,
             "-e",
             "normal",
             "--prefix",
@@ -229,7 +246,7 @@ fn the_controller_pulls_in_nothing_that_simulates() {
                 .split_whitespace()
                 .next()
                 .is_some_and(|name| name == forbidden || name.starts_with(&prefix))),
-            "arm-control's dependency tree holds {forbidden}:\n{tree}"
+            "{package}'s dependency tree holds {forbidden}:\n{tree}"
         );
     }
     assert!(tree.contains("hydro-model"), "{tree}");
@@ -522,19 +539,38 @@ fn lint_entries(manifest: &str, prefix: &str) -> BTreeSet<(String, String)> {
     out
 }
 
-/// Every member takes the workspace's lints, except the Python module: its own table is the
-/// workspace's without `unsafe_code` (PyO3's macros expand to FFI code that a `forbid` rejects,
-/// and a `forbid` cannot be lifted inside the crate), and its hand-written source has no
-/// unsafe block, function or impl.
+/// The crates of the C boundary (the controller's C library, the FMI glue, the two FMUs): they
+/// take raw pointers from C, so `unsafe` is allowed, under two more rules than the workspace's.
+const FFI_CRATES: [&str; 4] = ["arm-control-ffi", "fmi2", "fmu-controller", "fmu-machine"];
+
+/// Every member takes the workspace's lints, except the Python module and the crates of the C
+/// boundary: the Python module's own table is the workspace's without `unsafe_code` (PyO3's
+/// macros expand to FFI code that a `forbid` rejects, and a `forbid` cannot be lifted inside the
+/// crate), and its hand-written source has no unsafe block, function or impl; the C boundary's
+/// ([`FFI_CRATES`]) is the same plus `unsafe_op_in_unsafe_fn = "deny"` and clippy's
+/// `undocumented_unsafe_blocks` (each unsafe block says why it is sound).
 #[test]
 fn lints_come_from_the_workspace_and_only_pyo3_writes_unsafe_code() {
     let workspace = std::fs::read_to_string(root().join("Cargo.toml")).expect("manifest");
     let mut expected = lint_entries(&workspace, "workspace.lints");
     assert!(!expected.is_empty(), "no [workspace.lints.*] tables found");
     expected.retain(|(_, line)| !line.starts_with("unsafe_code"));
+    let mut ffi = expected.clone();
+    ffi.insert(("rust".into(), r#"unsafe_op_in_unsafe_fn = "deny""#.into()));
+    ffi.insert((
+        "clippy".into(),
+        r#"undocumented_unsafe_blocks = "warn""#.into(),
+    ));
     for m in members() {
         let text = std::fs::read_to_string(m.dir.join("Cargo.toml")).expect("manifest");
-        if m.name == "hydraulic-arm-control-py" {
+        if FFI_CRATES.contains(&m.name.as_str()) {
+            assert_eq!(
+                lint_entries(&text, "lints"),
+                ffi,
+                "{}'s [lints] tables must be the workspace's without unsafe_code, plus the two unsafe rules",
+                m.name
+            );
+        } else if m.name == "hydraulic-arm-control-py" {
             assert_eq!(
                 lint_entries(&text, "lints"),
                 expected,
