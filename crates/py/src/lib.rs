@@ -29,7 +29,9 @@
 //! - [`scenario::run_scenario`] (`run_scenario(path)`): the closed loop of a scenario, returning
 //!   the trajectory as a dict of arrays (the columns of `trajectory.csv`, from
 //!   [`sim_harness::closed_loop::csv_header`] and [`sim_harness::closed_loop::Record::csv_values`],
-//!   the one definition both use) and the summary as a dict (`summary.json`).
+//!   the one definition both use) and the summary as a dict (`summary.json`);
+//!   [`scenario::operator_commands`], the scenario's scripted commands per control interval
+//!   (what an FMU master feeds the controller FMU).
 //! - [`morris::sample`] and [`morris::analyze`]: `sensitivity`'s Morris design and analysis
 //!   (eqs 2.58-2.60, 3.20-3.22), the numbers of `cargo xtask morris sample|analyze`.
 //! - `Error`: the exception a Rust error becomes (its one-line message); arguments of the wrong
@@ -73,6 +75,7 @@ fn hydraulic_arm_control(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<machine::PyMachine>()?;
     m.add_function(wrap_pyfunction!(scenario::run_scenario, m)?)?;
     m.add_function(wrap_pyfunction!(scenario::trajectory_columns, m)?)?;
+    m.add_function(wrap_pyfunction!(scenario::operator_commands, m)?)?;
     m.add_function(wrap_pyfunction!(morris::sample, m)?)?;
     m.add_function(wrap_pyfunction!(morris::analyze, m)?)?;
     Ok(())

@@ -8,7 +8,10 @@ use pyo3::types::PyDict;
 use sim_harness::closed_loop::{self, CSV_COLUMNS, csv_header};
 use sim_harness::scenario::Setup;
 
-use crate::args::{existing_file, rust_error, vec1};
+use numpy::PyArray2;
+use sim_harness::operator::Operator;
+
+use crate::args::{existing_file, mat, rust_error, vec1};
 
 /// run_scenario(path) -> (trajectory, summary): runs the scenario file `path` (RON, e.g.
 /// scenarios/square/noise.ron; its robot and hydraulics files are found relative to it) to its
@@ -47,4 +50,26 @@ pub fn run_scenario<'py>(
 #[pyfunction]
 pub fn trajectory_columns() -> Vec<String> {
     csv_header()
+}
+
+/// operator_commands(path) -> array (steps, 3): the scenario file's scripted operator command
+/// (x_dot [m/s], z_dot [m/s], pitch_dot [rad/s]) for every control interval k of its script, as
+/// the closed loop takes it at t = k h (before any operator fault of the scenario): what a
+/// master that runs the machine and the controller as FMUs feeds the controller.
+#[pyfunction]
+pub fn operator_commands<'py>(
+    py: Python<'py>,
+    path: PathBuf,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let path = existing_file("path", &path)?;
+    let setup = Setup::load(&path).map_err(rust_error)?;
+    let scenario = &setup.scenario;
+    let operator = Operator::new(&scenario.operator).map_err(rust_error)?;
+    let steps = scenario.steps().map_err(rust_error)?;
+    let h = scenario.control_interval_s;
+    let mut values = Vec::with_capacity(steps * 3);
+    for k in 0..steps {
+        values.extend(operator.command(k as f64 * h, h).iter());
+    }
+    mat(py, steps, 3, values)
 }

@@ -49,3 +49,14 @@ def test_summary_figures_follow_from_the_trajectory(noise_run):
     flows = np.column_stack([trajectory[f"flow_reference{i}_m3_s"] for i in range(1, 5)])
     assert np.abs(flows).sum(axis=1).max() <= summary["pump_flow_limit_m3_s"] * (1 + 1e-9)
     assert set(np.unique(trajectory["mpc_solved"])) <= {0.0, 1.0}
+
+
+def test_operator_commands_are_the_commands_the_loop_recorded(noise_run, root):
+    trajectory, summary = noise_run
+    commands = hac.operator_commands(root / "scenarios/square/noise.ron")
+    assert commands.shape == (summary["steps"], 3) and commands.dtype == np.float64
+    recorded = np.column_stack(
+        [trajectory[f"operator_command_{c}"] for c in ("x_m_s", "z_m_s", "pitch_rad_s")])
+    np.testing.assert_array_equal(commands, recorded)
+    # the square: +x at 0.1 m/s after the 0.5 s hold
+    assert commands[0].tolist() == [0.0, 0.0, 0.0] and commands[30].tolist() == [0.1, 0.0, 0.0]
