@@ -12,6 +12,7 @@ mod cases;
 mod end_stop;
 mod estimators;
 mod faults;
+mod fmu;
 mod limits;
 mod lookahead;
 mod morris;
@@ -100,6 +101,9 @@ enum Command {
     /// closed-loop eigenvalues over valve time constant, area and leakage errors, checked by
     /// simulation; CSV, JSON and a PNG map.
     Stability(stability::Args),
+    /// The simulated machine and the controller as FMI 2.0 co-simulation FMUs (.fmu archives for
+    /// Simulink, Dymola, FMPy): modelDescription.xml, binaries/linux64, resources/.
+    Fmu(fmu::Args),
 }
 
 /// Parses the command line; every argument that takes a value accepts negative numbers, so that
@@ -132,6 +136,7 @@ fn main() -> std::process::ExitCode {
         Command::Lookahead(args) => lookahead::run(args),
         Command::EndStop(args) => end_stop::run(args),
         Command::Stability(args) => stability::run(args),
+        Command::Fmu(args) => fmu::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -14,6 +14,11 @@
 //!   missing; its own browser is never downloaded), against the operator server of this very
 //!   binary.
 //!
+//! - `fmu`: the machine and the controller as FMI 2.0 FMUs (`crate::fmu::test_stage`): FMPy
+//!   (pinned, from PyPI) installed into `target/py-venv`, both FMUs built by `cargo xtask fmu`,
+//!   validated by FMPy, refused parameters checked, and co-simulated in a loop by FMPy against
+//!   the native nominal square (`crates/fmi2/python`).
+//!
 //! - `slurm`: the robustness study as a Slurm job array for real ([`slurm`]): a single-node
 //!   Slurm on localhost (`scenarios/robustness/slurm/local-cluster.sh`: Debian's slurm-wlm and
 //!   munge installed with apt-get when missing, configured and started), the small study
@@ -38,6 +43,9 @@ pub(crate) enum Stage {
     Rust,
     /// The Python module's tests: venv, maturin, pytest (see [`python`]).
     Python,
+    /// The FMUs: FMPy's validation and the co-simulation of the two in a loop (see
+    /// `crate::fmu::test_stage`).
+    Fmu,
     /// The operator station's page in headless chromium (node's test runner, playwright-core).
     Browser,
     /// The robustness study as a Slurm job array on a single-node Slurm started here.
@@ -46,13 +54,20 @@ pub(crate) enum Stage {
 
 impl Stage {
     /// Every stage, in the order they run.
-    const ALL: [Stage; 4] = [Stage::Rust, Stage::Python, Stage::Browser, Stage::Slurm];
+    const ALL: [Stage; 5] = [
+        Stage::Rust,
+        Stage::Python,
+        Stage::Fmu,
+        Stage::Browser,
+        Stage::Slurm,
+    ];
 
     /// The stage's name as `--stage` takes it.
     fn name(self) -> &'static str {
         match self {
             Stage::Rust => "rust",
             Stage::Python => "python",
+            Stage::Fmu => "fmu",
             Stage::Browser => "browser",
             Stage::Slurm => "slurm",
         }
@@ -81,6 +96,7 @@ pub(crate) fn run(args: Args) -> Result<()> {
         let result = match stage {
             Stage::Rust => rust(&root),
             Stage::Python => python(&root),
+            Stage::Fmu => fmu(&root),
             Stage::Browser => browser(&root),
             Stage::Slurm => slurm(&root),
         };
@@ -230,6 +246,15 @@ pub(crate) fn python(root: &Path) -> Result<()> {
         pytest.env("HAC_XTASK", exe);
     }
     status(pytest, root)
+}
+
+/// The FMU stage: the `python` stage's venv (that stage runs first when it is missing), then
+/// `crate::fmu::test_stage`.
+fn fmu(root: &Path) -> Result<()> {
+    if !root.join("target/py-venv/bin/python").is_file() {
+        python(root)?;
+    }
+    crate::fmu::test_stage(root)
 }
 
 /// Chromium as Debian packages it; the browser test drives this one.
