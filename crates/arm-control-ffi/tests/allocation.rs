@@ -58,10 +58,8 @@ fn a_run_through_the_api_allocates_nothing_per_step_and_stops_on_the_operator() 
         }
         if k == 40 {
             // SAFETY: a live handle.
-            assert_eq!(
-                unsafe { hac_controller_operator_stop(ctrl) },
-                HacStatus::HacOk
-            );
+            let value = unsafe { hac_controller_operator_stop(ctrl) };
+            assert_eq!(value, HacStatus::HacOk);
         }
     }
     let stats = region.change();

@@ -50,10 +50,8 @@ fn every_bad_argument_is_a_status_with_its_name() {
         last_error(ctrl)
     );
     // SAFETY: as above.
-    assert_eq!(
-        unsafe { hac_controller_reset(ctrl, &m, size_of::<HacMeasurement>()) },
-        HacStatus::HacOk
-    );
+    let value = unsafe { hac_controller_reset(ctrl, &m, size_of::<HacMeasurement>()) };
+    assert_eq!(value, HacStatus::HacOk);
     let cases: [(&str, HacStatus, &str); 7] = [
         (
             "null measurement",
@@ -221,10 +219,8 @@ fn bad_texts_are_refused_with_the_field_named() {
     };
     assert_eq!(status, HacStatus::HacNullPointer);
     // SAFETY: NUL-terminated by the library.
-    assert_eq!(
-        unsafe { CStr::from_ptr(error.as_ptr()) }.to_str(),
-        Ok("settings: null pointer")
-    );
+    let value = unsafe { CStr::from_ptr(error.as_ptr()) };
+    assert_eq!(value.to_str(), Ok("settings: null pointer"));
     let bad = [0xffu8, 0xfe, b'('];
     // SAFETY: as above.
     let status = unsafe {
@@ -263,10 +259,8 @@ fn bad_texts_are_refused_with_the_field_named() {
     assert_eq!(status, HacStatus::HacInvalidArgument);
     // A 4-byte error buffer holds 3 bytes and the NUL.
     // SAFETY: as above.
-    assert_eq!(
-        unsafe { CStr::from_ptr(error.as_ptr()) }.to_str(),
-        Ok("set")
-    );
+    let value = unsafe { CStr::from_ptr(error.as_ptr()) };
+    assert_eq!(value.to_str(), Ok("set"));
     // SAFETY: as above; `out` null is checked.
     let status = unsafe {
         hac_controller_new(
@@ -293,10 +287,8 @@ fn the_unified_controller_is_reachable() {
     assert_eq!(info.unified, 1);
     let m = measurement(info.home_lengths);
     // SAFETY: a live handle and one measurement.
-    assert_eq!(
-        unsafe { hac_controller_reset(ctrl, &m, size_of::<HacMeasurement>()) },
-        HacStatus::HacOk
-    );
+    let value = unsafe { hac_controller_reset(ctrl, &m, size_of::<HacMeasurement>()) };
+    assert_eq!(value, HacStatus::HacOk);
     let valves = step(ctrl, 0.0, &m, [0.1, 0.0, 0.0]);
     assert!(valves.iter().all(|u| u.is_finite()));
     // SAFETY: freed once.

@@ -100,12 +100,12 @@ fn the_fmu_steps_the_selected_controller_and_allocates_nothing() {
 fn a_step_that_is_not_the_control_interval_and_bad_files_are_refused() {
     let mut c = fmu();
     c.exit_initialization(0.0).expect("initialise");
-    let e = c.do_step(0.0, 0.01).err().expect("refused");
+    let e = c.do_step(0.0, 0.01).expect_err("refused");
     assert!(e.starts_with("communicationStepSize: 0.01 s"), "{e}");
     let mut c = fmu();
     c.set_string(0, "/nonexistent/controller.ron")
         .expect("a name");
-    let e = c.exit_initialization(0.0).err().expect("refused");
+    let e = c.exit_initialization(0.0).expect_err("refused");
     assert!(e.starts_with("settings_file: "), "{e}");
     let mut c = fmu();
     c.set_string(
@@ -116,6 +116,6 @@ fn a_step_that_is_not_the_control_interval_and_bad_files_are_refused() {
             .to_string(),
     )
     .expect("a name");
-    let e = c.exit_initialization(0.0).err().expect("refused");
+    let e = c.exit_initialization(0.0).expect_err("refused");
     assert!(e.starts_with("settings"), "{e}");
 }

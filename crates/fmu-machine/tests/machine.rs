@@ -89,32 +89,26 @@ fn bad_files_and_loads_are_refused_with_their_name() {
     .expect("a file name");
     let e = m
         .exit_initialization(0.0)
-        .err()
-        .expect("robot text as hydraulics is refused");
+        .expect_err("robot text as hydraulics is refused");
     assert!(e.contains("hydraulics"), "{e}");
     let mut m = machine();
     m.set_string(0, "/nonexistent/robot.ron")
         .expect("a file name");
     let e = m
         .exit_initialization(0.0)
-        .err()
-        .expect("a missing file is refused");
+        .expect_err("a missing file is refused");
     assert!(
         e.starts_with("robot_file: /nonexistent/robot.ron is not a file"),
         "{e}"
     );
     assert!(
         m.set_string(0, " ")
-            .err()
-            .expect("empty")
+            .expect_err("empty")
             .contains("robot_file")
     );
     let mut m = machine();
     for bad in [-1.0, f64::NAN, f64::INFINITY] {
-        let e = m
-            .set_real(4, bad)
-            .err()
-            .expect("a bad tool load is refused");
+        let e = m.set_real(4, bad).expect_err("a bad tool load is refused");
         assert!(e.starts_with("tool_load: "), "{e}");
     }
     // Before initialisation the state is unknown.
