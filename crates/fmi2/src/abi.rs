@@ -154,7 +154,7 @@ unsafe fn instance<'a, M: Model>(c: *mut c_void) -> Option<&'a mut Instance<M>> 
 /// `fmi2Error` with the instance put in the error state.
 ///
 /// # Safety
-/// As [`instance`].
+/// `c` is null or a live instance of `M` (the standard's contract for `fmi2Component`).
 unsafe fn guarded<M: Model>(c: *mut c_void, body: impl FnOnce(&mut Instance<M>) -> c_int) -> c_int {
     // SAFETY: forwarded contract of this function.
     let Some(inst) = (unsafe { instance::<M>(c) }) else {
@@ -343,7 +343,7 @@ pub unsafe fn free_instance<M: Model>(c: *mut c_void) {
 /// filtered).
 ///
 /// # Safety
-/// As [`instance`].
+/// `c` is null or a live instance of `M` (the standard's contract for `fmi2Component`).
 pub unsafe fn set_debug_logging<M: Model>(c: *mut c_void, logging_on: c_int) -> c_int {
     // SAFETY: forwarded contract.
     unsafe {
@@ -357,7 +357,7 @@ pub unsafe fn set_debug_logging<M: Model>(c: *mut c_void, logging_on: c_int) -> 
 /// `fmi2SetupExperiment`: the start time (tolerance and stop time are not used).
 ///
 /// # Safety
-/// As [`instance`].
+/// `c` is null or a live instance of `M` (the standard's contract for `fmi2Component`).
 pub unsafe fn setup_experiment<M: Model>(c: *mut c_void, start_time: f64) -> c_int {
     // SAFETY: forwarded contract.
     unsafe {
@@ -381,7 +381,7 @@ pub unsafe fn setup_experiment<M: Model>(c: *mut c_void, start_time: f64) -> c_i
 /// `fmi2EnterInitializationMode`.
 ///
 /// # Safety
-/// As [`instance`].
+/// `c` is null or a live instance of `M` (the standard's contract for `fmi2Component`).
 pub unsafe fn enter_initialization_mode<M: Model>(c: *mut c_void) -> c_int {
     // SAFETY: forwarded contract.
     unsafe {
@@ -402,7 +402,7 @@ pub unsafe fn enter_initialization_mode<M: Model>(c: *mut c_void) -> c_int {
 /// cannot use is `fmi2Error` with the reason logged.
 ///
 /// # Safety
-/// As [`instance`].
+/// `c` is null or a live instance of `M` (the standard's contract for `fmi2Component`).
 pub unsafe fn exit_initialization_mode<M: Model>(c: *mut c_void) -> c_int {
     // SAFETY: forwarded contract.
     unsafe {
@@ -430,7 +430,7 @@ pub unsafe fn exit_initialization_mode<M: Model>(c: *mut c_void) -> c_int {
 /// `fmi2Terminate`.
 ///
 /// # Safety
-/// As [`instance`].
+/// `c` is null or a live instance of `M` (the standard's contract for `fmi2Component`).
 pub unsafe fn terminate<M: Model>(c: *mut c_void) -> c_int {
     // SAFETY: forwarded contract.
     unsafe {
@@ -444,7 +444,7 @@ pub unsafe fn terminate<M: Model>(c: *mut c_void) -> c_int {
 /// `fmi2Reset`: the model again as `fmi2Instantiate` made it.
 ///
 /// # Safety
-/// As [`instance`].
+/// `c` is null or a live instance of `M` (the standard's contract for `fmi2Component`).
 pub unsafe fn reset<M: Model>(c: *mut c_void) -> c_int {
     // SAFETY: forwarded contract.
     unsafe {
@@ -467,7 +467,7 @@ pub unsafe fn reset<M: Model>(c: *mut c_void) -> c_int {
 /// `fmi2GetReal`.
 ///
 /// # Safety
-/// As [`instance`]; `vr` and `value` point to `nvr` elements.
+/// `c` is null or a live instance of `M` (the standard's contract for `fmi2Component`); `vr` and `value` point to `nvr` elements.
 pub unsafe fn get_real<M: Model>(
     c: *mut c_void,
     vr: *const c_uint,
@@ -495,7 +495,7 @@ pub unsafe fn get_real<M: Model>(
 /// `fmi2SetReal`.
 ///
 /// # Safety
-/// As [`instance`]; `vr` and `value` point to `nvr` elements.
+/// `c` is null or a live instance of `M` (the standard's contract for `fmi2Component`); `vr` and `value` point to `nvr` elements.
 pub unsafe fn set_real<M: Model>(
     c: *mut c_void,
     vr: *const c_uint,
@@ -525,7 +525,7 @@ pub unsafe fn set_real<M: Model>(
 /// `fmi2GetBoolean`.
 ///
 /// # Safety
-/// As [`instance`]; `vr` and `value` point to `nvr` elements.
+/// `c` is null or a live instance of `M` (the standard's contract for `fmi2Component`); `vr` and `value` point to `nvr` elements.
 pub unsafe fn get_boolean<M: Model>(
     c: *mut c_void,
     vr: *const c_uint,
@@ -553,7 +553,7 @@ pub unsafe fn get_boolean<M: Model>(
 /// `fmi2SetBoolean`.
 ///
 /// # Safety
-/// As [`instance`]; `vr` and `value` point to `nvr` elements.
+/// `c` is null or a live instance of `M` (the standard's contract for `fmi2Component`); `vr` and `value` point to `nvr` elements.
 pub unsafe fn set_boolean<M: Model>(
     c: *mut c_void,
     vr: *const c_uint,
@@ -583,7 +583,7 @@ pub unsafe fn set_boolean<M: Model>(
 /// `fmi2GetString`: the texts stay valid until the next call on the instance.
 ///
 /// # Safety
-/// As [`instance`]; `vr` and `value` point to `nvr` elements.
+/// `c` is null or a live instance of `M` (the standard's contract for `fmi2Component`); `vr` and `value` point to `nvr` elements.
 pub unsafe fn get_string<M: Model>(
     c: *mut c_void,
     vr: *const c_uint,
@@ -616,7 +616,7 @@ pub unsafe fn get_string<M: Model>(
 /// `fmi2SetString`.
 ///
 /// # Safety
-/// As [`instance`]; `vr` and `value` point to `nvr` elements, each text NUL-terminated.
+/// `c` is null or a live instance of `M` (the standard's contract for `fmi2Component`); `vr` and `value` point to `nvr` elements, each text NUL-terminated.
 pub unsafe fn set_string<M: Model>(
     c: *mut c_void,
     vr: *const c_uint,
@@ -654,7 +654,7 @@ pub unsafe fn set_string<M: Model>(
 /// reference is refused (and none, `nvr` = 0, is fine).
 ///
 /// # Safety
-/// As [`instance`].
+/// `c` is null or a live instance of `M` (the standard's contract for `fmi2Component`).
 pub unsafe fn no_integers<M: Model>(c: *mut c_void, nvr: usize, what: &str) -> c_int {
     // SAFETY: forwarded contract.
     unsafe {
@@ -672,7 +672,7 @@ pub unsafe fn no_integers<M: Model>(c: *mut c_void, nvr: usize, what: &str) -> c
 /// `fmi2Error` with the function named.
 ///
 /// # Safety
-/// As [`instance`].
+/// `c` is null or a live instance of `M` (the standard's contract for `fmi2Component`).
 pub unsafe fn unsupported<M: Model>(c: *mut c_void, what: &str) -> c_int {
     // SAFETY: forwarded contract.
     unsafe {
@@ -686,7 +686,7 @@ pub unsafe fn unsupported<M: Model>(c: *mut c_void, what: &str) -> c_int {
 /// positive and finite; a refused step puts the instance in the error state.
 ///
 /// # Safety
-/// As [`instance`].
+/// `c` is null or a live instance of `M` (the standard's contract for `fmi2Component`).
 pub unsafe fn do_step<M: Model>(c: *mut c_void, t: f64, h: f64) -> c_int {
     // SAFETY: forwarded contract.
     unsafe {
@@ -727,7 +727,7 @@ pub unsafe fn do_step<M: Model>(c: *mut c_void, t: f64, h: f64) -> c_int {
 /// `fmi2Discard` (the FMU never returns `fmi2Pending`).
 ///
 /// # Safety
-/// As [`instance`]; `value` points to one writable element.
+/// `c` is null or a live instance of `M` (the standard's contract for `fmi2Component`); `value` points to one writable element.
 pub unsafe fn real_status<M: Model>(c: *mut c_void, kind: c_int, value: *mut f64) -> c_int {
     // SAFETY: forwarded contract.
     unsafe {
@@ -770,7 +770,7 @@ pub unsafe fn boolean_status<M: Model>(c: *mut c_void, kind: c_int, value: *mut 
 /// (`fmi2Discard`; the FMU never returns `fmi2Pending`).
 ///
 /// # Safety
-/// As [`instance`].
+/// `c` is null or a live instance of `M` (the standard's contract for `fmi2Component`).
 pub unsafe fn other_status<M: Model>(c: *mut c_void) -> c_int {
     // SAFETY: forwarded contract.
     unsafe { guarded::<M>(c, |_| FMI2_DISCARD) }
