@@ -55,8 +55,10 @@ def test_operator_commands_are_the_commands_the_loop_recorded(noise_run, root):
     trajectory, summary = noise_run
     commands = hac.operator_commands(root / "scenarios/square/noise.ron")
     assert commands.shape == (summary["steps"], 3) and commands.dtype == np.float64
+    # trajectory.csv's command columns: the operator's command over each interval (no operator
+    # fault in this scenario)
     recorded = np.column_stack(
-        [trajectory[f"operator_command_{c}"] for c in ("x_m_s", "z_m_s", "pitch_rad_s")])
+        [trajectory[f"command_{c}"] for c in ("x_m_s", "z_m_s", "pitch_rad_s")])
     np.testing.assert_array_equal(commands, recorded)
-    # the square: +x at 0.1 m/s after the 0.5 s hold
-    assert commands[0].tolist() == [0.0, 0.0, 0.0] and commands[30].tolist() == [0.1, 0.0, 0.0]
+    # the square: still for the 0.5 s hold (25 intervals), then +x at 0.1 m/s
+    assert commands[24].tolist() == [0.0, 0.0, 0.0] and commands[25].tolist() == [0.1, 0.0, 0.0]
