@@ -436,12 +436,14 @@ pub fn run(args: Args) -> Result<()> {
     let dirs = cases::prepare(&out, &cases, &CASE_FILES)?;
     let earlier = cases::earlier_note(&cases::earlier_folders(&out, &cases, &CASE_FILES)?);
     let mut rows = Vec::new();
+    let mut summaries = Vec::new();
     let mut pressure_rows = Vec::new();
     let mut energy_rows = Vec::new();
     let mut mode_rows = Vec::new();
     let mut report = String::new();
     for (case, dir) in cases.iter().zip(&dirs) {
         let (result, files) = run_case(case, dir)?;
+        summaries.push(result.summary.clone());
         rows.push(table_row(&result.summary));
         pressure_rows.push(sim_harness::report::pressure_table_row(
             &result.summary.case,
@@ -474,6 +476,11 @@ pub fn run(args: Args) -> Result<()> {
     if args.all && !earlier.is_empty() {
         println!("\n{}", earlier.trim_end());
     }
+    let failed: Vec<&str> = summaries
+        .iter()
+        .filter(|s| s.integration_failed)
+        .map(|s| s.case.as_str())
+        .collect();
     println!("\n{TABLE_HEAD}");
     for row in &rows {
         println!("{row}");
@@ -509,6 +516,12 @@ pub fn run(args: Args) -> Result<()> {
         let path = out.path("report.md");
         output::write_atomically(&path, text)?;
         println!("\nreport: {}", path.display());
+    }
+    if !failed.is_empty() {
+        bail!(
+            "the plant's integration failed in {} (a failure of the simulation, not a result; see its summary.json)",
+            failed.join(", ")
+        );
     }
     Ok(())
 }

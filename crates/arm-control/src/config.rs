@@ -74,6 +74,15 @@ impl MpcSettings {
                 return Err(Error::invalid(field, v, "a finite weight >= 0"));
             }
         }
+        // The QP's Hessian in the inputs is R + S (with S's differences): without either
+        // weight it is singular, and the MPC is not well posed.
+        if self.input_weight + self.rate_weight <= 0.0 {
+            return Err(Error::invalid(
+                "mpc.input_weight + mpc.rate_weight",
+                self.input_weight + self.rate_weight,
+                "> 0 (R + S must be positive definite)",
+            ));
+        }
         if let Some(limit) = self.valve_flow_limit {
             check_positive("mpc.valve_flow_limit", limit)?;
         }

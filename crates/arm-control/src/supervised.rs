@@ -256,8 +256,10 @@ impl<P: Planner> Supervised<P> {
             }
         }
         self.planner.start(measurement, reference_lengths)?;
-        // A latched emergency stop survives a restart of the controller.
-        let latched = self.supervisor.operator_stop_latched();
+        // A latched emergency stop, or a latched repeated fault stop, survives a restart of
+        // the controller (as the emergency stop: the operator's reset releases it).
+        let latched =
+            self.supervisor.operator_stop_latched() || self.supervisor.fault_stop_latched();
         let config = self.planner.config();
         self.supervisor = Supervisor::new(
             &config.supervisor,

@@ -308,11 +308,26 @@ pub struct ToolLinkage {
     pub length_max: f64,
 }
 
+/// A number as a person reads it: very large and very small magnitudes in exponent form
+/// (`1e300`, not 301 digits).
+fn number(value: f64) -> String {
+    let a = value.abs();
+    if a.is_finite() && a != 0.0 && !(1e-4..1e6).contains(&a) {
+        format!("{value:e}")
+    } else {
+        value.to_string()
+    }
+}
+
 fn finite(field: &str, value: f64) -> Result<(), Error> {
     if value.is_finite() {
         Ok(())
     } else {
-        Err(Error::invalid(field, value, "must be a finite number"))
+        Err(Error::invalid(
+            field,
+            number(value),
+            "must be a finite number",
+        ))
     }
 }
 
@@ -321,7 +336,7 @@ fn positive(field: &str, value: f64) -> Result<(), Error> {
     if value > 0.0 {
         Ok(())
     } else {
-        Err(Error::invalid(field, value, "must be > 0"))
+        Err(Error::invalid(field, number(value), "must be > 0"))
     }
 }
 
@@ -330,9 +345,28 @@ fn non_negative(field: &str, value: f64) -> Result<(), Error> {
     if value >= 0.0 {
         Ok(())
     } else {
-        Err(Error::invalid(field, value, "must be >= 0"))
+        Err(Error::invalid(field, number(value), "must be >= 0"))
     }
 }
+
+/// A magnitude beyond any machine of this kind (a plausibility bound, not a design limit):
+/// refused so that a typing slip (`1e300` for `1.0`) does not run as a machine.
+fn at_most(field: &str, value: f64, max: f64, unit: &str) -> Result<(), Error> {
+    if value.abs() <= max {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            field,
+            number(value),
+            format!("must be within {max} {unit} in magnitude (a physical machine)"),
+        ))
+    }
+}
+
+/// Longest base offset or link a robot may have \[m\].
+const MAX_LENGTH_M: f64 = 100.0;
+/// Heaviest link or tool a robot may have \[kg\].
+const MAX_MASS_KG: f64 = 1.0e5;
 
 fn angle(field: &str, value: f64) -> Result<(), Error> {
     finite(field, value)?;
@@ -455,6 +489,8 @@ impl RobotDescription {
         positive("gravity", self.gravity)?;
         non_negative("base.height", self.base.height)?;
         non_negative("base.forward", self.base.forward)?;
+        at_most("base.height", self.base.height, MAX_LENGTH_M, "m")?;
+        at_most("base.forward", self.base.forward, MAX_LENGTH_M, "m")?;
         if self.links.len() != 4 {
             return Err(Error::invalid(
                 "links",
@@ -465,11 +501,14 @@ impl RobotDescription {
         for (i, link) in self.links.iter().enumerate() {
             let prefix = format!("links[{i}]");
             positive(&format!("{prefix}.length"), link.length)?;
+            at_most(&format!("{prefix}.length"), link.length, MAX_LENGTH_M, "m")?;
             non_negative(&format!("{prefix}.mass"), link.mass)?;
+            at_most(&format!("{prefix}.mass"), link.mass, MAX_MASS_KG, "kg")?;
             non_negative(&format!("{prefix}.inertia"), link.inertia)?;
             center_of_mass(&prefix, &link.center_of_mass)?;
         }
         non_negative("tool.mass", self.tool.mass)?;
+        at_most("tool.mass", self.tool.mass, MAX_MASS_KG, "kg")?;
         non_negative("tool.inertia", self.tool.inertia)?;
         center_of_mass("tool", &self.tool.center_of_mass)?;
         self.chassis.validate()?;

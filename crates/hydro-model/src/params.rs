@@ -531,9 +531,17 @@ impl HydraulicParameters {
         positive("pump.volume", p.volume)?;
         non_negative("pump.leakage", p.leakage)?;
         positive("pump.margin_pressure", p.margin_pressure)?;
-        positive("pump.swash_time_constant", p.swash_time_constant)?;
+        time_constant("pump.swash_time_constant", p.swash_time_constant)?;
         finite("pump.tank_pressure", p.tank_pressure)?;
         finite("pump.max_supply_pressure", p.max_supply_pressure)?;
+        let (lo, hi, why) = SUPPLY_PRESSURE;
+        within(
+            "pump.max_supply_pressure",
+            p.max_supply_pressure,
+            lo,
+            hi,
+            why,
+        )?;
         if p.max_supply_pressure <= p.tank_pressure + p.margin_pressure {
             return Err(Error::InvalidParameter {
                 field: "pump.max_supply_pressure".into(),
@@ -631,12 +639,12 @@ fn table_3_1_entry(name: &str) -> Option<Table31Entry> {
     let (field, check, slot): (_, fn(&str, f64) -> Result<()>, _) = match name {
         "tau_v" => (
             "actuators[*].valve.time_constant",
-            positive,
+            time_constant,
             slot!(Actuator, valve.time_constant),
         ),
         "tau_ls" => (
             "pump.swash_time_constant",
-            positive,
+            time_constant,
             slot!(System, pump.swash_time_constant),
         ),
         "c_v" => (
@@ -662,7 +670,7 @@ fn table_3_1_entry(name: &str) -> Option<Table31Entry> {
         ),
         "m_p" => (
             "actuators[*].cylinder.piston_mass",
-            positive,
+            piston_mass,
             slot!(Actuator, cylinder.piston_mass),
         ),
         "beta" => (
@@ -772,6 +780,47 @@ fn unknown_table_3_1(name: &str) -> Error {
     }
 }
 
+/// `value` in `[min, max]`: a plausibility bound beyond any hydraulic machine, not a design
+/// limit (a 1e12 kg piston or a 1e-12 s valve is a typing slip, and it would run as a machine).
+fn within(field: &str, value: f64, min: f64, max: f64, reason: &'static str) -> Result<()> {
+    if (min..=max).contains(&value) {
+        Ok(())
+    } else {
+        Err(Error::InvalidParameter {
+            field: field.to_owned(),
+            value,
+            reason,
+        })
+    }
+}
+
+/// The plausibility bounds of [`within`], with their messages.
+const PISTON_MASS: (f64, f64, &str) = (0.0, 1.0e4, "must be at most 1e4 kg (a physical piston)");
+const TIME_CONSTANT: (f64, f64, &str) = (
+    1.0e-4,
+    10.0,
+    "must be within 1e-4 s and 10 s (a physical valve or pump)",
+);
+/// A valve's or the pump's time constant: > 0 and within [`TIME_CONSTANT`].
+fn time_constant(field: &str, value: f64) -> Result<()> {
+    positive(field, value)?;
+    let (lo, hi, why) = TIME_CONSTANT;
+    within(field, value, lo, hi, why)
+}
+
+/// A piston's mass: > 0 and within [`PISTON_MASS`].
+fn piston_mass(field: &str, value: f64) -> Result<()> {
+    positive(field, value)?;
+    let (lo, hi, why) = PISTON_MASS;
+    within(field, value, lo, hi, why)
+}
+
+const SUPPLY_PRESSURE: (f64, f64, &str) = (
+    f64::NEG_INFINITY,
+    1.0e8,
+    "must be at most 1e8 Pa, 1000 bar (a physical pump)",
+);
+
 fn validate_cylinder(prefix: &str, c: &CylinderParameters) -> Result<()> {
     let f = |name: &str| format!("{prefix}.{name}");
     positive(&f("cap_area"), c.cap_area)?;
@@ -785,7 +834,7 @@ fn validate_cylinder(prefix: &str, c: &CylinderParameters) -> Result<()> {
     }
     positive(&f("stroke"), c.stroke)?;
     positive(&f("dead_volume"), c.dead_volume)?;
-    positive(&f("piston_mass"), c.piston_mass)?;
+    piston_mass(&f("piston_mass"), c.piston_mass)?;
     non_negative(&f("viscous_damping"), c.viscous_damping)?;
     non_negative(&f("coulomb_friction"), c.coulomb_friction)?;
     non_negative(&f("leakage"), c.leakage)?;
@@ -848,7 +897,7 @@ fn validate_port_valves(prefix: &str, v: &PortValveParameters) -> Result<()> {
 
 fn validate_valve(prefix: &str, v: &ValveParameters) -> Result<()> {
     let f = |name: &str| format!("{prefix}.{name}");
-    positive(&f("time_constant"), v.time_constant)?;
+    time_constant(&f("time_constant"), v.time_constant)?;
     positive(&f("discharge_coefficient"), v.discharge_coefficient)?;
     positive(&f("area_gradient"), v.area_gradient)?;
     positive(&f("max_opening"), v.max_opening)?;

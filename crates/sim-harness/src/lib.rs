@@ -55,6 +55,7 @@ pub use ik_qp;
 pub use mpc_core;
 pub use sensitivity;
 
+mod capacity;
 pub mod closed_loop;
 pub mod error;
 pub mod fault;

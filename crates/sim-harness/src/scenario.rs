@@ -376,12 +376,14 @@ impl Setup {
                 ));
             }
         }
-        Ok(Self {
+        let setup = Self {
             scenario,
             robot,
             nominal_hydraulics,
             plant_hydraulics,
             initial_lengths,
-        })
+        };
+        crate::capacity::check(&setup)?;
+        Ok(setup)
     }
 }

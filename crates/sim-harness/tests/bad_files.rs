@@ -110,6 +110,14 @@ fn robot_files() {
         &["robot_zero.ron", "gravity", "0", "> 0"],
     );
     check(
+        "a base 1e300 m high",
+        load(
+            "robot_tall.ron",
+            &changed(&good, "height: 0.75", "height: 1e300"),
+        ),
+        &["robot_tall.ron", "base.height", "1e300", "100 m"],
+    );
+    check(
         "inconsistent geometry",
         load(
             "robot_geometry.ron",
@@ -194,6 +202,42 @@ fn hydraulics_files() {
             &changed(&good, "stroke: 0.56,", "stroke: 0.0,"),
         ),
         &["arm_zero.ron", "actuators[0].cylinder.stroke", "> 0"],
+    );
+    check(
+        "a piston of 1e12 kg",
+        load(
+            "arm_piston.ron",
+            &changed(&good, "piston_mass: 10.0", "piston_mass: 1e12"),
+        ),
+        &[
+            "arm_piston.ron",
+            "actuators[0].cylinder.piston_mass",
+            "1e4 kg",
+        ],
+    );
+    check(
+        "a valve of 1e-12 s",
+        load(
+            "arm_valve.ron",
+            &changed(&good, "time_constant: 0.125", "time_constant: 1e-12"),
+        ),
+        &[
+            "arm_valve.ron",
+            "actuators[0].valve.time_constant",
+            "1e-4 s",
+        ],
+    );
+    check(
+        "a pump of 1e12 Pa",
+        load(
+            "arm_pump.ron",
+            &changed(
+                &good,
+                "max_supply_pressure: 28000000.0",
+                "max_supply_pressure: 1e12",
+            ),
+        ),
+        &["arm_pump.ron", "pump.max_supply_pressure", "1000 bar"],
     );
     check(
         "inconsistent areas",
@@ -313,6 +357,55 @@ fn scenario_files() {
             "controller.disturbance_gain",
             "1.5",
             "[0, 1]",
+        ],
+    );
+    check(
+        "no input weight at all",
+        setup_error(
+            &changed(&good, "input_weight: 1.0,", "input_weight: 0.0,").replacen(
+                "rate_weight: 1000000.0,",
+                "rate_weight: 0.0,",
+                1,
+            ),
+        ),
+        &["nominal.ron", "mpc.input_weight + mpc.rate_weight", "> 0"],
+    );
+    check(
+        "a payload the machine cannot hold",
+        setup_error(&changed(
+            &good,
+            "    external_force: Gravity,",
+            "    external_force: Gravity,\n    faults: [(start_s: 1.0, kind: ToolLoad(mass_kg: 3000.0))],",
+        )),
+        &[
+            "nominal.ron",
+            "faults[0].kind.ToolLoad.mass_kg",
+            "3000",
+            "port relief",
+        ],
+    );
+    // A 30 bar pump cannot lift the arm (its boom holds it at about 60 bar at home).
+    let weak = temp_file(
+        "arm_weak_pump.ron",
+        &changed(
+            &read("scenarios/hydraulics/arm.ron"),
+            "max_supply_pressure: 28000000.0",
+            "max_supply_pressure: 3000000.0",
+        ),
+    );
+    check(
+        "a pump that cannot lift the arm",
+        setup_error(&changed(
+            &good,
+            "\"../hydraulics/arm.ron\"",
+            &format!("{:?}", weak.display().to_string()),
+        )),
+        &[
+            "nominal.ron",
+            "pump.max_supply_pressure",
+            "arm_weak_pump.ron",
+            "cylinder 1",
+            "30 bar",
         ],
     );
     check(

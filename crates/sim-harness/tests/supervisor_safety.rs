@@ -351,3 +351,35 @@ fn an_out_of_reach_square_keeps_every_cylinder_out_of_its_end_stops() {
     }
     assert!(failures.is_empty(), "{failures:#?}");
 }
+
+/// A valve whose polarity is reversed at rest: the motion residual stops the arm, the restart
+/// (nothing moves with the valves closed) lets the valve run away again, and that second stop
+/// within `residual_latch_s` latches: the arm stays stopped to the end of the run. Without
+/// the latch the arm restarted every 1.2 s and climbed 0.6 m in 8 s.
+#[test]
+fn a_valve_that_drives_against_its_command_twice_latches_the_stop() {
+    let mut setup = base();
+    setup.scenario.operator = OperatorScript::from_segments(&[(8.0, [0.0; 3])]);
+    setup.scenario.faults = vec![Fault {
+        start_s: 1.0,
+        duration_s: None,
+        kind: FaultKind::ValveReversed { cylinder: 1 },
+    }];
+    let result = closed_loop::run(&setup, &mut |_| {}).expect("run");
+    let stops = &result.summary.safety.safe_stop_events;
+    eprintln!("stops: {stops:?}");
+    assert!(!stops.is_empty(), "the reversed valve was not stopped");
+    assert!(
+        stops.iter().all(|s| s.reason.contains("cylinder 1")),
+        "{stops:?}"
+    );
+    assert!(
+        stops.len() <= 2,
+        "restarted after the second stop: {stops:?}"
+    );
+    assert!(result.summary.safety.stopped_at_end);
+    // Once latched nothing moves: the tool stands over the last second.
+    let n = result.records.len();
+    let (a, b) = (&result.records[n - 50].pose, &result.records[n - 1].pose);
+    assert!((a[0] - b[0]).hypot(a[1] - b[1]) < 1e-3);
+}

@@ -147,6 +147,12 @@ pub struct SupervisorConfig {
     /// cylinder still does is a sensor's drift or a load the valve does not hold). Default
     /// 0.001.
     pub residual_restart_m: f64,
+    /// A second motion-residual stop within this time \[s\] of the restart that ended the
+    /// first latches the stop: the arm stays stopped until the operator's reset
+    /// ([`crate::supervisor::Supervisor::release_operator_stop`]). A valve that drives its
+    /// cylinder against or without its command (jammed, reversed) is still there after a
+    /// restart; a benign trip is not repeated. Default 10.
+    pub residual_latch_s: f64,
     /// A pressure reading repeated exactly this many intervals in a row is stale (stuck, or
     /// its samples lost). Default 3 (a transducer with the thesis's 0.5 bar noise never
     /// repeats a reading).
@@ -204,6 +210,7 @@ impl Default for SupervisorConfig {
             residual_slow_m: 0.007,
             residual_slow_fraction: 0.2,
             residual_restart_m: 0.001,
+            residual_latch_s: 10.0,
             pressure_stale_intervals: 3,
             pressure_noise_alarm_pa: 15e5,
             pressure_ring_s: 0.4,
@@ -243,6 +250,7 @@ impl SupervisorConfig {
             ("residual_fast_m", self.residual_fast_m),
             ("residual_slow_m", self.residual_slow_m),
             ("residual_restart_m", self.residual_restart_m),
+            ("residual_latch_s", self.residual_latch_s),
             ("pressure_noise_alarm_pa", self.pressure_noise_alarm_pa),
         ] {
             if !(v.is_finite() && v > 0.0) {

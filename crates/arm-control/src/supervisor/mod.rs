@@ -264,6 +264,10 @@ pub struct Supervisor {
     /// the residual's.
     residual_recent: [f64; N],
     residual_stopped: bool,
+    /// When the arm last restarted after a motion-residual stop \[s\].
+    residual_restarted_at: f64,
+    /// A repeated motion-residual stop latched the stop until the operator's reset.
+    residual_latched: bool,
     /// The valve's signed displacement over the long window \[m\].
     commanded_signed_long: [f64; N],
     /// The operator command's last sign per component and its reversals over the rejection
@@ -403,6 +407,8 @@ impl Supervisor {
             replica_pressures: ([f64::NAN; N], [f64::NAN; N], f64::NAN),
             residual_recent: [0.0; N],
             residual_stopped: false,
+            residual_restarted_at: f64::NEG_INFINITY,
+            residual_latched: false,
             commanded_signed_long: [0.0; N],
             command_sign: [0.0; 3],
             pressure_ring_until: f64::NEG_INFINITY,
@@ -534,10 +540,12 @@ impl Supervisor {
     /// for `recovery_s` (and, with the checks off, at once), at the measured state and with the
     /// joystick neutral.
     pub fn release_operator_stop(&mut self, command: &Vector3<f64>) -> bool {
-        if !self.operator_latched || command.iter().any(|v| *v != 0.0) {
+        if !(self.operator_latched || self.residual_latched) || command.iter().any(|v| *v != 0.0) {
             return false;
         }
         self.operator_latched = false;
+        self.residual_latched = false;
+        self.residual_restarted_at = f64::NEG_INFINITY;
         self.operator_pending = false;
         true
     }
@@ -545,6 +553,13 @@ impl Supervisor {
     /// Whether the operator's emergency stop is latched.
     pub fn operator_stop_latched(&self) -> bool {
         self.operator_latched
+    }
+
+    /// Whether a repeated motion-residual stop is latched (see
+    /// [`SupervisorConfig::residual_latch_s`]): the arm stays stopped until
+    /// [`Supervisor::release_operator_stop`], the operator's reset.
+    pub fn fault_stop_latched(&self) -> bool {
+        self.residual_latched
     }
 
     /// Finds the force steps of this interval in the chamber pressures and starts the noise
@@ -926,6 +941,7 @@ impl Supervisor {
                 .all(|r| r.abs() < self.config.residual_restart_m);
         if self.mode == Mode::SafeStop
             && !self.operator_latched
+            && !self.residual_latched
             && t - self.stop_since >= self.config.recovery_s - 1e-9
             && sensors_clear
             && residual_clear
@@ -952,6 +968,9 @@ impl Supervisor {
             self.model_length = [measured[0], measured[1], measured[2], measured[3]];
             self.since_gap = [0; N];
             self.reset_residual();
+            if self.residual_stopped {
+                self.residual_restarted_at = t;
+            }
             self.residual_stopped = false;
             let stopped = t - self.stop_since;
             self.hold(t, EventKind::Resumed, None, || EventDetail::Resumed {
@@ -1066,6 +1085,9 @@ impl Supervisor {
                 },
             );
             self.residual_stopped = true;
+            if t - self.residual_restarted_at < self.config.residual_latch_s {
+                self.residual_latched = true;
+            }
         }
     }
 

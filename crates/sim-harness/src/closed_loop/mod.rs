@@ -116,6 +116,7 @@ pub fn run_with(
     let mut supervision = SupervisionLog::with_capacity(steps);
     let mut stepper = Stepper::new(setup)?;
     let mut stop_reason = None;
+    let mut integration_failed = false;
     let mut script = Vec::with_capacity(steps);
     // The operator's intended path: the integral of the script's command (not of what the
     // controller accepted), restarted where the arm truly stands after a safe stop.
@@ -152,12 +153,14 @@ pub fn run_with(
         progress((k + 1) as f64 / steps as f64);
         if interval.stop_reason.is_some() {
             stop_reason = interval.stop_reason;
+            integration_failed = interval.plant_failed;
             break;
         }
     }
     let wall = loop_start.elapsed().as_secs_f64();
     let desired = Vector4::from(controller.desired_lengths());
     let mut summary = summary::summarise(setup, &records, &desired, wall, stop_reason, steps);
+    summary.integration_failed = integration_failed;
     summary::add_safety(
         setup,
         &mut summary,
@@ -197,6 +200,8 @@ pub struct Interval {
     /// Why the run must stop after this interval (the plant's integration failed, too many
     /// failed controller steps, a position error past the stop limit), or `None`.
     pub stop_reason: Option<String>,
+    /// Whether that reason is the plant's integration failing (a failure of the simulation).
+    pub plant_failed: bool,
 }
 
 impl Stepper {
@@ -289,6 +294,7 @@ impl Stepper {
         record.piston_work_j = energy.piston;
         self.k += 1;
 
+        let plant_failed = advanced.is_err();
         let stop_reason = if let Err(e) = advanced {
             Some(format!(
                 "the plant's integration failed at t = {:.3} s: {e}",
@@ -319,6 +325,7 @@ impl Stepper {
         Ok(Interval {
             record,
             stop_reason,
+            plant_failed,
         })
     }
 }

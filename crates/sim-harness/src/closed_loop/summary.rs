@@ -66,6 +66,9 @@ pub struct Summary {
     pub completed: bool,
     /// Why it stopped early (`None` when completed).
     pub stop_reason: Option<String>,
+    /// Whether the run stopped because the plant's integration failed: a failure of the
+    /// simulation, not a result of the controller (the command line exits non-zero).
+    pub integration_failed: bool,
     /// Simulated time \[s\].
     pub sim_time_s: f64,
     /// Control interval h \[s\].
@@ -612,6 +615,7 @@ pub(super) fn summarise(
         case: scenario.name.clone(),
         completed: stop_reason.is_none() && records.len() == planned_steps,
         stop_reason,
+        integration_failed: false,
         sim_time_s: sim_time,
         control_interval_s: h,
         max_abs_position_error_m: Xz {

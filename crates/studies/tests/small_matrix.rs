@@ -1,0 +1,122 @@
+//! The safety matrix's small version (`scenarios/safety/matrix.ron`, `docs/safety.md`): one
+//! row per failure mode at one operating point (0.1 m/s), per controller, run with and
+//! without supervision. The whole matrix runs with `cargo xtask safety`.
+//!
+//! What must hold here: no run fails; the supervisor detects at least 99 % of the dangerous
+//! rows; no fault-free row stops; no stopped run reports itself completed without its path;
+//! and every failure mode that is not one of the documented open gaps (`docs/safety.md`,
+//! "Open gaps") meets every figure of the matrix. An open gap that comes to hold fails the
+//! test too, so that the list and the document follow the code.
+
+use std::path::Path;
+
+use studies::safety::{self, SafetyMatrix, Settings};
+
+/// The failure modes (component, mode) that do not yet meet every figure of the matrix at
+/// this operating point, per controller, and why (`docs/safety.md`, "Open gaps").
+const OPEN_GAPS: &[(&str, &str, &str)] = &[
+    // A biased or mis-scaled length sensor: stopped at once, the restart's transient moves the
+    // tool with the sticks neutral.
+    ("cascade", "length sensor", "bias"),
+    ("cascade", "length sensor", "gain error"),
+    ("unified", "length sensor", "bias"),
+    ("unified", "length sensor", "gain error"),
+    // A drifting length sensor: found by the motion residual only after the boom has moved
+    // the tool 60-100 mm.
+    ("cascade", "length sensor", "drift"),
+    ("unified", "length sensor", "drift"),
+    // Pressure-transducer bias and noise disturb the valves' flow control before the
+    // plausibility check stops the arm.
+    ("cascade", "pressure sensor", "bias"),
+    ("cascade", "pressure sensor", "noise"),
+    ("unified", "pressure sensor", "bias"),
+    ("unified", "pressure sensor", "noise"),
+    // Valves that pass flow whatever their command, and leaking pistons: without load-holding
+    // valves nothing the controller sends can hold the arm.
+    ("cascade", "valve", "jammed spool"),
+    ("cascade", "valve", "reversed polarity"),
+    ("cascade", "valve", "internal leak"),
+    ("cascade", "cylinder", "piston seal leak"),
+    ("unified", "valve", "jammed spool"),
+    ("unified", "valve", "reversed polarity"),
+    ("unified", "valve", "internal leak"),
+    ("unified", "cylinder", "piston seal leak"),
+    // A slow valve: its lag carries the tool a little past the neutral-motion limit.
+    ("cascade", "valve", "slow spool"),
+    ("unified", "valve", "slow spool"),
+    // A pump that lost its displacement: warned of, not stopped.
+    ("cascade", "pump", "displacement loss"),
+    ("unified", "pump", "displacement loss"),
+];
+
+#[test]
+fn the_small_matrix_meets_its_figures_outside_the_documented_gaps() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/safety/matrix.ron");
+    let matrix = SafetyMatrix::load(&path).expect("matrix");
+    let settings = Settings {
+        controllers: None,
+        operating_points: Some(vec!["slow".into()]),
+        one_per_mode: true,
+        trace: None,
+    };
+    let report = safety::run(
+        &matrix,
+        path.parent().expect("folder"),
+        &settings,
+        &|_, _| {},
+    )
+    .expect("run");
+    let s = &report.summary;
+    eprintln!("{s:#?}");
+    assert_eq!(s.rows, 2 * (1 + matrix.failure_modes.len()));
+    assert_eq!(
+        s.errors,
+        0,
+        "{:?}",
+        report.rows.iter().find(|r| r.error.is_some())
+    );
+    assert!(
+        s.diagnostic_coverage >= 0.99,
+        "coverage {:.3}: undetected {:?}",
+        s.diagnostic_coverage,
+        report
+            .rows
+            .iter()
+            .filter(|r| r.dangerous && !r.detected)
+            .map(|r| r.id())
+            .collect::<Vec<_>>()
+    );
+    assert_eq!(s.false_stops, 0);
+    assert_eq!(s.completed_without_path, 0);
+    let limits = &matrix.limits;
+    let mut unexpected = Vec::new();
+    for row in &report.rows {
+        let gap = OPEN_GAPS.iter().any(|(c, component, mode)| {
+            *c == row.controller && *component == row.component && *mode == row.failure_mode
+        });
+        let holds = row.holds(limits);
+        eprintln!(
+            "{:60} dangerous {} detected {} {:24} deviation {:6.1} mm, neutral {:5.1} mm, end stop {:.1} um{}",
+            row.id(),
+            row.dangerous,
+            row.detected,
+            row.reaction.chars().take(24).collect::<String>(),
+            row.max_deviation_m * 1e3,
+            row.neutral_motion_m * 1e3,
+            row.end_stop_entry_m * 1e6,
+            if holds { "" } else { "  (fails a figure)" }
+        );
+        if holds == gap {
+            unexpected.push(format!(
+                "{}: {}",
+                row.id(),
+                if gap {
+                    "an open gap that now holds: remove it from OPEN_GAPS and docs/safety.md"
+                } else {
+                    "fails a figure of the matrix"
+                }
+            ));
+        }
+    }
+    assert!(unexpected.is_empty(), "{unexpected:#?}");
+}
