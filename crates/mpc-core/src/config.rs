@@ -578,6 +578,12 @@ impl Default for OsqpSettings {
     }
 }
 
+/// The default of [`SolverSettings::memory_limit`]: 256 MiB.
+pub const DEFAULT_MEMORY_LIMIT: u64 = 256 << 20;
+
+/// The default of [`SolverSettings::work_limit`]: 1e9 floating-point operations per step.
+pub const DEFAULT_WORK_LIMIT: f64 = 1e9;
+
 /// How the QP is solved: backend, tolerances, limits, fallback, and the settings that belong to
 /// one backend only, each in its own struct (in the style of Clarabel's settings).
 ///
@@ -613,6 +619,17 @@ pub struct SolverSettings {
     pub accept_reduced_accuracy: bool,
     /// What to return when a step fails. Default: [`Fallback::Hold`].
     pub fallback: Fallback,
+    /// The most bytes a controller may allocate, against the estimate of
+    /// [`footprint`](crate::footprint): [`Mpc::new`](crate::Mpc::new) refuses a larger problem
+    /// with [`Error::TooLarge`] before allocating anything that grows with it. `None`: no
+    /// limit. Default: [`DEFAULT_MEMORY_LIMIT`] (256 MiB).
+    pub memory_limit: Option<u64>,
+    /// The most floating-point operations one step may take, against the estimate of
+    /// [`footprint`](crate::footprint) (a step that rebuilds the model, with a warm start's
+    /// typical iterations): [`Mpc::new`](crate::Mpc::new) refuses a larger problem with
+    /// [`Error::TooLarge`]. `None`: no limit. Default: [`DEFAULT_WORK_LIMIT`] (1e9, about a
+    /// second of one core: no control interval is that long).
+    pub work_limit: Option<f64>,
     /// Settings of the Riccati backend. Default: [`RiccatiSettings::default`].
     pub riccati: RiccatiSettings,
     /// Settings of the Clarabel backend. Default: [`ClarabelSettings::default`].
@@ -632,6 +649,8 @@ impl Default for SolverSettings {
             time_limit: None,
             accept_reduced_accuracy: false,
             fallback: Fallback::Hold,
+            memory_limit: Some(DEFAULT_MEMORY_LIMIT),
+            work_limit: Some(DEFAULT_WORK_LIMIT),
             riccati: RiccatiSettings::default(),
             clarabel: ClarabelSettings::default(),
             osqp: OsqpSettings::default(),
@@ -685,6 +704,16 @@ impl SolverSettings {
         }
         check_iterations("max_iterations", self.max_iterations)?;
         check_time_limit("time_limit", self.time_limit)?;
+        if let Some(limit) = self.work_limit
+            && !(limit.is_finite() && limit > 0.0)
+        {
+            return Err(Error::InvalidValue {
+                field: "work_limit",
+                index: 0,
+                value: limit,
+                reason: "must be finite and > 0 floating-point operations",
+            });
+        }
         if let Fallback::Constant(values) = &self.fallback {
             for (index, value) in values.iter().enumerate() {
                 check_finite("fallback", index, *value)?;

@@ -92,15 +92,22 @@ impl Mpc {
     /// A configuration variant of [`Error`] naming the bad field, or [`Error::SolverSetup`].
     pub fn new(config: MpcConfig, settings: SolverSettings) -> Result<Self, Error> {
         settings.validate()?;
+        crate::problem::check_sizes(&config)?;
+        // Before anything that grows with the problem is allocated.
+        crate::footprint::check(&config, &settings)?;
         let problem = ProblemData::from_config(&config)?;
         if let Fallback::Constant(values) = &settings.fallback {
             check_len("fallback", values, problem.m)?;
         }
         let (n, m, horizon) = (problem.n, problem.m, problem.horizon);
         let data = StepData::new(&problem);
-        let backend_kind = match settings.backend {
-            Backend::Auto if ActiveSetBackend::applies(&problem) => Backend::ActiveSet,
-            Backend::Auto => Backend::Riccati,
+        let backend_kind = match crate::footprint::resolve(settings.backend, &config) {
+            // The configuration's weights are positive but vanish in the scaled problem.
+            Backend::ActiveSet
+                if settings.backend == Backend::Auto && !ActiveSetBackend::applies(&problem) =>
+            {
+                Backend::Riccati
+            }
             chosen => chosen,
         };
         let backend = match backend_kind {

@@ -112,6 +112,28 @@ pub enum Error {
         /// The stage.
         stage: usize,
     },
+    /// The problem is too large: the estimate of its memory or of its work per step
+    /// ([`footprint`](crate::footprint)) exceeds [`SolverSettings::memory_limit`] or
+    /// [`SolverSettings::work_limit`](crate::SolverSettings::work_limit). Nothing was allocated.
+    /// `field` is the size that makes it large (`horizon`, `state_dimension` or
+    /// `input_dimension`), so a caller can report its own name for it.
+    ///
+    /// [`SolverSettings::memory_limit`]: crate::SolverSettings::memory_limit
+    #[error(
+        "`{field}` = {value} is too large: the problem needs about {estimate:.3e} of {resource}, above the limit of {limit:.3e}"
+    )]
+    TooLarge {
+        /// The configuration field that makes the problem large.
+        field: &'static str,
+        /// Its value.
+        value: usize,
+        /// Which estimate is over its limit.
+        resource: crate::Resource,
+        /// The estimate.
+        estimate: f64,
+        /// The limit it exceeds.
+        limit: f64,
+    },
     /// The QP solver could not be set up (this happens only when a controller is built).
     #[error("QP solver setup failed: {0}")]
     SolverSetup(&'static str),

@@ -176,6 +176,7 @@ mod controller;
 mod dense;
 mod discretize;
 mod error;
+mod footprint;
 mod problem;
 mod projection;
 mod riccati;
@@ -194,12 +195,14 @@ pub mod kernels {
 pub use certify::{CertifiedSolution, KktCertificate, certify};
 pub use condensed_qp::{CondensedQp, RowKind};
 pub use config::{
-    ActiveSetSettings, Backend, ClarabelSettings, Fallback, INFINITE_BOUND, Limits, ModelPattern,
-    MpcConfig, OsqpSettings, RiccatiSettings, SlackPenalty, SolverSettings, Weight,
+    ActiveSetSettings, Backend, ClarabelSettings, DEFAULT_MEMORY_LIMIT, DEFAULT_WORK_LIMIT,
+    Fallback, INFINITE_BOUND, Limits, ModelPattern, MpcConfig, OsqpSettings, RiccatiSettings,
+    SlackPenalty, SolverSettings, Weight,
 };
 pub use controller::Mpc;
 pub use discretize::{Discretizer, discretize_zoh};
 pub use error::Error;
+pub use footprint::{ALLOCATION_OVERHEAD, Footprint, Resource, footprint};
 /// The linear-algebra crate of this API (matrices are `nalgebra::DMatrix<f64>`).
 pub use nalgebra;
 pub use solution::{Failure, Solution, SolveInfo, SolveStatus};

@@ -222,36 +222,48 @@ fn soft_bounds(
     })
 }
 
+/// The sizes alone: at least one state, one input and one stage, at most 100000 stages (what
+/// [`crate::Mpc::new`] checks before its memory estimate).
+pub(crate) fn check_sizes(config: &MpcConfig) -> Result<(), Error> {
+    let (n, m, horizon) = (
+        config.state_dimension,
+        config.input_dimension,
+        config.horizon,
+    );
+    if n == 0 {
+        return Err(Error::InvalidValue {
+            field: "state_dimension",
+            index: 0,
+            value: 0.0,
+            reason: "must be at least 1",
+        });
+    }
+    if m == 0 {
+        return Err(Error::InvalidValue {
+            field: "input_dimension",
+            index: 0,
+            value: 0.0,
+            reason: "must be at least 1",
+        });
+    }
+    if horizon == 0 || horizon > 100_000 {
+        return Err(Error::InvalidValue {
+            field: "horizon",
+            index: 0,
+            value: horizon as f64,
+            reason: "must be in 1..=100000",
+        });
+    }
+    Ok(())
+}
+
 impl ProblemData {
     /// Validates `config` and builds the scaled problem.
     pub(crate) fn from_config(config: &MpcConfig) -> Result<Self, Error> {
         let n = config.state_dimension;
         let m = config.input_dimension;
         let horizon = config.horizon;
-        if n == 0 {
-            return Err(Error::InvalidValue {
-                field: "state_dimension",
-                index: 0,
-                value: 0.0,
-                reason: "must be at least 1",
-            });
-        }
-        if m == 0 {
-            return Err(Error::InvalidValue {
-                field: "input_dimension",
-                index: 0,
-                value: 0.0,
-                reason: "must be at least 1",
-            });
-        }
-        if horizon == 0 || horizon > 100_000 {
-            return Err(Error::InvalidValue {
-                field: "horizon",
-                index: 0,
-                value: horizon as f64,
-                reason: "must be in 1..=100000",
-            });
-        }
+        check_sizes(config)?;
         let user_q = config.state_weight.to_matrix("state_weight", n)?;
         check_symmetric_psd("state_weight", &user_q, false)?;
         let user_pf = match &config.terminal_weight {
