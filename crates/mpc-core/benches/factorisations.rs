@@ -1,5 +1,4 @@
-//! Whether faer pays for the active set's Cholesky factorisation (issue 15: "use it where it
-//! measurably pays, or say why not"). On a step whose stage models changed, the active set
+//! Whether faer pays for the active set's Cholesky factorisation. On a step whose stage models changed, the active set
 //! refactorises the condensed Hessian: for the thesis problem 40 x 40 (4 inputs, N = 10; also
 //! measured at N = 20 and 30, beyond the 64 variables where the supports' version applies),
 //! stage-major, and block sparse, because each input moves only its own cylinder (variables

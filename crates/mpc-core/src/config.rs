@@ -465,10 +465,9 @@ pub enum Backend {
     /// quadratic weight, and at most 12 inputs when a total-input limit is set), otherwise
     /// [`Backend::Riccati`]. Chosen once, in [`Mpc::new`](crate::Mpc::new);
     /// [`Mpc::backend`](crate::Mpc::backend) tells which one runs. The active set is the
-    /// default because it is exact and, on the thesis's MPC in its closed loop, several times
-    /// faster than the interior point at the median and over fifty times at p99
-    /// (`cargo bench -p sim-harness --bench closed_loop`); the interior point stays the answer
-    /// for the problems the active set cannot take.
+    /// default because it is exact and faster than the interior point on the thesis's MPC
+    /// (the figures are in the crate's README); the interior point stays the answer for the
+    /// problems the active set cannot take.
     #[default]
     Auto,
     /// A primal-dual interior-point method written for this problem's structure: the Newton
@@ -489,6 +488,15 @@ pub enum Backend {
     /// quadratic slack weights and at most 12 inputs with a total limit. Allocation-free per
     /// step.
     ActiveSet,
+    /// The exact dual active set of [`Backend::ActiveSet`] on the stage-wise problem: the same
+    /// iteration and the same answer, with the Hessian in the inputs factorised by a Riccati
+    /// recursion over the horizon instead of being formed and factorised densely. A model
+    /// change costs one recursion (linear in `N`) plus re-transforming the working set's rows
+    /// (each linear in its stage); a row's transform and the dual Hessian's products stop at
+    /// the row's stage. Each step starts from the previous working set. The same
+    /// requirements and settings as [`Backend::ActiveSet`]
+    /// ([`ActiveSetSettings`]); allocation-free per step.
+    RiccatiActiveSet,
     /// Clarabel (interior point, sparse LDL of the whole KKT matrix), on the sparse uncondensed
     /// QP built once and updated in place. Needs the `clarabel` feature (on by default). Its own
     /// settings: [`SolverSettings::clarabel`].
@@ -508,7 +516,7 @@ pub struct RiccatiSettings {
     /// Start each solve from the previous solution shifted by one stage (states re-simulated
     /// from the new measured state, slacks and multipliers pushed away from zero), instead of
     /// Mehrotra's cold starting point. In a receding-horizon loop consecutive problems differ
-    /// little and this saves about a third of the iterations; if a warm-started solve fails it
+    /// little and this saves iterations; if a warm-started solve fails it
     /// is repeated once from the cold start. [`Mpc::forget_previous_solution`] makes the next
     /// solve start cold. Default: `true`.
     ///
@@ -530,8 +538,8 @@ impl Default for RiccatiSettings {
 #[cfg_attr(feature = "serde", serde(deny_unknown_fields, default))]
 pub struct ClarabelSettings {
     /// Iterative refinement of each KKT solve (Clarabel's `iterative_refinement_enable`).
-    /// Default: `false` (on this kind of small, well-scaled problem it costs about 40 % of the
-    /// solve time and gains nothing).
+    /// Default: `false` (on this kind of small, well-scaled problem it costs time and gains
+    /// nothing).
     pub iterative_refinement: bool,
 }
 

@@ -5,7 +5,7 @@ use std::time::{Duration, Instant};
 use nalgebra::DMatrix;
 
 use crate::Error;
-use crate::active_set::ActiveSetBackend;
+use crate::active_set::{ActiveSetBackend, RiccatiActiveSetBackend};
 #[cfg(feature = "clarabel")]
 use crate::backend_clarabel::ClarabelBackend;
 #[cfg(feature = "osqp")]
@@ -31,6 +31,7 @@ struct ContinuousCache {
 enum BackendImpl {
     Riccati(Box<RiccatiBackend>),
     ActiveSet(Box<ActiveSetBackend>),
+    RiccatiActiveSet(Box<RiccatiActiveSetBackend>),
     #[cfg(feature = "clarabel")]
     Clarabel(Box<ClarabelBackend>),
     #[cfg(feature = "osqp")]
@@ -117,6 +118,9 @@ impl Mpc {
             Backend::ActiveSet => {
                 BackendImpl::ActiveSet(Box::new(ActiveSetBackend::new(&problem, &settings)?))
             }
+            Backend::RiccatiActiveSet => BackendImpl::RiccatiActiveSet(Box::new(
+                RiccatiActiveSetBackend::new(&problem, &settings)?,
+            )),
             #[cfg(feature = "clarabel")]
             Backend::Clarabel => {
                 BackendImpl::Clarabel(Box::new(ClarabelBackend::new(&problem, &data, &settings)?))
@@ -185,6 +189,7 @@ impl Mpc {
         match &self.backend {
             BackendImpl::Riccati(_) => Backend::Riccati,
             BackendImpl::ActiveSet(_) => Backend::ActiveSet,
+            BackendImpl::RiccatiActiveSet(_) => Backend::RiccatiActiveSet,
             #[cfg(feature = "clarabel")]
             BackendImpl::Clarabel(_) => Backend::Clarabel,
             #[cfg(feature = "osqp")]
@@ -215,7 +220,9 @@ impl Mpc {
             BackendImpl::Clarabel(backend) => Some(backend.dimensions()),
             #[cfg(feature = "osqp")]
             BackendImpl::Osqp(backend) => Some(backend.dimensions()),
-            BackendImpl::Riccati(_) | BackendImpl::ActiveSet(_) => None,
+            BackendImpl::Riccati(_)
+            | BackendImpl::ActiveSet(_)
+            | BackendImpl::RiccatiActiveSet(_) => None,
         }
     }
 
@@ -617,6 +624,9 @@ impl Mpc {
             BackendImpl::ActiveSet(backend) => {
                 backend.solve(&self.problem, &self.data, deadline, &mut self.scaled)
             }
+            BackendImpl::RiccatiActiveSet(backend) => {
+                backend.solve(&self.problem, &self.data, deadline, &mut self.scaled)
+            }
             #[cfg(feature = "clarabel")]
             BackendImpl::Clarabel(backend) => {
                 backend.solve(&self.problem, &self.data, deadline, &mut self.scaled)
@@ -688,6 +698,10 @@ impl Mpc {
                 backend.set_max_iterations(max_iterations);
                 self.settings.active_set.max_iterations = max_iterations;
             }
+            BackendImpl::RiccatiActiveSet(backend) => {
+                backend.set_max_iterations(max_iterations);
+                self.settings.active_set.max_iterations = max_iterations;
+            }
             #[cfg(feature = "clarabel")]
             BackendImpl::Clarabel(backend) => backend.set_max_iterations(max_iterations)?,
             #[cfg(feature = "osqp")]
@@ -710,6 +724,7 @@ impl Mpc {
         match &mut self.backend {
             BackendImpl::Riccati(backend) => backend.forget(),
             BackendImpl::ActiveSet(backend) => backend.forget(),
+            BackendImpl::RiccatiActiveSet(backend) => backend.forget(),
             #[cfg(feature = "clarabel")]
             BackendImpl::Clarabel(_) => {}
             #[cfg(feature = "osqp")]

@@ -175,7 +175,7 @@ fn active_set_bytes(s: &Sizes) -> f64 {
         + words(4.0, variables)
         + words(1.0, n * variables);
     let catalogue = words(8.0, n + m) + totals;
-    let dual = words(1.0, capacity * capacity)
+    let dual = words(1.0, capacity * capacity / 2.0)
         + words(10.0, capacity)
         + capacity * 64.0
         + words(1.0, capacity * variables)
@@ -194,6 +194,47 @@ fn active_set_work(s: &Sizes) -> f64 {
         + variables * variables * variables / 3.0;
     // Ten working-set changes, each a forward substitution and products with the set.
     rebuild + 10.0 * 4.0 * variables * variables
+}
+
+/// The stage-wise active set's working-set capacity (its `stagewise_capacity`).
+fn stagewise_capacity(s: &Sizes) -> f64 {
+    s.horizon * s.m + 2.0 * s.horizon * (s.soft_states + s.soft_inputs())
+}
+
+fn stagewise_bytes(s: &Sizes) -> f64 {
+    let (n, m, horizon) = (s.n, s.m, s.horizon);
+    let variables = horizon * m;
+    let capacity = stagewise_capacity(s);
+    let totals = if s.total { 2f64.powf(m) } else { 0.0 };
+    let row_count = horizon * (2.0 * m + totals + 2.0 * n);
+    let factor = words(horizon, n * n)
+        + words(2.0 * horizon, n * m)
+        + words(2.0 * horizon, m * m)
+        + words(16.0, (n + m) * (n + m))
+        + words(3.0, variables)
+        + words(1.0, horizon * n)
+        + words(8.0, n + m);
+    let catalogue = words(8.0, n + m) + totals;
+    let dual = words(1.0, capacity * capacity / 2.0)
+        + words(10.0, capacity)
+        + capacity * 80.0
+        + words(1.0, capacity * variables)
+        + 2.0 * (4.0 * row_count + ALLOCATION_OVERHEAD)
+        + words(3.0, variables)
+        + words(horizon, n);
+    factor + catalogue + dual
+}
+
+fn stagewise_work(s: &Sizes) -> f64 {
+    let (n, m, horizon) = (s.n, s.m, s.horizon);
+    let stage = n + m;
+    let recursion = horizon * (4.0 * n * n * n + 8.0 * n * n * m + 6.0 * n * m * m + m * m * m);
+    // A working set of about one row per input and stage, each re-transformed over half the
+    // horizon on a model change; ten changes of the set, each a transform, products with the
+    // set and a forward pass.
+    let rows = 0.5 * horizon * m;
+    let pass = horizon * 4.0 * stage * stage;
+    recursion + rows * 0.5 * pass + 10.0 * (2.0 * pass + rows * horizon * m)
 }
 
 /// The sparse QP of the general solvers (Clarabel, OSQP): variables and nonzeros, and what
@@ -255,6 +296,7 @@ pub fn footprint(config: &MpcConfig, backend: Backend) -> Footprint {
 fn estimate(sizes: &Sizes, backend: Backend) -> Footprint {
     let (bytes, work) = match backend {
         Backend::ActiveSet => (active_set_bytes(sizes), active_set_work(sizes)),
+        Backend::RiccatiActiveSet => (stagewise_bytes(sizes), stagewise_work(sizes)),
         #[cfg(feature = "clarabel")]
         Backend::Clarabel => (sparse_bytes(sizes), sparse_work(sizes)),
         #[cfg(feature = "osqp")]
@@ -323,10 +365,11 @@ mod tests {
         config.input_limits = Some(crate::Limits::symmetric(&[1.0; 4]));
         config.total_input_limit = Some(2.0);
         let estimate = footprint(&config, Backend::ActiveSet);
-        // The working set's factor alone, which is what the allocation failed on: (N m + 4 N n)^2
-        // f64 = 36000^2 * 8 bytes = 10.4 GB; its transformed rows add 1.2 GB.
+        // The working set's factor, which is what the allocation failed on, (N m + 4 N n)^2 f64
+        // = 36000^2 * 8 bytes = 10.4 GB unpacked, now packed: 5.2 GB; its transformed rows
+        // add 1.2 GB.
         assert!(
-            estimate.bytes > 11.5e9 && estimate.bytes < 12.5e9,
+            estimate.bytes > 6.3e9 && estimate.bytes < 7.0e9,
             "{}",
             estimate.bytes
         );

@@ -98,8 +98,9 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 //!
-//! `examples/cylinders.rs` runs the thesis-sized problem (four cylinders, pump limit, area
-//! scheduled on the flow direction) in closed loop: `cargo run -p mpc-core --example cylinders`.
+//! `examples/worst_case.rs` runs the thesis-sized problem (four cylinders, pump limit, area
+//! scheduled on the flow direction) in closed loop under random joystick sessions:
+//! `cargo run --release -p mpc-core --example worst_case`.
 //!
 //! # Infeasibility and failure
 //!
@@ -132,13 +133,19 @@
 //! the horizon, with the slacks, the total-limit auxiliaries and the move-suppression coupling
 //! eliminated stage by stage; it never forms the whole QP and allocates nothing per step. In a
 //! receding-horizon loop it starts each solve from the previous solution shifted by one stage
-//! ([`RiccatiSettings::warm_start`]), which saves about a third of the iterations.
+//! ([`RiccatiSettings::warm_start`]).
 //! [`Backend::ActiveSet`] is exact: a dual active-set method (in the manner of DAQP) on the
 //! condensed problem, the states eliminated, the total limit written as its `2^m` sign rows per
 //! stage (a strictly convex form without auxiliaries), the soft bounds' slacks brought in only
 //! when their row is violated; the working set's `L D L'` factor is updated row by row and
 //! kept from step to step while the model is unchanged, and each solve starts from the previous
 //! working set. It stops at the optimum up to rounding (settings: [`ActiveSetSettings`]).
+//! [`Backend::RiccatiActiveSet`] runs the same iteration on the stage-wise problem: the
+//! Hessian in the inputs is factorised by a Riccati recursion over the horizon instead of
+//! being formed and factorised densely, a row's transform is the recursion's backward pass
+//! from the row's stage, and the dual Hessian's products stop at the earlier of two rows'
+//! stages, so a model change costs time linear in `N` (plus the working set's rows), where the
+//! condensed factor costs `N^3`.
 //! `Backend::Clarabel` (feature `clarabel`, on by default) solves the sparse uncondensed QP with
 //! Clarabel, set up once (presolve off) and updated in place each step (`update_A` when the
 //! model changed, `update_q`, `update_b`). `Backend::Osqp` (feature `osqp`) gives the same

@@ -14,8 +14,16 @@ use mpc_core::{
 use proptest::prelude::*;
 
 fn active_set() -> SolverSettings {
+    exact(Backend::ActiveSet)
+}
+
+/// The two exact backends: the dual active set on the condensed problem and on the
+/// stage-wise problem (the same iteration over another factor of the Hessian).
+const EXACT: [Backend; 2] = [Backend::ActiveSet, Backend::RiccatiActiveSet];
+
+fn exact(backend: Backend) -> SolverSettings {
     SolverSettings {
-        backend: Backend::ActiveSet,
+        backend,
         ..SolverSettings::default()
     }
 }
@@ -80,10 +88,26 @@ fn auto_solves_as_the_backend_it_chose() {
 
 #[test]
 fn thesis_steps_match_the_certified_optimum() {
+    // 300 steps at the thesis's horizon; at N = 40 (160 variables, where the certified
+    // reference itself is slow) the first 40.
+    for (backend, horizon, steps) in [
+        (Backend::ActiveSet, 10, 300),
+        (Backend::RiccatiActiveSet, 10, 300),
+        (Backend::RiccatiActiveSet, 40, 40),
+    ] {
+        thesis_steps_match(backend, horizon, steps);
+    }
+}
+
+fn thesis_steps_match(backend: Backend, horizon: usize, steps: usize) {
+    let config = MpcConfig {
+        horizon,
+        ..hydraulic::thesis_config()
+    };
     let mut recorder =
-        Mpc::new(hydraulic::thesis_config(), SolverSettings::default()).expect("valid test data");
-    let records = hydraulic::record_closed_loop(&mut recorder, 300);
-    let mut mpc = Mpc::new(hydraulic::thesis_config(), active_set()).expect("valid test data");
+        Mpc::new(config.clone(), SolverSettings::default()).expect("valid test data");
+    let records = hydraulic::record_closed_loop(&mut recorder, steps);
+    let mut mpc = Mpc::new(config, exact(backend)).expect("valid test data");
     let mut worst: f64 = 0.0;
     let mut iterations = Vec::new();
     for (step, record) in records.iter().enumerate() {
@@ -100,7 +124,9 @@ fn thesis_steps_match_the_certified_optimum() {
         let expected = qp.first_input(exact.z.as_slice());
         let solution = mpc
             .solve(&record.x0, &record.u_prev)
-            .unwrap_or_else(|failure| panic!("step {step}: {}", failure.error));
+            .unwrap_or_else(|failure| {
+                panic!("{backend:?} N {horizon} step {step}: {}", failure.error)
+            });
         iterations.push(solution.iterations());
         for (a, b) in solution.first_input().iter().zip(&expected) {
             worst = worst.max((a - b).abs() / hydraulic::VALVE_FLOW_MAX);
@@ -108,12 +134,13 @@ fn thesis_steps_match_the_certified_optimum() {
     }
     iterations.sort_unstable();
     println!(
-        "worst {worst:e}, iterations median {} max {}",
-        iterations[150], iterations[299]
+        "{backend:?} N {horizon}: worst {worst:e}, iterations median {} max {}",
+        iterations[steps / 2],
+        iterations[steps - 1]
     );
     assert!(
         worst <= 1e-9,
-        "first input off by {worst:e} of the valve limit"
+        "{backend:?} N {horizon}: first input off by {worst:e} of the valve limit"
     );
 }
 
@@ -189,9 +216,16 @@ fn controller(case: &RandomCase, settings: SolverSettings) -> Mpc {
 /// `case`'s controller in closed loop for eight steps (the model changing at steps 0, 3 and
 /// 6): every plan within 1e-9 of the input limit of the certified optimum.
 fn check_closed_loop(case: &RandomCase) -> Result<(), TestCaseError> {
+    for backend in EXACT {
+        check_closed_loop_with(case, backend)?;
+    }
+    Ok(())
+}
+
+fn check_closed_loop_with(case: &RandomCase, backend: Backend) -> Result<(), TestCaseError> {
     let (n, m) = (case.n, case.m);
     let at = |k: usize| case.values[k % case.values.len()];
-    let mut mpc = controller(case, active_set());
+    let mut mpc = controller(case, exact(backend));
     let input_scale = mpc
         .config()
         .input_limits
@@ -228,7 +262,7 @@ fn check_closed_loop(case: &RandomCase) -> Result<(), TestCaseError> {
                 let error = (solution.input(k)[i] - expected).abs();
                 prop_assert!(
                     error <= 1e-9 * input_scale,
-                    "step {step}, u_{k}[{i}]: {} vs {expected} ({error:e})",
+                    "{backend:?} step {step}, u_{k}[{i}]: {} vs {expected} ({error:e})",
                     solution.input(k)[i]
                 );
             }

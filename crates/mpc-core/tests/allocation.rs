@@ -25,7 +25,11 @@ fn solving_allocates_nothing() {
     let mut recorder =
         Mpc::new(hydraulic::thesis_config(), SolverSettings::default()).expect("valid test data");
     let records = hydraulic::record_closed_loop(&mut recorder, 120);
-    for backend in [Backend::ActiveSet, Backend::Riccati] {
+    for backend in [
+        Backend::ActiveSet,
+        Backend::RiccatiActiveSet,
+        Backend::Riccati,
+    ] {
         let mut mpc = Mpc::new(
             hydraulic::thesis_config(),
             SolverSettings {

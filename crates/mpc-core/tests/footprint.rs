@@ -94,7 +94,7 @@ fn the_estimate_bounds_the_allocation_and_large_problems_are_refused_before_allo
                     (field, value, resource),
                     ("horizon", 1000, Resource::Memory)
                 );
-                assert!(estimate > 1e10 && limit == mpc_core::DEFAULT_MEMORY_LIMIT as f64);
+                assert!(estimate > 6e9 && limit == mpc_core::DEFAULT_MEMORY_LIMIT as f64);
             }
             other => panic!("{backend:?}: {other:?}"),
         }

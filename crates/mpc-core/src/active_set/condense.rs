@@ -12,6 +12,10 @@
 
 use nalgebra::{DMatrix, DVector};
 
+use std::ops::Range;
+
+use super::factor::Factor;
+use super::rows::{Row, RowCatalogue};
 use crate::dense;
 use crate::problem::{ProblemData, StepData};
 
@@ -269,6 +273,46 @@ impl Condensed {
                 }
             }
         }
+    }
+}
+
+impl Factor for Condensed {
+    fn variables(&self) -> usize {
+        self.variables
+    }
+
+    fn factorise(&mut self, problem: &ProblemData, data: &StepData) -> bool {
+        self.update_model(problem, data)
+    }
+
+    fn load_step(&mut self, problem: &ProblemData, data: &StepData) {
+        self.update_vectors(problem, data);
+    }
+
+    fn transform_row(
+        &mut self,
+        row: Row,
+        catalogue: &RowCatalogue,
+        out: &mut [f64],
+    ) -> Range<usize> {
+        catalogue.coefficients(row, self, out);
+        self.transform(out);
+        // The products over the whole length, as before this trait (the same sums).
+        0..self.variables
+    }
+
+    fn gap(&self, row: Row, catalogue: &RowCatalogue, w: &[f64], _: Range<usize>) -> f64 {
+        catalogue.bound(row, self) - dense::dot(w, &self.unconstrained)
+    }
+
+    fn unconstrained(&self) -> &[f64] {
+        &self.unconstrained
+    }
+
+    fn primal(&mut self, data: &StepData, v: &[f64], u: &mut [f64], states: &mut [DVector<f64>]) {
+        u.copy_from_slice(v);
+        Condensed::primal(self, u);
+        self.simulate(data, u, states);
     }
 }
 

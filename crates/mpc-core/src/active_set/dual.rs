@@ -31,7 +31,7 @@ use std::time::Instant;
 
 use nalgebra::DVector;
 
-use super::condense::Condensed;
+use super::factor::Factor;
 use super::ldl::Ldl;
 use super::rows::{Row, RowCatalogue};
 use crate::problem::StepData;
@@ -51,10 +51,12 @@ struct Slot {
     bound: bool,
 }
 
-/// A row about to enter: its `U` part is in `DualActiveSet::candidate`.
+/// A row about to enter: its `U` part is in `DualActiveSet::candidate`, zero outside
+/// `support`.
 #[derive(Debug, Clone, Copy)]
 struct Entering {
     slot: Slot,
+    support: (usize, usize),
     /// Row number of the soft row (for the slack coupling), `None` for a hard row.
     soft: Option<usize>,
     /// `-1/sqrt(h)` for soft and bound rows, 0 for hard rows.
@@ -74,8 +76,10 @@ pub(crate) struct DualActiveSet {
     lambda: Vec<f64>,
     target: Vec<f64>,
     linear: Vec<f64>,
-    /// `U` parts of `w_i`, slot-major (`capacity x variables`).
+    /// `U` parts of `w_i`, slot-major (`capacity x variables`), each valid (and the row's
+    /// nonzeros) inside its `support`.
     transformed: Vec<f64>,
+    support: Vec<(usize, usize)>,
     /// Row number -> slot of the row / of its bound row, or `NOT_IN_SET`.
     slot_of: Vec<u32>,
     bound_slot_of: Vec<u32>,
@@ -92,8 +96,13 @@ pub(crate) struct DualActiveSet {
 }
 
 impl DualActiveSet {
-    pub(crate) fn new(condensed: &Condensed, catalogue: &RowCatalogue, capacity: usize) -> Self {
-        let variables = condensed.variables;
+    pub(crate) fn new(
+        variables: usize,
+        n: usize,
+        horizon: usize,
+        catalogue: &RowCatalogue,
+        capacity: usize,
+    ) -> Self {
         Self {
             variables,
             capacity,
@@ -105,6 +114,7 @@ impl DualActiveSet {
             target: vec![0.0; capacity],
             linear: Vec::with_capacity(capacity),
             transformed: vec![0.0; capacity * variables],
+            support: Vec::with_capacity(capacity),
             slot_of: vec![NOT_IN_SET; catalogue.count()],
             bound_slot_of: vec![NOT_IN_SET; catalogue.count()],
             column: vec![0.0; capacity],
@@ -114,7 +124,7 @@ impl DualActiveSet {
             saved: Vec::with_capacity(capacity),
             v: vec![0.0; variables],
             u: vec![0.0; variables],
-            states: vec![DVector::zeros(condensed.n); condensed.horizon],
+            states: vec![DVector::zeros(n); horizon],
             max_iterations: 100,
         }
     }
@@ -136,6 +146,7 @@ impl DualActiveSet {
         self.slack.clear();
         self.lambda.clear();
         self.linear.clear();
+        self.support.clear();
         self.ldl.clear();
     }
 
@@ -153,7 +164,12 @@ impl DualActiveSet {
     }
 
     /// The entering row's data for `slot`: its `U` part written into `candidate`.
-    fn prepare(&mut self, slot: Slot, condensed: &Condensed, catalogue: &RowCatalogue) -> Entering {
+    fn prepare<F: Factor>(
+        &mut self,
+        slot: Slot,
+        factor: &mut F,
+        catalogue: &RowCatalogue,
+    ) -> Entering {
         let penalty = catalogue.penalty(slot.row);
         let (soft, slack) = match penalty {
             Some((_, h)) => (Some(catalogue.id(slot.row)), -1.0 / h.sqrt()),
@@ -162,21 +178,19 @@ impl DualActiveSet {
         // The slack part of v_0 is -rho / sqrt(h), so w . v_0 gains rho / h.
         let slack_term = penalty.map_or(0.0, |(rho, h)| rho / h);
         if slot.bound {
-            self.candidate.fill(0.0);
             return Entering {
                 slot,
+                support: (0, 0),
                 soft,
                 slack,
                 linear: -slack_term,
             };
         }
-        catalogue.coefficients(slot.row, condensed, &mut self.candidate);
-        condensed.transform(&mut self.candidate);
-        let linear = catalogue.bound(slot.row, condensed)
-            - crate::dense::dot(&self.candidate, &condensed.unconstrained)
-            - slack_term;
+        let support = factor.transform_row(slot.row, catalogue, &mut self.candidate);
+        let linear = factor.gap(slot.row, catalogue, &self.candidate, support.clone()) - slack_term;
         Entering {
             slot,
+            support: (support.start, support.end),
             soft,
             slack,
             linear,
@@ -188,10 +202,18 @@ impl DualActiveSet {
     fn try_append(&mut self, entering: &Entering, lambda: f64, catalogue: &RowCatalogue) -> bool {
         let size = self.slots.len();
         let entering_has_u = !entering.slot.bound;
+        let (start, end) = entering.support;
         for slot in 0..size {
             let mut value = 0.0;
             if entering_has_u && !self.slots[slot].bound {
-                value = crate::dense::dot(self.u_part(slot), &self.candidate);
+                let (first, last) = self.support[slot];
+                let (first, last) = (first.max(start), last.min(end));
+                if first < last {
+                    value = crate::dense::dot(
+                        &self.u_part(slot)[first..last],
+                        &self.candidate[first..last],
+                    );
+                }
             }
             if entering.soft.is_some() && self.soft[slot] == entering.soft {
                 value += self.slack[slot] * entering.slack;
@@ -200,7 +222,7 @@ impl DualActiveSet {
         }
         let mut diagonal = entering.slack * entering.slack;
         if entering_has_u {
-            diagonal += crate::dense::dot(&self.candidate, &self.candidate);
+            diagonal += crate::dense::dot(&self.candidate[start..end], &self.candidate[start..end]);
         }
         let pivot = self.ldl.schur(&self.column, diagonal, &mut self.scratch);
         let accepted = pivot > DEPENDENCE_TOLERANCE * diagonal.max(f64::MIN_POSITIVE)
@@ -208,8 +230,10 @@ impl DualActiveSet {
             && !self.ldl.is_full();
         if accepted {
             self.ldl.append(&self.scratch, pivot);
-            let range = size * self.variables..(size + 1) * self.variables;
-            self.transformed[range].copy_from_slice(&self.candidate);
+            let offset = size * self.variables;
+            self.transformed[offset + start..offset + end]
+                .copy_from_slice(&self.candidate[start..end]);
+            self.support.push(entering.support);
             self.slots.push(entering.slot);
             self.soft.push(entering.soft);
             self.slack.push(entering.slack);
@@ -234,6 +258,7 @@ impl DualActiveSet {
         self.slack.remove(slot);
         self.lambda.remove(slot);
         self.linear.remove(slot);
+        self.support.remove(slot);
         for index in slot..self.slots.len() {
             let moved = self.slots[index];
             *self.table(moved, catalogue) = index as u32;
@@ -243,23 +268,28 @@ impl DualActiveSet {
     /// Re-enters the working set after the model changed: every `w_i` recomputed, the factor
     /// rebuilt by appending the rows again in their order (a row now dependent on the ones
     /// before it is dropped with its multiplier: the set stays dual feasible).
-    pub(crate) fn refactor(&mut self, condensed: &Condensed, catalogue: &RowCatalogue) {
+    pub(crate) fn refactor<F: Factor>(&mut self, factor: &mut F, catalogue: &RowCatalogue) {
         self.saved.clear();
         for (slot, lambda) in self.slots.iter().zip(&self.lambda) {
             self.saved.push((*slot, *lambda));
         }
+        self.reenter(factor, catalogue);
+    }
+
+    /// Empties the set and appends the rows of `saved` again, in order.
+    fn reenter<F: Factor>(&mut self, factor: &mut F, catalogue: &RowCatalogue) {
         self.clear(catalogue);
         for index in 0..self.saved.len() {
             let (slot, lambda) = self.saved[index];
-            let entering = self.prepare(slot, condensed, catalogue);
+            let entering = self.prepare(slot, factor, catalogue);
             self.try_append(&entering, lambda, catalogue);
         }
     }
 
     /// Solves with the current `Condensed` data from the current working set.
-    pub(crate) fn solve(
+    pub(crate) fn solve<F: Factor>(
         &mut self,
-        condensed: &Condensed,
+        factor: &mut F,
         catalogue: &RowCatalogue,
         data: &StepData,
         deadline: Option<Instant>,
@@ -271,9 +301,8 @@ impl DualActiveSet {
             self.linear[slot] = if bound {
                 -slack_term
             } else {
-                catalogue.bound(row, condensed)
-                    - crate::dense::dot(self.u_part(slot), &condensed.unconstrained)
-                    - slack_term
+                let (first, last) = self.support[slot];
+                factor.gap(row, catalogue, self.u_part(slot), first..last) - slack_term
             };
         }
         let mut iterations = 0u32;
@@ -316,11 +345,11 @@ impl DualActiveSet {
             }
             self.lambda[..size].copy_from_slice(&self.target[..size]);
             self.drop_orphan_bounds(catalogue);
-            self.recover_primal(condensed, data);
+            self.recover_primal(factor, data);
             match self.most_violated(catalogue) {
                 None => return (SolveStatus::Solved, iterations),
                 Some(slot) => {
-                    if !self.add(slot, condensed, catalogue) {
+                    if !self.add(slot, factor, catalogue) {
                         return (SolveStatus::Infeasible, iterations);
                     }
                 }
@@ -369,25 +398,25 @@ impl DualActiveSet {
     }
 
     /// `v = v_0 - sum lambda_i w_i` (the `U` part), `U = L'^-1 v`, states simulated.
-    fn recover_primal(&mut self, condensed: &Condensed, data: &StepData) {
-        self.v.copy_from_slice(&condensed.unconstrained);
+    fn recover_primal<F: Factor>(&mut self, factor: &mut F, data: &StepData) {
+        self.v.copy_from_slice(factor.unconstrained());
         for slot in 0..self.slots.len() {
             let lambda = self.lambda[slot];
             if lambda != 0.0 && !self.slots[slot].bound {
-                let w = &self.transformed[slot * self.variables..(slot + 1) * self.variables];
-                for (target, value) in self.v.iter_mut().zip(w) {
+                let (first, last) = self.support[slot];
+                let offset = slot * self.variables;
+                let w = &self.transformed[offset + first..offset + last];
+                for (target, value) in self.v[first..last].iter_mut().zip(w) {
                     *target -= lambda * value;
                 }
             }
         }
-        self.u.copy_from_slice(&self.v);
-        condensed.primal(&mut self.u);
-        condensed.simulate(data, &self.u, &mut self.states);
+        factor.primal(data, &self.v, &mut self.u, &mut self.states);
     }
 
     /// Brings a violated row into the working set, after null-space steps while it depends on
     /// the set. Returns `false` if the problem is infeasible (no multiplier can block).
-    fn add(&mut self, slot: Slot, condensed: &Condensed, catalogue: &RowCatalogue) -> bool {
+    fn add<F: Factor>(&mut self, slot: Slot, factor: &mut F, catalogue: &RowCatalogue) -> bool {
         // A soft row entering from the implicit state: its bound row first, explicit at `rho`
         // (always independent: nothing else touches that slack).
         if !slot.bound
@@ -399,14 +428,14 @@ impl DualActiveSet {
                     row: slot.row,
                     bound: true,
                 },
-                condensed,
+                factor,
                 catalogue,
             );
             if !self.try_append(&bound, rho, catalogue) {
                 return false;
             }
         }
-        let entering = self.prepare(slot, condensed, catalogue);
+        let entering = self.prepare(slot, factor, catalogue);
         let mut lambda = 0.0;
         for _ in 0..=self.capacity {
             if self.try_append(&entering, lambda, catalogue) {

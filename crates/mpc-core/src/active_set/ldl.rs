@@ -6,10 +6,16 @@
 pub(crate) struct Ldl {
     capacity: usize,
     size: usize,
-    /// Unit lower triangle, row-major with stride `capacity` (diagonal not stored).
+    /// Unit lower triangle, row by row, packed: row `i` (its `i` entries left of the
+    /// diagonal, which is not stored) starts at `i (i - 1) / 2`.
     lower: Vec<f64>,
     diagonal: Vec<f64>,
     work: Vec<f64>,
+}
+
+/// Where row `i` of the packed triangle starts.
+fn start(i: usize) -> usize {
+    i * i.saturating_sub(1) / 2
 }
 
 impl Ldl {
@@ -17,7 +23,7 @@ impl Ldl {
         Self {
             capacity,
             size: 0,
-            lower: vec![0.0; capacity * capacity],
+            lower: vec![0.0; capacity * capacity.saturating_sub(1) / 2],
             diagonal: vec![0.0; capacity],
             work: vec![0.0; capacity],
         }
@@ -42,7 +48,7 @@ impl Ldl {
         let size = self.size;
         let mut pivot = diagonal;
         for i in 0..size {
-            let row = &self.lower[i * self.capacity..i * self.capacity + i];
+            let row = &self.lower[start(i)..start(i) + i];
             let value = column[i] - crate::dense::dot(row, &scratch[..i]);
             scratch[i] = value;
             pivot -= value * value / self.diagonal[i];
@@ -53,7 +59,7 @@ impl Ldl {
     /// Appends a row/column whose [`Ldl::schur`] gave `pivot` and `scratch`.
     pub(crate) fn append(&mut self, scratch: &[f64], pivot: f64) {
         let size = self.size;
-        let row = size * self.capacity;
+        let row = start(size);
         for i in 0..size {
             self.lower[row + i] = scratch[i] / self.diagonal[i];
         }
@@ -63,12 +69,12 @@ impl Ldl {
 
     /// Removes row/column `index`.
     pub(crate) fn remove(&mut self, index: usize) {
-        let (size, stride) = (self.size, self.capacity);
+        let size = self.size;
         debug_assert!(index < size);
         // Column `index` below the diagonal, then rows shifted up without that column.
         for r in index + 1..size {
-            self.work[r - 1] = self.lower[r * stride + index];
-            let (source, target) = (r * stride, (r - 1) * stride);
+            self.work[r - 1] = self.lower[start(r) + index];
+            let (source, target) = (start(r), start(r - 1));
             for c in 0..index {
                 self.lower[target + c] = self.lower[source + c];
             }
@@ -90,17 +96,17 @@ impl Ldl {
             alpha = previous * alpha / updated;
             self.diagonal[j] = updated;
             for r in j + 1..self.size {
-                self.work[r] -= p * self.lower[r * stride + j];
-                self.lower[r * stride + j] += beta * self.work[r];
+                self.work[r] -= p * self.lower[start(r) + j];
+                self.lower[start(r) + j] += beta * self.work[r];
             }
         }
     }
 
     /// Solves `L D L' x = b` in place.
     pub(crate) fn solve(&self, values: &mut [f64]) {
-        let (size, stride) = (self.size, self.capacity);
+        let size = self.size;
         for i in 0..size {
-            let row = &self.lower[i * stride..i * stride + i];
+            let row = &self.lower[start(i)..start(i) + i];
             values[i] -= crate::dense::dot(row, &values[..i]);
         }
         for i in 0..size {
@@ -109,7 +115,7 @@ impl Ldl {
         for i in (0..size).rev() {
             let value = values[i];
             for k in 0..i {
-                values[k] -= self.lower[i * stride + k] * value;
+                values[k] -= self.lower[start(i) + k] * value;
             }
         }
     }

@@ -1,6 +1,11 @@
-//! `Backend::ActiveSet`: an exact dual active-set method on the condensed problem, one
-//! concern per file:
-//! - `condense.rs`: states eliminated, `H = L L'`, the change of variables `v = L'U`;
+//! `Backend::ActiveSet` and `Backend::RiccatiActiveSet`: an exact dual active-set method over
+//! a factor of the Hessian in the inputs, one concern per file:
+//! - `factor.rs`: what the iteration needs of the factor (transformed rows `w = L^-1 g`, the
+//!   gaps at the unconstrained minimiser, the primal of a transformed point);
+//! - `condense.rs`: the condensed problem, states eliminated, `H = L L'` formed and factorised
+//!   densely (`Backend::ActiveSet`);
+//! - `stagewise.rs`: the stage-wise problem, the factor a Riccati recursion over the horizon
+//!   (`Backend::RiccatiActiveSet`: linear in `N` where the condensed factor is cubic);
 //! - `rows.rs`: the constraint rows (input box, the total limit as its sign rows, soft state
 //!   box), generated on demand, and the search for the most violated one;
 //! - `ldl.rs`: the `L D L'` factor of the working set's dual Hessian, updated per row;
@@ -12,12 +17,16 @@
 //! of order one there): the answer is the exact optimum up to rounding, not to a tolerance,
 //! and [`SolverSettings::tolerance`] does not apply. An iteration is one change of the working
 //! set; [`ActiveSetSettings::max_iterations`](crate::ActiveSetSettings::max_iterations) limits
-//! them.
+//! them. Both keep the working set from step to step by stage (not moved one stage with the
+//! horizon: on references that hold the operator's command over the horizon the unmoved set
+//! needs one iteration at the median, the moved one twenty).
 
 pub(crate) mod condense;
 mod dual;
+mod factor;
 mod ldl;
 mod rows;
+mod stagewise;
 
 use std::time::Instant;
 
@@ -28,15 +37,25 @@ use crate::solution::SolveStatus;
 
 use condense::Condensed;
 use dual::DualActiveSet;
+use factor::Factor;
 use rows::RowCatalogue;
+use stagewise::StageFactor;
 
-pub(crate) struct ActiveSetBackend {
-    condensed: Condensed,
+/// The exact dual active set over one of the factors of `H`: the condensed problem's dense
+/// Cholesky factor (`Backend::ActiveSet`) or the stage-wise Riccati factor
+/// (`Backend::RiccatiActiveSet`).
+pub(crate) struct DualBackend<F> {
+    factor: F,
     catalogue: RowCatalogue,
     dual: DualActiveSet,
     /// `H` and its factor match the current model.
     has_model: bool,
 }
+
+/// `Backend::ActiveSet`.
+pub(crate) type ActiveSetBackend = DualBackend<Condensed>;
+/// `Backend::RiccatiActiveSet`.
+pub(crate) type RiccatiActiveSetBackend = DualBackend<StageFactor>;
 
 fn positive_slack_weights(
     field: &'static str,
@@ -55,7 +74,7 @@ fn positive_slack_weights(
     Ok(())
 }
 
-impl ActiveSetBackend {
+impl<F> DualBackend<F> {
     /// Whether this backend can take `problem` (what [`ActiveSetBackend::new`] checks): a
     /// positive quadratic weight on every soft bound, and at most
     /// [`MAX_SIGN_ROW_INPUTS`](crate::condensed_qp::MAX_SIGN_ROW_INPUTS) inputs when a total
@@ -69,7 +88,7 @@ impl ActiveSetBackend {
                 || problem.m <= crate::condensed_qp::MAX_SIGN_ROW_INPUTS)
     }
 
-    pub(crate) fn new(problem: &ProblemData, settings: &SolverSettings) -> Result<Self, Error> {
+    fn check(problem: &ProblemData) -> Result<(), Error> {
         positive_slack_weights("state_slack.quadratic", &problem.state_soft)?;
         if let Some(soft) = &problem.input_soft {
             positive_slack_weights("input_slack.quadratic", soft)?;
@@ -81,9 +100,16 @@ impl ActiveSetBackend {
                 field: "input_dimension",
                 index: 0,
                 value: problem.m as f64,
-                reason: "Backend::ActiveSet writes the total limit as 2^m sign rows: at most 12 inputs",
+                reason: "the active sets write the total limit as 2^m sign rows: at most 12 inputs",
             });
         }
+        Ok(())
+    }
+}
+
+impl ActiveSetBackend {
+    pub(crate) fn new(problem: &ProblemData, settings: &SolverSettings) -> Result<Self, Error> {
+        Self::check(problem)?;
         let condensed = Condensed::new(problem);
         let catalogue = RowCatalogue::new(problem);
         let soft_inputs = problem
@@ -95,16 +121,57 @@ impl ActiveSetBackend {
         // slack).
         let soft_rows = 2 * problem.horizon * (problem.state_soft.indices.len() + soft_inputs);
         let capacity = condensed.variables + 2 * soft_rows;
-        let mut dual = DualActiveSet::new(&condensed, &catalogue, capacity);
+        let mut dual = DualActiveSet::new(
+            condensed.variables,
+            problem.n,
+            problem.horizon,
+            &catalogue,
+            capacity,
+        );
         dual.max_iterations = settings.active_set.max_iterations;
         Ok(Self {
-            condensed,
+            factor: condensed,
             catalogue,
             dual,
             has_model: false,
         })
     }
+}
 
+/// The working-set capacity of the stage-wise backend: a working set is linearly independent
+/// in `(U, e)`, whose dimension is `N m` plus one slack per soft row in the set.
+pub(crate) fn stagewise_capacity(problem: &ProblemData) -> usize {
+    let soft_inputs = problem
+        .input_soft
+        .as_ref()
+        .map_or(0, |soft| soft.indices.len());
+    let soft_rows = 2 * problem.horizon * (problem.state_soft.indices.len() + soft_inputs);
+    problem.horizon * problem.m + soft_rows
+}
+
+impl RiccatiActiveSetBackend {
+    pub(crate) fn new(problem: &ProblemData, settings: &SolverSettings) -> Result<Self, Error> {
+        Self::check(problem)?;
+        let factor = StageFactor::new(problem);
+        let catalogue = RowCatalogue::new(problem);
+        let mut dual = DualActiveSet::new(
+            factor.variables(),
+            problem.n,
+            problem.horizon,
+            &catalogue,
+            stagewise_capacity(problem),
+        );
+        dual.max_iterations = settings.active_set.max_iterations;
+        Ok(Self {
+            factor,
+            catalogue,
+            dual,
+            has_model: false,
+        })
+    }
+}
+
+impl<F: Factor> DualBackend<F> {
     pub(crate) fn set_max_iterations(&mut self, max_iterations: u32) {
         self.dual.max_iterations = max_iterations;
     }
@@ -122,19 +189,19 @@ impl ActiveSetBackend {
         out: &mut ScaledSolution,
     ) -> (SolveStatus, u32) {
         if data.model_changed || !self.has_model {
-            self.has_model = self.condensed.update_model(problem, data);
+            self.has_model = self.factor.factorise(problem, data);
             if !self.has_model {
                 self.dual.clear(&self.catalogue);
                 return (SolveStatus::NumericalError, 0);
             }
-            self.dual.refactor(&self.condensed, &self.catalogue);
+            self.dual.refactor(&mut self.factor, &self.catalogue);
         }
-        self.condensed.update_vectors(problem, data);
+        self.factor.load_step(problem, data);
         let warm = self.dual.len() > 0;
         let limit = self.dual.max_iterations;
         let (mut status, mut iterations) =
             self.dual
-                .solve(&self.condensed, &self.catalogue, data, deadline);
+                .solve(&mut self.factor, &self.catalogue, data, deadline);
         if warm
             && matches!(
                 status,
@@ -146,7 +213,7 @@ impl ActiveSetBackend {
             self.dual.max_iterations = limit.saturating_sub(iterations).max(1);
             let (cold_status, cold_iterations) =
                 self.dual
-                    .solve(&self.condensed, &self.catalogue, data, deadline);
+                    .solve(&mut self.factor, &self.catalogue, data, deadline);
             self.dual.max_iterations = limit;
             status = cold_status;
             iterations += cold_iterations;

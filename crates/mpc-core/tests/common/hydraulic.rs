@@ -35,44 +35,51 @@ pub const PUMP_FLOW_MAX: f64 = 5e-4;
 /// The controller configuration of section 4.2: N = 10, Q = diag(1000 x4, 1e6 x4), R = I,
 /// S = 1e6 I, Lambda = 1e5, P_f = Q, all in SI.
 pub fn thesis_config() -> MpcConfig {
-    let mut q = vec![1000.0; CYLINDERS];
-    q.extend([1e6; CYLINDERS]);
-    let mut lower = vec![LENGTH_MIN; CYLINDERS];
-    lower.extend([-VALVE_FLOW_MAX; CYLINDERS]);
-    let mut upper = vec![LENGTH_MAX; CYLINDERS];
-    upper.extend([VALVE_FLOW_MAX; CYLINDERS]);
+    config(CYLINDERS, 10)
+}
+
+/// The configuration of section 4.2 for `cylinders` cylinders on one pump (twice the flow for
+/// eight) and horizon `horizon`.
+pub fn config(cylinders: usize, horizon: usize) -> MpcConfig {
+    let mut q = vec![1000.0; cylinders];
+    q.extend(vec![1e6; cylinders]);
+    let mut lower = vec![LENGTH_MIN; cylinders];
+    lower.extend(vec![-VALVE_FLOW_MAX; cylinders]);
+    let mut upper = vec![LENGTH_MAX; cylinders];
+    upper.extend(vec![VALVE_FLOW_MAX; cylinders]);
     MpcConfig {
-        horizon: 10,
+        horizon,
         state_weight: Weight::Diagonal(q),
         terminal_weight: None,
         input_weight: Weight::Scalar(1.0),
         input_rate_weight: Weight::Scalar(1e6),
         state_limits: Some(Limits::new(lower, upper)),
-        input_limits: Some(Limits::symmetric(&[VALVE_FLOW_MAX; CYLINDERS])),
-        total_input_limit: Some(PUMP_FLOW_MAX),
+        input_limits: Some(Limits::symmetric(&vec![VALVE_FLOW_MAX; cylinders])),
+        total_input_limit: Some(PUMP_FLOW_MAX * cylinders as f64 / CYLINDERS as f64),
         state_slack: SlackPenalty {
             quadratic: Some(Weight::Scalar(1e5)),
             linear: None,
         },
-        model_pattern: Some(pattern()),
-        ..MpcConfig::new(STATES, CYLINDERS)
+        model_pattern: Some(pattern_for(cylinders)),
+        ..MpcConfig::new(2 * cylinders, cylinders)
     }
 }
 
 /// The continuous model of eq 3.26 for all cylinders, the area of each scheduled on the sign of
 /// its flow (eq 3.24).
 pub fn continuous_model(flows: &[f64]) -> (DMatrix<f64>, DMatrix<f64>) {
-    let mut a = DMatrix::zeros(STATES, STATES);
-    let mut b = DMatrix::zeros(STATES, CYLINDERS);
-    for i in 0..CYLINDERS {
+    let cylinders = flows.len();
+    let mut a = DMatrix::zeros(2 * cylinders, 2 * cylinders);
+    let mut b = DMatrix::zeros(2 * cylinders, cylinders);
+    for i in 0..cylinders {
         let area = if flows[i] >= 0.0 {
             AREA_EXTEND
         } else {
             AREA_RETRACT
         };
-        a[(i, CYLINDERS + i)] = 1.0 / area;
-        a[(CYLINDERS + i, CYLINDERS + i)] = -1.0 / VALVE_TIME_CONSTANT;
-        b[(CYLINDERS + i, i)] = 1.0 / VALVE_TIME_CONSTANT;
+        a[(i, cylinders + i)] = 1.0 / area;
+        a[(cylinders + i, cylinders + i)] = -1.0 / VALVE_TIME_CONSTANT;
+        b[(cylinders + i, i)] = 1.0 / VALVE_TIME_CONSTANT;
     }
     (a, b)
 }
@@ -80,9 +87,14 @@ pub fn continuous_model(flows: &[f64]) -> (DMatrix<f64>, DMatrix<f64>) {
 /// The sparsity of the discrete model: per cylinder, `L <- L, Q` and `Q <- Q`; `B` feeds `L`
 /// and `Q` of its own cylinder.
 pub fn pattern() -> ModelPattern {
+    pattern_for(CYLINDERS)
+}
+
+/// [`pattern`] for `cylinders` cylinders.
+pub fn pattern_for(cylinders: usize) -> ModelPattern {
     let (a, b) = mpc_core::discretize_zoh(
-        &continuous_model(&[1.0; CYLINDERS]).0,
-        &continuous_model(&[1.0; CYLINDERS]).1,
+        &continuous_model(&vec![1.0; cylinders]).0,
+        &continuous_model(&vec![1.0; cylinders]).1,
         INTERVAL,
     )
     .expect("valid model");
@@ -93,23 +105,32 @@ pub fn pattern() -> ModelPattern {
 /// their extremes (soft state limits), with speeds whose flows together exceed the pump (total
 /// limit) and individually approach the valve limit. Returns `[L_ref, Q_ref]` at time `t`.
 pub fn reference(t: f64) -> [f64; STATES] {
+    let mut out = [0.0; STATES];
+    reference_for(t, &mut out);
+    out
+}
+
+/// [`reference`] for `out.len() / 2` cylinders (beyond the fourth, the first four's again at
+/// other frequencies and phases).
+pub fn reference_for(t: f64, out: &mut [f64]) {
+    let cylinders = out.len() / 2;
     let centre = 0.5 * (LENGTH_MIN + LENGTH_MAX);
     let amplitude = [0.2, 0.1, 0.12, 0.19];
     let omega = [0.35, 0.45, 0.4, 0.55];
     let phase = [1.2, 1.0, 2.0, 3.5];
-    let mut out = [0.0; STATES];
-    for i in 0..CYLINDERS {
-        let angle = omega[i] * t + phase[i];
-        out[i] = centre + amplitude[i] * angle.sin();
-        let speed = amplitude[i] * omega[i] * angle.cos();
+    for i in 0..cylinders {
+        let (j, round) = (i % 4, (i / 4) as f64);
+        let (amplitude, omega) = (amplitude[j], omega[j] * (1.0 + 0.3 * round));
+        let angle = omega * t + phase[j] + 0.7 * round;
+        out[i] = centre + amplitude * angle.sin();
+        let speed = amplitude * omega * angle.cos();
         let area = if speed >= 0.0 {
             AREA_EXTEND
         } else {
             AREA_RETRACT
         };
-        out[CYLINDERS + i] = speed * area;
+        out[cylinders + i] = speed * area;
     }
-    out
 }
 
 /// The initial state: mid-stroke, at rest.
@@ -148,17 +169,21 @@ pub fn load(mpc: &mut mpc_core::Mpc, record: &StepRecord) {
 /// areas from the sign of the actual flow) and records each step's data.
 pub fn record_closed_loop(mpc: &mut mpc_core::Mpc, steps: usize) -> Vec<StepRecord> {
     let horizon = mpc.horizon();
-    let mut x = initial_state().to_vec();
-    let mut u_prev = vec![0.0; CYLINDERS];
+    let cylinders = mpc.input_dimension();
+    let states = 2 * cylinders;
+    let mut x = vec![0.5 * (LENGTH_MIN + LENGTH_MAX); cylinders];
+    x.extend(vec![0.0; cylinders]);
+    let mut u_prev = vec![0.0; cylinders];
+    let mut ahead = vec![0.0; states];
     let mut records = Vec::with_capacity(steps);
     for step in 0..steps {
         let t = step as f64 * INTERVAL;
-        let mut references = Vec::with_capacity(horizon * STATES);
+        let mut references = Vec::with_capacity(horizon * states);
         let mut models = Vec::with_capacity(horizon);
         for k in 0..horizon {
-            let ahead = reference(t + (k + 1) as f64 * INTERVAL);
+            reference_for(t + (k + 1) as f64 * INTERVAL, &mut ahead);
             references.extend_from_slice(&ahead);
-            let (ac, bc) = continuous_model(&ahead[CYLINDERS..]);
+            let (ac, bc) = continuous_model(&ahead[cylinders..]);
             models.push(mpc_core::discretize_zoh(&ac, &bc, INTERVAL).expect("valid model"));
         }
         let record = StepRecord {
@@ -174,7 +199,7 @@ pub fn record_closed_loop(mpc: &mut mpc_core::Mpc, steps: usize) -> Vec<StepReco
         };
         records.push(record);
         // Plant: the same first-order model, areas on the sign of the current flow.
-        let (ac, bc) = continuous_model(&x[CYLINDERS..]);
+        let (ac, bc) = continuous_model(&x[cylinders..]);
         let (a, b) = mpc_core::discretize_zoh(&ac, &bc, INTERVAL).expect("valid model");
         let next = &a * mpc_core::nalgebra::DVector::from_column_slice(&x)
             + &b * mpc_core::nalgebra::DVector::from_column_slice(&u);
