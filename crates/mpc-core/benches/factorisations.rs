@@ -101,12 +101,12 @@ fn bench_horizon(
     own.copy_from(&h);
     let supports = size <= 64;
     if supports {
-        assert!(kernels::cholesky_by_supports(&mut own, &mut bits));
+        assert!(kernels::cholesky_by_supports(&mut own, &mut bits).is_ok());
     } else {
-        assert!(kernels::cholesky(&mut own));
+        assert!(kernels::cholesky(&mut own).is_ok());
     }
     dense.copy_from(&h);
-    assert!(kernels::cholesky(&mut dense));
+    assert!(kernels::cholesky(&mut dense).is_ok());
     assert!(
         faer_cholesky(&h, &mut faer_l, &mut buffer),
         "positive definite"

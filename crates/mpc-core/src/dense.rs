@@ -206,10 +206,13 @@ fn scale(values: &mut [f64], beta: f64) {
 /// Left-looking by columns: column `j` takes `- L[i, k] L[j, k]` for `k = 0..j` in that order,
 /// each an update of a contiguous column (skipped where `L[j, k]` is zero), then is divided by
 /// its pivot. Every entry sees the operations of the dot-product form in the same order, so
-/// the factor is the same to the bit (up to the sign of a zero); the contiguous inner loop makes
-/// it 6 times faster at 80 variables and 12 times at 120, measured in one run
-/// (`benches/factorisations.rs`, mpc-core's README).
-pub fn cholesky(a: &mut DMatrix<f64>) -> bool {
+/// the factor is the same to the bit (up to the sign of a zero); the contiguous inner loop is
+/// what makes it fast (`benches/factorisations.rs`, mpc-core's README).
+///
+/// # Errors
+/// [`NotPositiveDefinite`] naming the first pivot that is not positive and finite; the
+/// columns before it hold the factor, the rest is overwritten partly.
+pub fn cholesky(a: &mut DMatrix<f64>) -> Result<(), NotPositiveDefinite> {
     let size = a.nrows();
     let values = a.as_mut_slice();
     for j in 0..size {
@@ -226,7 +229,10 @@ pub fn cholesky(a: &mut DMatrix<f64>) -> bool {
         }
         let diagonal = column[0];
         if !(diagonal > 0.0 && diagonal.is_finite()) {
-            return false;
+            return Err(NotPositiveDefinite {
+                pivot: j,
+                value: diagonal,
+            });
         }
         let diagonal = diagonal.sqrt();
         column[0] = diagonal;
@@ -234,7 +240,18 @@ pub fn cholesky(a: &mut DMatrix<f64>) -> bool {
             *v /= diagonal;
         }
     }
-    true
+    Ok(())
+}
+
+/// A Cholesky factorisation met a pivot that is not positive and finite: the matrix is not
+/// (numerically) positive definite. Building it never allocates.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[error("not positive definite: pivot {pivot} is {value}")]
+pub struct NotPositiveDefinite {
+    /// The row (and column) of the failing pivot.
+    pub pivot: usize,
+    /// Its value after the updates of the columns before it.
+    pub value: f64,
 }
 
 /// Solves `L y = b` in place (forward substitution), `L` from [`cholesky`].
@@ -350,7 +367,7 @@ mod tests {
             let spd = &root * root.transpose() + DMatrix::identity(size, size);
             let rhs = DVector::from_fn(size, |i, _| values[i % 12]);
             let mut factor = spd.clone();
-            prop_assert!(cholesky(&mut factor));
+            prop_assert!(cholesky(&mut factor).is_ok());
             let mut solution = rhs.clone();
             cholesky_solve(&factor, solution.as_mut_slice());
             prop_assert!((&spd * solution - rhs).amax() < 1e-9);
@@ -358,8 +375,15 @@ mod tests {
     }
 
     #[test]
-    fn cholesky_rejects_indefinite() {
+    fn cholesky_rejects_indefinite_naming_the_pivot() {
+        // The second pivot is 1 - 2^2 = -3.
         let mut a = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
-        assert!(!cholesky(&mut a));
+        assert_eq!(
+            cholesky(&mut a),
+            Err(NotPositiveDefinite {
+                pivot: 1,
+                value: -3.0
+            })
+        );
     }
 }

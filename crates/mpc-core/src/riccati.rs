@@ -1001,7 +1001,7 @@ impl RiccatiBackend {
             // positive definiteness to rounding: then regularise it (the direction becomes an
             // inexact Newton step, which the iteration tolerates) and retry.
             self.work_mm.copy_from(huu);
-            let mut factored = cholesky(huu);
+            let mut factored = cholesky(huu).is_ok();
             let magnitude = 1.0 + (0..m).fold(0.0f64, |acc, i| acc.max(self.work_mm[(i, i)].abs()));
             let mut regularisation = 1e-12;
             while !factored && regularisation < 1e-5 {
@@ -1009,7 +1009,7 @@ impl RiccatiBackend {
                 for i in 0..m {
                     huu[(i, i)] += regularisation * magnitude;
                 }
-                factored = cholesky(huu);
+                factored = cholesky(huu).is_ok();
                 regularisation *= 100.0;
             }
             if !factored {

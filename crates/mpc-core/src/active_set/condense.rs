@@ -161,7 +161,7 @@ impl Condensed {
         } else {
             dense::cholesky(&mut self.factor)
         };
-        if !factored {
+        if factored.is_err() {
             return false;
         }
         let factor = self.factor.as_slice();
@@ -321,7 +321,13 @@ impl Factor for Condensed {
 /// row). Decoupled subsystems make most of them zero: four cylinders leave a quarter. The
 /// terms that remain are subtracted in the same order, so the factor is bit for bit that of
 /// [`dense::cholesky`] (up to the sign of a zero).
-pub fn cholesky_by_supports(a: &mut DMatrix<f64>, bits: &mut [u64]) -> bool {
+///
+/// # Errors
+/// [`dense::NotPositiveDefinite`] naming the first pivot that is not positive and finite.
+pub fn cholesky_by_supports(
+    a: &mut DMatrix<f64>,
+    bits: &mut [u64],
+) -> Result<(), dense::NotPositiveDefinite> {
     let size = a.nrows();
     debug_assert!(size <= 64 && bits.len() >= size);
     let values = a.as_mut_slice();
@@ -336,7 +342,10 @@ pub fn cholesky_by_supports(a: &mut DMatrix<f64>, bits: &mut [u64]) -> bool {
             row &= row - 1;
         }
         if !(diagonal > 0.0 && diagonal.is_finite()) {
-            return false;
+            return Err(dense::NotPositiveDefinite {
+                pivot: j,
+                value: diagonal,
+            });
         }
         let diagonal = diagonal.sqrt();
         values[j + j * size] = diagonal;
@@ -355,7 +364,7 @@ pub fn cholesky_by_supports(a: &mut DMatrix<f64>, bits: &mut [u64]) -> bool {
             }
         }
     }
-    true
+    Ok(())
 }
 
 #[cfg(test)]
@@ -387,10 +396,10 @@ mod tests {
                 h[(i, i)] += 1.0;
             }
             let mut dense_factor = h.clone();
-            assert!(dense::cholesky(&mut dense_factor));
+            assert!(dense::cholesky(&mut dense_factor).is_ok());
             let mut by_supports = h.clone();
             let mut bits = vec![0; size];
-            assert!(cholesky_by_supports(&mut by_supports, &mut bits));
+            assert!(cholesky_by_supports(&mut by_supports, &mut bits).is_ok());
             for j in 0..size {
                 for i in j..size {
                     assert_eq!(
@@ -401,8 +410,10 @@ mod tests {
                 }
             }
         }
-        // not positive definite: refused as by the dense factor
         let mut indefinite = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
-        assert!(!cholesky_by_supports(&mut indefinite, &mut [0; 2]));
+        // not positive definite: refused as by the dense factor, at the same pivot
+        let error = cholesky_by_supports(&mut indefinite.clone(), &mut [0; 2]);
+        assert_eq!(error, dense::cholesky(&mut indefinite));
+        assert_eq!(error.map_err(|e| e.pivot), Err(1));
     }
 }

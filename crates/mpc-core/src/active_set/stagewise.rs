@@ -149,7 +149,7 @@ impl StageFactor {
             gemm(1.0, huu, 1.0, b, true, &self.work_nm);
             gemm(1.0, huu, 1.0, pxw_next, true, b);
             symmetrize(huu);
-            if !cholesky(huu) {
+            if cholesky(huu).is_err() {
                 return false;
             }
             // Y_x = L^-1 (Pxx B + Pxw)' A, Y_w = L^-1 (-2S).
