@@ -3,7 +3,8 @@
 //! This is the README's test command and exactly what `.ci/run` calls. It runs stages in order
 //! and stops at the first that fails, naming it:
 //!
-//! - `rust`: `cargo test --workspace` with the cargo that runs this command.
+//! - `rust`: `cargo test --workspace` with the cargo that runs this command, then mpc-core's
+//!   OSQP backend (cmake installed with apt-get when missing; its tests and benchmark build).
 //! - `python`: the Python module of `crates/py` ([`python`]): a virtual environment
 //!   `target/py-venv` with pinned maturin, numpy, pytest and matplotlib, the module built and
 //!   installed into it by `maturin develop --release`, then `pytest crates/py/tests`.
@@ -130,11 +131,44 @@ pub(crate) fn status(mut command: Command, root: &Path) -> Result<()> {
     Ok(())
 }
 
-/// The Rust stage: `cargo test --workspace`.
+/// The Rust stage: `cargo test --workspace`, then mpc-core's OSQP backend ([`osqp`]).
 fn rust(root: &Path) -> Result<()> {
     let mut command = cargo();
     command.args(["test", "--workspace"]);
-    status(command, root)
+    status(command, root)?;
+    osqp(root)
+}
+
+/// mpc-core's OSQP backend (feature `osqp`, which builds OSQP from source with cmake): cmake
+/// installed with apt-get when missing, the backend's tests run and the benchmark built.
+fn osqp(root: &Path) -> Result<()> {
+    let found = Command::new("cmake")
+        .arg("--version")
+        .output()
+        .is_ok_and(|output| output.status.success());
+    if !found {
+        eprintln!("installing cmake with apt-get");
+        let mut update = Command::new("apt-get");
+        update.args(["update", "-q"]);
+        status(update, root)?;
+        let mut install = Command::new("apt-get");
+        install.args(["install", "-y", "-q", "cmake"]);
+        status(install, root)?;
+    }
+    let mut test = cargo();
+    test.args([
+        "test",
+        "-p",
+        "mpc-core",
+        "--features",
+        "osqp",
+        "--test",
+        "osqp",
+    ]);
+    status(test, root)?;
+    let mut bench = cargo();
+    bench.args(["bench", "-p", "mpc-core", "--features", "osqp", "--no-run"]);
+    status(bench, root)
 }
 
 /// The Python stage's tools, pinned (installed only when `pip freeze` lacks one of them).
