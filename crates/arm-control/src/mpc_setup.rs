@@ -9,7 +9,7 @@ use mpc_core::{Limits, Mpc, MpcConfig, SlackPenalty, SolverSettings, Weight};
 use nalgebra::Vector4;
 
 use crate::config::MpcSettings;
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::machine::{MachineModel, N};
 
 /// The discrete first-order models of the four cylinders for every pattern of flow signs
@@ -102,7 +102,7 @@ impl CylinderMpc {
     /// The MPC of `settings` for `machine` at control interval `h` \[s\].
     pub(crate) fn new(settings: &MpcSettings, machine: &MachineModel, h: f64) -> Result<Self> {
         let config = mpc_config(settings, machine);
-        let mpc = Mpc::new(config, settings.solver.clone())?;
+        let mpc = Mpc::new(config, settings.solver.clone()).map_err(scenario_field)?;
         Ok(Self {
             mpc,
             settings: settings.solver.clone(),
@@ -200,5 +200,27 @@ impl CylinderMpc {
             self.x0[N + i] = flow;
         }
         self.mpc.set_reference_trajectory(&self.targets)
+    }
+}
+
+/// An MPC refused as too large names the scenario's field, `mpc.horizon` (the MPC's own
+/// `horizon`); every other MPC error is passed on.
+pub(crate) fn scenario_field(error: mpc_core::Error) -> Error {
+    match error {
+        mpc_core::Error::TooLarge {
+            field: "horizon",
+            value,
+            resource,
+            estimate,
+            limit,
+        } => Error::invalid(
+            "mpc.horizon",
+            value as f64,
+            format!(
+                "a horizon the MPC can hold: it needs about {estimate:.3e} of {resource}, above \
+                 the limit {limit:.3e} (mpc.solver.memory_limit, mpc.solver.work_limit)"
+            ),
+        ),
+        other => Error::Mpc(other),
     }
 }

@@ -244,3 +244,21 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn a_horizon_too_large_for_the_mpc_is_refused_naming_the_scenario_field() {
+    // Within MAX_HORIZON, but the MPC's memory estimate is above its default limit: refused
+    // before anything is allocated, naming `mpc.horizon` (the MPC's own error says `horizon`).
+    let mut config = common::config();
+    config.mpc.horizon = 1000;
+    config.ik.horizon = 1000;
+    let robot = arm_control::arm_kinematics::Robot::default_machine();
+    let Err(error) = CartesianController::new(config, &robot, &common::hydraulics()) else {
+        panic!("a horizon of 1000 was accepted");
+    };
+    let text = error.to_string();
+    assert!(
+        text.contains("`mpc.horizon`") && text.contains("1000"),
+        "{text}"
+    );
+}

@@ -8,7 +8,10 @@
 //! (`Mpc::export_qp`, `CondensedQp::certified_solution`: Goldfarb-Idnani on the condensed QP,
 //! checked by its KKT residuals, which the report prints). Bench ids:
 //! - `mpc_step/mpc-core`: this crate's default, `Backend::Auto`, which runs the exact dual
-//!   active set (warm-started) on this problem;
+//!   active set on the condensed problem (`Backend::ActiveSet`, warm-started) at this size;
+//! - `mpc_step/riccati-active-set`: the same iteration on the stage-wise problem
+//!   (`Backend::RiccatiActiveSet`), which `Backend::Auto` takes beyond 64 inputs over the
+//!   horizon;
 //! - `mpc_step/riccati`: `Backend::Riccati` (the interior point, tolerance 1e-8; the default
 //!   before the active set);
 //! - `mpc_step/clarabel`: the same QP through Clarabel, tuned (presolve off, no iterative
@@ -58,6 +61,13 @@ fn solvers() -> Vec<(&'static str, SolverSettings)> {
     #[cfg_attr(not(feature = "osqp"), allow(unused_mut))]
     let mut list = vec![
         ("mpc-core", SolverSettings::default()),
+        (
+            "riccati-active-set",
+            SolverSettings {
+                backend: Backend::RiccatiActiveSet,
+                ..SolverSettings::default()
+            },
+        ),
         (
             "riccati",
             SolverSettings {

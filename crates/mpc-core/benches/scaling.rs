@@ -208,7 +208,10 @@ fn bench(c: &mut Criterion) {
                         mpc.forget_previous_solution();
                         for record in &records {
                             hydraulic::load(&mut mpc, record);
-                            black_box(mpc.solve_into(&record.x0, &record.u_prev, &mut u));
+                            black_box(
+                                mpc.solve_into(&record.x0, &record.u_prev, &mut u)
+                                    .iterations,
+                            );
                         }
                     });
                 });

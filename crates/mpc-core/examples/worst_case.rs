@@ -172,9 +172,11 @@ fn model(flows: &[f64], tau: f64) -> (DMatrix<f64>, DMatrix<f64>) {
     (a, b)
 }
 
-/// One step, for callgrind's `--toggle-collect` (kept out of line).
+/// One step, for callgrind's `--toggle-collect` (kept out of line, and with a body of its own
+/// so that the compiler does not merge it with [`step`]).
 #[inline(never)]
 fn measured_step(mpc: &mut Mpc, session: &Session, u: &mut [f64]) -> SolveInfo {
+    std::hint::black_box(u.len());
     session.load(mpc);
     mpc.solve_into(&session.x, &session.u_prev, u)
 }

@@ -461,13 +461,17 @@ pub enum Fallback {
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[non_exhaustive]
 pub enum Backend {
-    /// The default: [`Backend::ActiveSet`] wherever it applies (every soft bound has a positive
+    /// The default: the exact active set wherever it applies (every soft bound has a positive
     /// quadratic weight, and at most 12 inputs when a total-input limit is set), otherwise
-    /// [`Backend::Riccati`]. Chosen once, in [`Mpc::new`](crate::Mpc::new);
-    /// [`Mpc::backend`](crate::Mpc::backend) tells which one runs. The active set is the
-    /// default because it is exact and faster than the interior point on the thesis's MPC
-    /// (the figures are in the crate's README); the interior point stays the answer for the
-    /// problems the active set cannot take.
+    /// [`Backend::Riccati`]. The active set is [`Backend::ActiveSet`] (condensed) up to
+    /// [`CONDENSED_VARIABLES_MAX`](crate::CONDENSED_VARIABLES_MAX) inputs over the horizon
+    /// (`horizon * input_dimension`; the thesis's MPC has 40) and
+    /// [`Backend::RiccatiActiveSet`] (stage-wise) beyond: both are exact, equally fast at the
+    /// thesis's size, where the condensed one bounds its worst step lower, and the stage-wise
+    /// one is faster beyond with memory that grows more slowly (the measurements are in the
+    /// crate's README). Chosen once, in [`Mpc::new`](crate::Mpc::new);
+    /// [`Mpc::backend`](crate::Mpc::backend) tells which one runs. The interior point stays
+    /// the answer for the problems the active set cannot take.
     #[default]
     Auto,
     /// A primal-dual interior-point method written for this problem's structure: the Newton

@@ -104,7 +104,7 @@ impl Mpc {
         let data = StepData::new(&problem);
         let backend_kind = match crate::footprint::resolve(settings.backend, &config) {
             // The configuration's weights are positive but vanish in the scaled problem.
-            Backend::ActiveSet
+            Backend::ActiveSet | Backend::RiccatiActiveSet
                 if settings.backend == Backend::Auto && !ActiveSetBackend::applies(&problem) =>
             {
                 Backend::Riccati

@@ -277,10 +277,26 @@ pub(crate) fn active_set_applies(config: &MpcConfig) -> bool {
         && (config.total_input_limit.is_none() || config.input_dimension <= SIGN_ROW_INPUTS)
 }
 
+/// The largest condensed problem (`horizon * input_dimension` variables) on which
+/// [`Backend::Auto`] takes the condensed active set; beyond it the stage-wise one. Up to 64
+/// variables the condensed Hessian is factorised by its supports and the two run equally fast
+/// (the thesis's 40: 0.93 of the median, 0.93 of the p99, side by side in `benches/scaling.rs`),
+/// and the condensed one bounds its worst step lower (300 iterations against 896 on the 100 000
+/// random steps of `examples/worst_case.rs`); from 80 variables on the stage-wise one is faster
+/// (0.79 of the condensed median at 80, 0.22 at 320; the crate's README).
+pub const CONDENSED_VARIABLES_MAX: usize = 64;
+
 /// The backend [`Backend::Auto`] chooses for `config`; any other backend unchanged.
 pub(crate) fn resolve(backend: Backend, config: &MpcConfig) -> Backend {
     match backend {
-        Backend::Auto if active_set_applies(config) => Backend::ActiveSet,
+        Backend::Auto
+            if active_set_applies(config)
+                && config.horizon.saturating_mul(config.input_dimension)
+                    <= CONDENSED_VARIABLES_MAX =>
+        {
+            Backend::ActiveSet
+        }
+        Backend::Auto if active_set_applies(config) => Backend::RiccatiActiveSet,
         Backend::Auto => Backend::Riccati,
         chosen => chosen,
     }

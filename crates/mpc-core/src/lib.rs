@@ -126,8 +126,10 @@
 //!
 //! # Solvers
 //!
-//! The default, [`Backend::Auto`], takes the exact active set below wherever it applies and
-//! the Riccati interior point otherwise; [`Mpc::backend`] tells which one runs.
+//! The default, [`Backend::Auto`], takes the exact active set below wherever it applies
+//! (condensed, [`Backend::ActiveSet`], up to [`CONDENSED_VARIABLES_MAX`] inputs over the
+//! horizon; stage-wise, [`Backend::RiccatiActiveSet`], beyond) and the Riccati interior point
+//! otherwise; [`Mpc::backend`] tells which one runs.
 //! [`Backend::Riccati`] is an interior-point method written for this structure:
 //! Mehrotra predictor-corrector steps whose Newton systems are solved by a Riccati recursion over
 //! the horizon, with the slacks, the total-limit auxiliaries and the move-suppression coupling
@@ -191,12 +193,14 @@ mod solution;
 #[cfg(any(feature = "clarabel", feature = "osqp"))]
 mod sparse_qp;
 
-/// The active set's dense kernels, for the benchmark that compares them with faer's
-/// (`benches/factorisations.rs`); not part of the crate's interface.
-#[doc(hidden)]
+/// The dense factorisations of the exact active set, public so that they can be measured
+/// against other libraries' (`benches/factorisations.rs` compares them with faer's and
+/// nalgebra's) and used on their own. Both factorise a symmetric positive definite matrix in
+/// place (its lower triangle), allocate nothing, and return the failing pivot on a matrix that
+/// is not positive definite.
 pub mod kernels {
     pub use crate::active_set::condense::cholesky_by_supports;
-    pub use crate::dense::cholesky;
+    pub use crate::dense::{NotPositiveDefinite, cholesky};
 }
 
 pub use certify::{CertifiedSolution, KktCertificate, certify};
@@ -209,7 +213,7 @@ pub use config::{
 pub use controller::Mpc;
 pub use discretize::{Discretizer, discretize_zoh};
 pub use error::Error;
-pub use footprint::{ALLOCATION_OVERHEAD, Footprint, Resource, footprint};
+pub use footprint::{ALLOCATION_OVERHEAD, CONDENSED_VARIABLES_MAX, Footprint, Resource, footprint};
 /// The linear-algebra crate of this API (matrices are `nalgebra::DMatrix<f64>`).
 pub use nalgebra;
 pub use solution::{Failure, Solution, SolveInfo, SolveStatus};

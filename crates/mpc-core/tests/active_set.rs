@@ -58,30 +58,39 @@ fn auto_takes_the_active_set_exactly_where_it_applies() {
 
 #[test]
 fn auto_solves_as_the_backend_it_chose() {
-    let mut recorder = Mpc::new(
-        hydraulic::thesis_config(),
-        SolverSettings {
-            backend: Backend::Riccati,
-            ..SolverSettings::default()
-        },
-    )
-    .expect("valid test data");
-    let records = hydraulic::record_closed_loop(&mut recorder, 40);
-    let mut auto =
-        Mpc::new(hydraulic::thesis_config(), SolverSettings::default()).expect("valid test data");
-    let mut chosen = Mpc::new(hydraulic::thesis_config(), active_set()).expect("valid test data");
-    for (step, record) in records.iter().enumerate() {
-        hydraulic::load(&mut auto, record);
-        hydraulic::load(&mut chosen, record);
-        let a = auto
-            .solve(&record.x0, &record.u_prev)
-            .map(|s| s.first_input().to_vec());
-        let b = chosen
-            .solve(&record.x0, &record.u_prev)
-            .map(|s| s.first_input().to_vec());
-        match (a, b) {
-            (Ok(a), Ok(b)) => assert_eq!(a, b, "step {step}"),
-            _ => panic!("step {step}: a solve failed"),
+    // The thesis's 40 variables: the condensed active set; 4 x 20 = 80 beyond
+    // CONDENSED_VARIABLES_MAX: the stage-wise one. Auto gives the chosen one's inputs bit for bit.
+    for (horizon, expected) in [(10, Backend::ActiveSet), (20, Backend::RiccatiActiveSet)] {
+        let config = || hydraulic::config(hydraulic::CYLINDERS, horizon);
+        assert_eq!(
+            horizon * hydraulic::CYLINDERS > mpc_core::CONDENSED_VARIABLES_MAX,
+            expected == Backend::RiccatiActiveSet
+        );
+        let mut recorder = Mpc::new(
+            config(),
+            SolverSettings {
+                backend: Backend::Riccati,
+                ..SolverSettings::default()
+            },
+        )
+        .expect("valid test data");
+        let records = hydraulic::record_closed_loop(&mut recorder, 40);
+        let mut auto = Mpc::new(config(), SolverSettings::default()).expect("valid test data");
+        assert_eq!(auto.backend(), expected, "horizon {horizon}");
+        let mut chosen = Mpc::new(config(), exact(expected)).expect("valid test data");
+        for (step, record) in records.iter().enumerate() {
+            hydraulic::load(&mut auto, record);
+            hydraulic::load(&mut chosen, record);
+            let a = auto
+                .solve(&record.x0, &record.u_prev)
+                .map(|s| s.first_input().to_vec());
+            let b = chosen
+                .solve(&record.x0, &record.u_prev)
+                .map(|s| s.first_input().to_vec());
+            match (a, b) {
+                (Ok(a), Ok(b)) => assert_eq!(a, b, "horizon {horizon}, step {step}"),
+                _ => panic!("horizon {horizon}, step {step}: a solve failed"),
+            }
         }
     }
 }

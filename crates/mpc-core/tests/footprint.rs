@@ -94,7 +94,13 @@ fn the_estimate_bounds_the_allocation_and_large_problems_are_refused_before_allo
                     (field, value, resource),
                     ("horizon", 1000, Resource::Memory)
                 );
-                assert!(estimate > 6e9 && limit == mpc_core::DEFAULT_MEMORY_LIMIT as f64);
+                assert!(estimate > limit && limit == mpc_core::DEFAULT_MEMORY_LIMIT as f64);
+                // The condensed working set's factor alone is 10.4 GB; Auto takes the
+                // stage-wise active set at this size, whose packed factor is still quadratic
+                // in the working set's rows.
+                if backend == Backend::ActiveSet {
+                    assert!(estimate > 6e9, "{estimate:e}");
+                }
             }
             other => panic!("{backend:?}: {other:?}"),
         }

@@ -82,10 +82,13 @@ fn backend(name: &str) -> PyResult<Backend> {
         "auto" => Ok(Backend::Auto),
         "riccati" => Ok(Backend::Riccati),
         "active_set" => Ok(Backend::ActiveSet),
+        "riccati_active_set" => Ok(Backend::RiccatiActiveSet),
         "clarabel" => Ok(Backend::Clarabel),
         other => Err(bad(
             "backend",
-            format!("'{other}' is not one of 'auto', 'riccati', 'active_set', 'clarabel'"),
+            format!(
+                "'{other}' is not one of 'auto', 'riccati', 'active_set', 'riccati_active_set', 'clarabel'"
+            ),
         )),
     }
 }
@@ -133,10 +136,13 @@ fn status_name(status: SolveStatus) -> &'static str {
 /// input u_prev, min sum_{k=1}^{N-1} |x_k - r_k|_Q^2 + |x_N - r_N|_P^2 + sum_k |u_k - v_k|_R^2
 /// + |u_k - u_{k-1}|_S^2 + slack penalties, with soft state limits, hard input limits and
 /// sum_i |u_{k,i}| <= total_input_limit. Weights are a number, a diagonal (vector) or a matrix;
-/// limits are vectors with +-inf for no bound. `backend` is 'auto' (the default: 'active_set'
-/// where it applies, a positive slack_quadratic on every soft limit and at most 12 inputs with
-/// a total limit, else 'riccati'; the `backend` attribute tells which runs), 'riccati'
-/// (interior point with a Riccati recursion), 'active_set' (exact dual active set) or 'clarabel'.
+/// limits are vectors with +-inf for no bound. `backend` is 'auto' (the default: the exact
+/// active set where it applies, a positive slack_quadratic on every soft limit and at most 12
+/// inputs with a total limit: 'active_set' up to 64 inputs over the horizon, horizon * m, and
+/// 'riccati_active_set' beyond; else 'riccati'; the `backend` attribute tells which runs),
+/// 'riccati' (interior point with a Riccati recursion), 'active_set' (exact dual active set on
+/// the condensed problem), 'riccati_active_set' (the same on the stage-wise problem, linear in
+/// the horizon per iteration) or 'clarabel'.
 /// `fallback` is what a failed step returns: 'hold' (zero input), 'previous_input',
 /// 'shifted_plan' or a constant input vector; it is always projected onto the input limits.
 ///
@@ -338,12 +344,13 @@ impl PyMpc {
         self.m()
     }
 
-    /// The backend that solves this controller's QPs: 'riccati', 'active_set' or 'clarabel'
-    /// ('auto' resolved to the one it chose).
+    /// The backend that solves this controller's QPs: 'riccati', 'active_set',
+    /// 'riccati_active_set' or 'clarabel' ('auto' resolved to the one it chose).
     #[getter]
     fn backend(&self) -> &'static str {
         match self.mpc.backend() {
             Backend::ActiveSet => "active_set",
+            Backend::RiccatiActiveSet => "riccati_active_set",
             Backend::Clarabel => "clarabel",
             _ => "riccati",
         }

@@ -79,7 +79,7 @@ def make(backend="riccati", **extra):
     return mpc
 
 
-@pytest.mark.parametrize("backend,tol", [("riccati", 1e-5), ("active_set", 1e-9), ("clarabel", 1e-5)])
+@pytest.mark.parametrize("backend,tol", [("riccati", 1e-5), ("active_set", 1e-9), ("riccati_active_set", 1e-9), ("clarabel", 1e-5)])
 @pytest.mark.parametrize("x0,u_prev", [([0.0, 0.0], [0.0]), ([0.3, -0.2], [0.4]), ([-0.1, 0.05], [-0.5])])
 def test_solution_is_the_exact_optimum(backend, tol, x0, u_prev):
     r = np.array([1.0, 0.0])
@@ -215,13 +215,15 @@ def test_reference_trajectory_per_stage():
 
 
 def test_auto_backend_takes_the_active_set_where_it_applies():
-    def build(**slack):
+    def build(horizon=5, **slack):
         return hac.Mpc(
-            2, 2, 5, state_weight=[10.0, 10.0], input_weight=0.01,
+            2, 2, horizon, state_weight=[10.0, 10.0], input_weight=0.01,
             state_lower=[-1.0, -1.0], state_upper=[0.25, 0.25],
             input_lower=[-1.0, -1.0], input_upper=[1.0, 1.0], total_input_limit=1.2, **slack,
         )
     assert build(slack_quadratic=1e3).backend == "active_set"
+    # beyond 64 inputs over the horizon (2 x 40): the same iteration on the stage-wise problem
+    assert build(horizon=40, slack_quadratic=1e3).backend == "riccati_active_set"
     # an exact (linear-only) slack penalty leaves the dual without curvature: the interior point
     assert build(slack_quadratic=0.0, slack_linear=1e2).backend == "riccati"
     assert hac.Mpc(2, 1, 5, backend="riccati").backend == "riccati"

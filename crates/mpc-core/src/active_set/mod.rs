@@ -50,6 +50,9 @@ pub(crate) struct DualBackend<F> {
     dual: DualActiveSet,
     /// `H` and its factor match the current model.
     has_model: bool,
+    /// Give a warm start half the iteration limit before the cold start takes the rest (the
+    /// stage-wise backend; the condensed one gives it all, as it always has).
+    split_limit: bool,
 }
 
 /// `Backend::ActiveSet`.
@@ -134,6 +137,7 @@ impl ActiveSetBackend {
             catalogue,
             dual,
             has_model: false,
+            split_limit: false,
         })
     }
 }
@@ -167,6 +171,7 @@ impl RiccatiActiveSetBackend {
             catalogue,
             dual,
             has_model: false,
+            split_limit: true,
         })
     }
 }
@@ -199,9 +204,16 @@ impl<F: Factor> DualBackend<F> {
         self.factor.load_step(problem, data);
         let warm = self.dual.len() > 0;
         let limit = self.dual.max_iterations;
+        if warm && self.split_limit {
+            // A warm start that needs more than half the limit has met a degenerate stretch
+            // (seen once in 100 000 random steps, after 1000 iterations); the cold start that
+            // follows takes the same steps as a fresh controller.
+            self.dual.max_iterations = (limit / 2).max(1);
+        }
         let (mut status, mut iterations) =
             self.dual
                 .solve(&mut self.factor, &self.catalogue, data, deadline);
+        self.dual.max_iterations = limit;
         if warm
             && matches!(
                 status,

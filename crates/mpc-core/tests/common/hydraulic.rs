@@ -90,7 +90,7 @@ pub fn pattern() -> ModelPattern {
     pattern_for(CYLINDERS)
 }
 
-/// [`pattern`] for `cylinders` cylinders.
+/// `pattern` for `cylinders` cylinders.
 pub fn pattern_for(cylinders: usize) -> ModelPattern {
     let (a, b) = mpc_core::discretize_zoh(
         &continuous_model(&vec![1.0; cylinders]).0,
@@ -110,7 +110,7 @@ pub fn reference(t: f64) -> [f64; STATES] {
     out
 }
 
-/// [`reference`] for `out.len() / 2` cylinders (beyond the fourth, the first four's again at
+/// `reference` for `out.len() / 2` cylinders (beyond the fourth, the first four's again at
 /// other frequencies and phases).
 pub fn reference_for(t: f64, out: &mut [f64]) {
     let cylinders = out.len() / 2;
