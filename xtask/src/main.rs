@@ -12,6 +12,7 @@ mod cases;
 mod end_stop;
 mod estimators;
 mod faults;
+mod fmu;
 mod limits;
 mod lookahead;
 mod morris;
@@ -22,6 +23,7 @@ mod output;
 mod plot;
 mod progress;
 mod robustness;
+mod safety;
 mod square;
 mod stability;
 mod step;
@@ -71,11 +73,15 @@ enum Command {
     /// Fault injection in the closed loop (scenarios/faults/): detection, safe stop and recovery
     /// per fault, with and without the supervisor; markdown and JSON report, plots.
     Faults(faults::Args),
+    /// The safety case's fault matrix (scenarios/safety/matrix.ron, docs/safety.md): every
+    /// failure mode on every component, operating point and magnitude, for both controllers,
+    /// with and without supervision; JSON, CSV, markdown and the matrix as a picture.
+    Safety(safety::Args),
     /// The MPC benchmark's recorded steps as QPs in OSQP's form (P upper CSC, A CSC, q, l, u,
     /// scaling, certified optimum), one JSON file per step.
     MpcQps(mpc_qps::Args),
     /// The operator station: drive the simulated arm from a browser in real time (a local web
-    /// server on 127.0.0.1; prints its address).
+    /// server on 127.0.0.1; prints the URL to open, with its session token).
     Operator(operator::Args),
     /// Every test of the project (the README's test command, what `.ci/run` calls): the Rust
     /// tests of the workspace and every further stage, each installing what it needs.
@@ -100,6 +106,9 @@ enum Command {
     /// closed-loop eigenvalues over valve time constant, area and leakage errors, checked by
     /// simulation; CSV, JSON and a PNG map.
     Stability(stability::Args),
+    /// The simulated machine and the controller as FMI 2.0 co-simulation FMUs (.fmu archives for
+    /// Simulink, Dymola, FMPy): modelDescription.xml, binaries/linux64, resources/.
+    Fmu(fmu::Args),
 }
 
 /// Parses the command line; every argument that takes a value accepts negative numbers, so that
@@ -123,6 +132,7 @@ fn main() -> std::process::ExitCode {
         Command::Step(args) => step::run(args),
         Command::Square(args) => square::run(args),
         Command::Faults(args) => faults::run(args),
+        Command::Safety(args) => safety::run(args),
         Command::MpcQps(args) => mpc_qps::run(args),
         Command::Operator(args) => operator::run(args),
         Command::Test(args) => test_all::run(args),
@@ -132,6 +142,7 @@ fn main() -> std::process::ExitCode {
         Command::Lookahead(args) => lookahead::run(args),
         Command::EndStop(args) => end_stop::run(args),
         Command::Stability(args) => stability::run(args),
+        Command::Fmu(args) => fmu::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -9,11 +9,18 @@
 //!   `target/py-venv` with pinned maturin, numpy, pytest and matplotlib, the module built and
 //!   installed into it by `maturin develop --release`, then `pytest crates/py/tests`.
 //! - `browser`: the operator station's page end to end in a real headless browser
-//!   (`crates/operator-station/browser-test/operator.test.mjs`): Debian's `chromium` (installed
-//!   with apt-get when /usr/bin/chromium is missing) driven by `playwright-core` (pinned in the
-//!   test's package.json and its lock, installed with `npm ci` into its node_modules when
-//!   missing; its own browser is never downloaded), against the operator server of this very
-//!   binary.
+//!   (`crates/operator-station/browser-test/operator.test.mjs`: a desktop test at 1240 px with
+//!   keyboard, mouse and a faked gamepad, the link-loss stop, the emergency stop and a takeover,
+//!   and a phone test at 390 px with touch; screenshots in `target/browser-test/`; any console
+//!   error fails): Debian's `chromium` (installed with apt-get when /usr/bin/chromium is
+//!   missing) driven by `playwright-core` (pinned in the test's package.json and its lock,
+//!   installed with `npm ci` into its node_modules when missing; its own browser is never
+//!   downloaded), against the operator server of this very binary.
+//!
+//! - `fmu`: the machine and the controller as FMI 2.0 FMUs (`crate::fmu::test_stage`): FMPy
+//!   (pinned, from PyPI) installed into `target/py-venv`, both FMUs built by `cargo xtask fmu`,
+//!   validated by FMPy, refused parameters checked, and co-simulated in a loop by FMPy against
+//!   the native nominal square (`crates/fmi2/python`).
 //!
 //! - `slurm`: the robustness study as a Slurm job array for real ([`slurm`]): a single-node
 //!   Slurm on localhost (`scenarios/robustness/slurm/local-cluster.sh`: Debian's slurm-wlm and
@@ -39,6 +46,9 @@ pub(crate) enum Stage {
     Rust,
     /// The Python module's tests: venv, maturin, pytest (see [`python`]).
     Python,
+    /// The FMUs: FMPy's validation and the co-simulation of the two in a loop (see
+    /// `crate::fmu::test_stage`).
+    Fmu,
     /// The operator station's page in headless chromium (node's test runner, playwright-core).
     Browser,
     /// The robustness study as a Slurm job array on a single-node Slurm started here.
@@ -47,13 +57,20 @@ pub(crate) enum Stage {
 
 impl Stage {
     /// Every stage, in the order they run.
-    const ALL: [Stage; 4] = [Stage::Rust, Stage::Python, Stage::Browser, Stage::Slurm];
+    const ALL: [Stage; 5] = [
+        Stage::Rust,
+        Stage::Python,
+        Stage::Fmu,
+        Stage::Browser,
+        Stage::Slurm,
+    ];
 
     /// The stage's name as `--stage` takes it.
     fn name(self) -> &'static str {
         match self {
             Stage::Rust => "rust",
             Stage::Python => "python",
+            Stage::Fmu => "fmu",
             Stage::Browser => "browser",
             Stage::Slurm => "slurm",
         }
@@ -82,6 +99,7 @@ pub(crate) fn run(args: Args) -> Result<()> {
         let result = match stage {
             Stage::Rust => rust(&root),
             Stage::Python => python(&root),
+            Stage::Fmu => fmu(&root),
             Stage::Browser => browser(&root),
             Stage::Slurm => slurm(&root),
         };
@@ -266,13 +284,24 @@ pub(crate) fn python(root: &Path) -> Result<()> {
     status(pytest, root)
 }
 
+/// The FMU stage: the `python` stage's venv (that stage runs first when it is missing), then
+/// `crate::fmu::test_stage`.
+fn fmu(root: &Path) -> Result<()> {
+    if !root.join("target/py-venv/bin/python").is_file() {
+        python(root)?;
+    }
+    crate::fmu::test_stage(root)
+}
+
 /// Chromium as Debian packages it; the browser test drives this one.
 const CHROMIUM: &str = "/usr/bin/chromium";
 
 /// The browser stage: installs what is missing (chromium, node and npm with apt-get;
 /// playwright-core with `npm ci`), then runs
 /// `crates/operator-station/browser-test/operator.test.mjs` with node's test
-/// runner against `xtask operator` of this binary (the release build `cargo xtask` runs).
+/// runner against `xtask operator` of this binary (the release build `cargo xtask` runs); the
+/// screenshots go to `target/browser-test/` (`operator-desktop.png` is the README's figure,
+/// `docs/figures/operator.png`).
 fn browser(root: &Path) -> Result<()> {
     let apt = |packages: &[&str]| -> Result<()> {
         eprintln!("installing {} with apt-get", packages.join(" "));
@@ -309,7 +338,8 @@ fn browser(root: &Path) -> Result<()> {
     let mut node = Command::new("node");
     node.args(["--test", "operator.test.mjs"])
         .env("OPERATOR_XTASK", &xtask)
-        .env("OPERATOR_ROOT", root);
+        .env("OPERATOR_ROOT", root)
+        .env("OPERATOR_SCREENSHOTS", root.join("target/browser-test"));
     status(node, &dir)
 }
 

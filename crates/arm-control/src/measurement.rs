@@ -41,15 +41,46 @@ impl Measurement {
 /// for "all DOF" and "pitch free", the tool frame in "tool frame" mode) \[m/s, m/s, rad/s\].
 /// Zero is neutral: the controller holds the arm. Anything may arrive (NaN, huge values): the
 /// supervisor rejects what is not plausible.
+///
+/// Where the operator's remote provides them, two more channels let the supervisor check the
+/// link itself (ISO 15817's stop on a lost link): the telegram counter `sequence` (a command
+/// whose counter has not advanced for `supervisor.link_timeout_s` is a lost or frozen link, and
+/// the arm is held), and the sticks' second reading `redundant` (the other track of a
+/// dual-channel joystick: a reading the two tracks disagree on is a stuck, frozen or broken
+/// stick signal, and the arm is held). `None` where not fitted: those checks are off.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct OperatorCommand {
     /// Task velocity \[m/s, m/s, rad/s\].
     pub velocity: [f64; 3],
+    /// The counter of the telegram this command came in: it advances with every telegram the
+    /// remote sends (`None`: no counter, no link check).
+    pub sequence: Option<u64>,
+    /// The same sticks read by the second, independent track of a dual-channel joystick
+    /// \[m/s, m/s, rad/s\] (`None`: not fitted).
+    pub redundant: Option<[f64; 3]>,
 }
 
 impl OperatorCommand {
-    /// Neutral: every stick released.
-    pub const NEUTRAL: Self = Self { velocity: [0.0; 3] };
+    /// Neutral: every stick released (no link channels).
+    pub const NEUTRAL: Self = Self::new([0.0; 3]);
+
+    /// The command `velocity` \[m/s, m/s, rad/s\] without the link channels.
+    pub const fn new(velocity: [f64; 3]) -> Self {
+        Self {
+            velocity,
+            sequence: None,
+            redundant: None,
+        }
+    }
+
+    /// The command `velocity` of telegram `sequence`, whose second track read `redundant`.
+    pub const fn with_link(velocity: [f64; 3], sequence: u64, redundant: [f64; 3]) -> Self {
+        Self {
+            velocity,
+            sequence: Some(sequence),
+            redundant: Some(redundant),
+        }
+    }
 }
 
 /// The valve-flow references for the coming interval \[m^3/s\], positive into the cap side
