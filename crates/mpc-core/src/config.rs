@@ -461,14 +461,17 @@ pub enum Fallback {
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[non_exhaustive]
 pub enum Backend {
-    /// The default: [`Backend::ActiveSet`] wherever it applies (every soft bound has a positive
+    /// The default: the exact active set wherever it applies (every soft bound has a positive
     /// quadratic weight, and at most 12 inputs when a total-input limit is set), otherwise
-    /// [`Backend::Riccati`]. Chosen once, in [`Mpc::new`](crate::Mpc::new);
-    /// [`Mpc::backend`](crate::Mpc::backend) tells which one runs. The active set is the
-    /// default because it is exact and, on the thesis's MPC in its closed loop, several times
-    /// faster than the interior point at the median and over fifty times at p99
-    /// (`cargo bench -p sim-harness --bench closed_loop`); the interior point stays the answer
-    /// for the problems the active set cannot take.
+    /// [`Backend::Riccati`]. The active set is [`Backend::ActiveSet`] (condensed) up to
+    /// [`CONDENSED_VARIABLES_MAX`](crate::CONDENSED_VARIABLES_MAX) inputs over the horizon
+    /// (`horizon * input_dimension`; the thesis's MPC has 40) and
+    /// [`Backend::RiccatiActiveSet`] (stage-wise) beyond: both are exact, equally fast at the
+    /// thesis's size, where the condensed one bounds its worst step lower, and the stage-wise
+    /// one is faster beyond with memory that grows more slowly (the measurements are in the
+    /// crate's README). Chosen once, in [`Mpc::new`](crate::Mpc::new);
+    /// [`Mpc::backend`](crate::Mpc::backend) tells which one runs. The interior point stays
+    /// the answer for the problems the active set cannot take.
     #[default]
     Auto,
     /// A primal-dual interior-point method written for this problem's structure: the Newton
@@ -489,6 +492,15 @@ pub enum Backend {
     /// quadratic slack weights and at most 12 inputs with a total limit. Allocation-free per
     /// step.
     ActiveSet,
+    /// The exact dual active set of [`Backend::ActiveSet`] on the stage-wise problem: the same
+    /// iteration and the same answer, with the Hessian in the inputs factorised by a Riccati
+    /// recursion over the horizon instead of being formed and factorised densely. A model
+    /// change costs one recursion (linear in `N`) plus re-transforming the working set's rows
+    /// (each linear in its stage); a row's transform and the dual Hessian's products stop at
+    /// the row's stage. Each step starts from the previous working set. The same
+    /// requirements and settings as [`Backend::ActiveSet`]
+    /// ([`ActiveSetSettings`]); allocation-free per step.
+    RiccatiActiveSet,
     /// Clarabel (interior point, sparse LDL of the whole KKT matrix), on the sparse uncondensed
     /// QP built once and updated in place. Needs the `clarabel` feature (on by default). Its own
     /// settings: [`SolverSettings::clarabel`].
@@ -508,7 +520,7 @@ pub struct RiccatiSettings {
     /// Start each solve from the previous solution shifted by one stage (states re-simulated
     /// from the new measured state, slacks and multipliers pushed away from zero), instead of
     /// Mehrotra's cold starting point. In a receding-horizon loop consecutive problems differ
-    /// little and this saves about a third of the iterations; if a warm-started solve fails it
+    /// little and this saves iterations; if a warm-started solve fails it
     /// is repeated once from the cold start. [`Mpc::forget_previous_solution`] makes the next
     /// solve start cold. Default: `true`.
     ///
@@ -530,8 +542,8 @@ impl Default for RiccatiSettings {
 #[cfg_attr(feature = "serde", serde(deny_unknown_fields, default))]
 pub struct ClarabelSettings {
     /// Iterative refinement of each KKT solve (Clarabel's `iterative_refinement_enable`).
-    /// Default: `false` (on this kind of small, well-scaled problem it costs about 40 % of the
-    /// solve time and gains nothing).
+    /// Default: `false` (on this kind of small, well-scaled problem it costs time and gains
+    /// nothing).
     pub iterative_refinement: bool,
 }
 
@@ -578,6 +590,12 @@ impl Default for OsqpSettings {
     }
 }
 
+/// The default of [`SolverSettings::memory_limit`]: 256 MiB.
+pub const DEFAULT_MEMORY_LIMIT: u64 = 256 << 20;
+
+/// The default of [`SolverSettings::work_limit`]: 1e9 floating-point operations per step.
+pub const DEFAULT_WORK_LIMIT: f64 = 1e9;
+
 /// How the QP is solved: backend, tolerances, limits, fallback, and the settings that belong to
 /// one backend only, each in its own struct (in the style of Clarabel's settings).
 ///
@@ -613,6 +631,17 @@ pub struct SolverSettings {
     pub accept_reduced_accuracy: bool,
     /// What to return when a step fails. Default: [`Fallback::Hold`].
     pub fallback: Fallback,
+    /// The most bytes a controller may allocate, against the estimate of
+    /// [`footprint`](crate::footprint): [`Mpc::new`](crate::Mpc::new) refuses a larger problem
+    /// with [`Error::TooLarge`] before allocating anything that grows with it. `None`: no
+    /// limit. Default: [`DEFAULT_MEMORY_LIMIT`] (256 MiB).
+    pub memory_limit: Option<u64>,
+    /// The most floating-point operations one step may take, against the estimate of
+    /// [`footprint`](crate::footprint) (a step that rebuilds the model, with a warm start's
+    /// typical iterations): [`Mpc::new`](crate::Mpc::new) refuses a larger problem with
+    /// [`Error::TooLarge`]. `None`: no limit. Default: [`DEFAULT_WORK_LIMIT`] (1e9, about a
+    /// second of one core: no control interval is that long).
+    pub work_limit: Option<f64>,
     /// Settings of the Riccati backend. Default: [`RiccatiSettings::default`].
     pub riccati: RiccatiSettings,
     /// Settings of the Clarabel backend. Default: [`ClarabelSettings::default`].
@@ -632,6 +661,8 @@ impl Default for SolverSettings {
             time_limit: None,
             accept_reduced_accuracy: false,
             fallback: Fallback::Hold,
+            memory_limit: Some(DEFAULT_MEMORY_LIMIT),
+            work_limit: Some(DEFAULT_WORK_LIMIT),
             riccati: RiccatiSettings::default(),
             clarabel: ClarabelSettings::default(),
             osqp: OsqpSettings::default(),
@@ -685,6 +716,16 @@ impl SolverSettings {
         }
         check_iterations("max_iterations", self.max_iterations)?;
         check_time_limit("time_limit", self.time_limit)?;
+        if let Some(limit) = self.work_limit
+            && !(limit.is_finite() && limit > 0.0)
+        {
+            return Err(Error::InvalidValue {
+                field: "work_limit",
+                index: 0,
+                value: limit,
+                reason: "must be finite and > 0 floating-point operations",
+            });
+        }
         if let Fallback::Constant(values) = &self.fallback {
             for (index, value) in values.iter().enumerate() {
                 check_finite("fallback", index, *value)?;

@@ -98,8 +98,9 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 //!
-//! `examples/cylinders.rs` runs the thesis-sized problem (four cylinders, pump limit, area
-//! scheduled on the flow direction) in closed loop: `cargo run -p mpc-core --example cylinders`.
+//! `examples/worst_case.rs` runs the thesis-sized problem (four cylinders, pump limit, area
+//! scheduled on the flow direction) in closed loop under random joystick sessions:
+//! `cargo run --release -p mpc-core --example worst_case`.
 //!
 //! # Infeasibility and failure
 //!
@@ -125,20 +126,28 @@
 //!
 //! # Solvers
 //!
-//! The default, [`Backend::Auto`], takes the exact active set below wherever it applies and
-//! the Riccati interior point otherwise; [`Mpc::backend`] tells which one runs.
+//! The default, [`Backend::Auto`], takes the exact active set below wherever it applies
+//! (condensed, [`Backend::ActiveSet`], up to [`CONDENSED_VARIABLES_MAX`] inputs over the
+//! horizon; stage-wise, [`Backend::RiccatiActiveSet`], beyond) and the Riccati interior point
+//! otherwise; [`Mpc::backend`] tells which one runs.
 //! [`Backend::Riccati`] is an interior-point method written for this structure:
 //! Mehrotra predictor-corrector steps whose Newton systems are solved by a Riccati recursion over
 //! the horizon, with the slacks, the total-limit auxiliaries and the move-suppression coupling
 //! eliminated stage by stage; it never forms the whole QP and allocates nothing per step. In a
 //! receding-horizon loop it starts each solve from the previous solution shifted by one stage
-//! ([`RiccatiSettings::warm_start`]), which saves about a third of the iterations.
+//! ([`RiccatiSettings::warm_start`]).
 //! [`Backend::ActiveSet`] is exact: a dual active-set method (in the manner of DAQP) on the
 //! condensed problem, the states eliminated, the total limit written as its `2^m` sign rows per
 //! stage (a strictly convex form without auxiliaries), the soft bounds' slacks brought in only
 //! when their row is violated; the working set's `L D L'` factor is updated row by row and
 //! kept from step to step while the model is unchanged, and each solve starts from the previous
 //! working set. It stops at the optimum up to rounding (settings: [`ActiveSetSettings`]).
+//! [`Backend::RiccatiActiveSet`] runs the same iteration on the stage-wise problem: the
+//! Hessian in the inputs is factorised by a Riccati recursion over the horizon instead of
+//! being formed and factorised densely, a row's transform is the recursion's backward pass
+//! from the row's stage, and the dual Hessian's products stop at the earlier of two rows'
+//! stages, so a model change costs time linear in `N` (plus the working set's rows), where the
+//! condensed factor costs `N^3`.
 //! `Backend::Clarabel` (feature `clarabel`, on by default) solves the sparse uncondensed QP with
 //! Clarabel, set up once (presolve off) and updated in place each step (`update_A` when the
 //! model changed, `update_q`, `update_b`). `Backend::Osqp` (feature `osqp`) gives the same
@@ -176,6 +185,7 @@ mod controller;
 mod dense;
 mod discretize;
 mod error;
+mod footprint;
 mod problem;
 mod projection;
 mod riccati;
@@ -183,23 +193,27 @@ mod solution;
 #[cfg(any(feature = "clarabel", feature = "osqp"))]
 mod sparse_qp;
 
-/// The active set's dense kernels, for the benchmark that compares them with faer's
-/// (`benches/factorisations.rs`); not part of the crate's interface.
-#[doc(hidden)]
+/// The dense factorisations of the exact active set, public so that they can be measured
+/// against other libraries' (`benches/factorisations.rs` compares them with faer's and
+/// nalgebra's) and used on their own. Both factorise a symmetric positive definite matrix in
+/// place (its lower triangle), allocate nothing, and return the failing pivot on a matrix that
+/// is not positive definite.
 pub mod kernels {
     pub use crate::active_set::condense::cholesky_by_supports;
-    pub use crate::dense::cholesky;
+    pub use crate::dense::{NotPositiveDefinite, cholesky};
 }
 
 pub use certify::{CertifiedSolution, KktCertificate, certify};
 pub use condensed_qp::{CondensedQp, RowKind};
 pub use config::{
-    ActiveSetSettings, Backend, ClarabelSettings, Fallback, INFINITE_BOUND, Limits, ModelPattern,
-    MpcConfig, OsqpSettings, RiccatiSettings, SlackPenalty, SolverSettings, Weight,
+    ActiveSetSettings, Backend, ClarabelSettings, DEFAULT_MEMORY_LIMIT, DEFAULT_WORK_LIMIT,
+    Fallback, INFINITE_BOUND, Limits, ModelPattern, MpcConfig, OsqpSettings, RiccatiSettings,
+    SlackPenalty, SolverSettings, Weight,
 };
 pub use controller::Mpc;
 pub use discretize::{Discretizer, discretize_zoh};
 pub use error::Error;
+pub use footprint::{ALLOCATION_OVERHEAD, CONDENSED_VARIABLES_MAX, Footprint, Resource, footprint};
 /// The linear-algebra crate of this API (matrices are `nalgebra::DMatrix<f64>`).
 pub use nalgebra;
 pub use solution::{Failure, Solution, SolveInfo, SolveStatus};
