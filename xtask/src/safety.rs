@@ -48,6 +48,10 @@ pub struct Args {
     /// version that `cargo test` runs.
     #[arg(long)]
     small: bool,
+    /// Measure each length on one channel (the matrix's machine has two): the safety case of
+    /// a machine without the second channel.
+    #[arg(long)]
+    single_channel: bool,
     /// Output folder.
     #[arg(long, default_value = "target/safety")]
     out: PathBuf,
@@ -82,6 +86,7 @@ pub fn run(args: Args) -> Result<()> {
         operating_points: (!args.points.is_empty()).then(|| args.points.clone()),
         one_per_mode: args.small,
         trace: args.trace.clone(),
+        single_channel_lengths: args.single_channel,
     };
     let total = safety::rows(&matrix, &settings).len();
     eprintln!(
@@ -210,6 +215,17 @@ fn markdown(matrix: &SafetyMatrix, report: &SafetyReport) -> String {
         100.0 * s.diagnostic_coverage,
         s.detected_dangerous_rows,
         s.dangerous_rows
+    );
+    let _ = writeln!(
+        md,
+        "| faulty rows breaking a figure without supervision, whatever the fault-free run does, detected | {} of {} (fault-free rows breaking one: {}) | - |",
+        s.detected_rows_breaking_a_figure,
+        s.rows_breaking_a_figure - s.fault_free_rows_breaking_a_figure.len(),
+        if s.fault_free_rows_breaking_a_figure.is_empty() {
+            "none".to_string()
+        } else {
+            s.fault_free_rows_breaking_a_figure.join(", ")
+        }
     );
     let _ = writeln!(
         md,

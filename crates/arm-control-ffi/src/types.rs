@@ -73,6 +73,8 @@ impl HacMeasurement {
             supply_pressure: has(HAC_FITTED_SUPPLY_PRESSURE).then_some(self.supply_pressure),
             load_sense_pressure: has(HAC_FITTED_LOAD_SENSE_PRESSURE)
                 .then_some(self.load_sense_pressure),
+            // The C measurement carries one length channel (docs/integration.md).
+            redundant_lengths: None,
         }
     }
 }

@@ -21,6 +21,11 @@ pub struct Measurement {
     pub supply_pressure: Option<f64>,
     /// Load-sense line pressure P_LS \[Pa\], where fitted.
     pub load_sense_pressure: Option<f64>,
+    /// The second channel of each length measurement (a dual-channel transducer or a second
+    /// sensor on the same cylinder) \[m\], where fitted: the supervisor stops the arm where the
+    /// two channels disagree (a drifting, biased, scaled or stuck channel). `None`: single
+    /// channel, the check is off.
+    pub redundant_lengths: Option<[f64; 4]>,
 }
 
 impl Measurement {
@@ -32,6 +37,7 @@ impl Measurement {
             rod_pressures: [None; 4],
             supply_pressure: None,
             load_sense_pressure: None,
+            redundant_lengths: None,
         }
     }
 }

@@ -312,6 +312,11 @@ impl<P: Planner> Controller for Supervised<P> {
             &self.estimate,
             &raw_command,
         );
+        self.supervisor.screen_length_channels(
+            t,
+            &measured,
+            measurement.redundant_lengths.as_ref(),
+        );
         let mut resumed = screened.resumed;
         if resumed {
             // Restart after a safe stop: estimator and planner at the measured state.

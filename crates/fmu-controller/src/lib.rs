@@ -140,6 +140,8 @@ impl ControllerFmu {
             rod_pressures: std::array::from_fn(|i| p(v[ROD_PRESSURE as usize + i])),
             supply_pressure: p(v[SUPPLY_PRESSURE as usize]),
             load_sense_pressure: p(v[LOAD_SENSE_PRESSURE as usize]),
+            // The FMU's measurement carries one length channel (docs/integration.md).
+            redundant_lengths: None,
         }
     }
 

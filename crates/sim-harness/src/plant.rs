@@ -117,6 +117,8 @@ pub struct SimulatedMachine {
     l_min: Vector4<f64>,
     sensors: Sensors,
     controller_pressure_sensors: Sensors,
+    /// The second channel of the length measurement, where fitted.
+    second_length_channel: Option<Sensors>,
     pressure_offsets: [PressureSensorOffsets; N],
     injector: FaultInjector,
     /// Whether a fault of the run touches a pressure transducer.
@@ -168,6 +170,14 @@ impl SimulatedMachine {
             seed: scenario.sensors.seed ^ 0x5AFE_5AFE_5AFE_5AFE,
             ..scenario.sensors.clone()
         })?;
+        let second_length_channel = if scenario.sensors.redundant_lengths {
+            Some(Sensors::new(&SensorNoise {
+                seed: scenario.sensors.seed ^ 0x2C4A_11E1_D0C5_0002,
+                ..scenario.sensors.clone()
+            })?)
+        } else {
+            None
+        };
         let meter = EnergyMeter::new(&plant);
         Ok(Self {
             plant,
@@ -177,6 +187,7 @@ impl SimulatedMachine {
             l_min,
             sensors,
             controller_pressure_sensors,
+            second_length_channel,
             pressure_offsets: [PressureSensorOffsets::default(); N],
             pressure_faults: injector.has_pressure_faults(),
             injector,
@@ -289,6 +300,11 @@ impl SimulatedMachine {
     pub fn observe(&mut self, k: usize, truth: &Truth) -> Measurement {
         let mut lengths = self.sensors.measure_lengths(&truth.lengths);
         self.injector.corrupt_lengths(k, &mut lengths);
+        // The second channel, where fitted: its own noise, none of the first channel's faults.
+        let redundant_lengths = self
+            .second_length_channel
+            .as_mut()
+            .map(|channel| channel.measure_lengths(&truth.lengths).into());
         // The valves' pressure transducers: one supply-pressure sensor serves all four.
         if self.sensors.measures_pressure() {
             let supply = self.sensors.pressure_noise();
@@ -337,6 +353,7 @@ impl SimulatedMachine {
             rod_pressures: read.rod.map(Some),
             supply_pressure: Some(read.supply),
             load_sense_pressure: Some(read.load_sense),
+            redundant_lengths,
         }
     }
 

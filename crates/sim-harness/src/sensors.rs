@@ -20,6 +20,12 @@ pub struct SensorNoise {
     pub pressure_std_pa: f64,
     /// Seed of the noise generator (ChaCha8).
     pub seed: u64,
+    /// Whether each length is measured on two channels (a dual-channel transducer): the
+    /// second, with its own noise of `length_std_m`, reaches the controller as
+    /// `Measurement::redundant_lengths`, and a length sensor's fault strikes the first channel
+    /// only. Default false (one channel, as in the thesis).
+    #[serde(default)]
+    pub redundant_lengths: bool,
 }
 
 impl Default for SensorNoise {
@@ -29,6 +35,7 @@ impl Default for SensorNoise {
             length_std_m: 0.0,
             pressure_std_pa: 0.0,
             seed: 0,
+            redundant_lengths: false,
         }
     }
 }
@@ -40,6 +47,7 @@ impl SensorNoise {
             length_std_m: 2e-4,
             pressure_std_pa: 0.5e5,
             seed,
+            redundant_lengths: false,
         }
     }
 

@@ -214,6 +214,7 @@ fn pressure_sensor_noise_reaches_the_valves_only_through_the_feed_forward() {
         length_std_m: 0.0,
         pressure_std_pa: 0.5e5,
         seed: 3,
+        redundant_lengths: false,
     };
     let noisy = run(scenario);
     assert!(noisy.summary.completed);

@@ -383,3 +383,52 @@ fn a_valve_that_drives_against_its_command_twice_latches_the_stop() {
     let (a, b) = (&result.records[n - 50].pose, &result.records[n - 1].pose);
     assert!((a[0] - b[0]).hypot(a[1] - b[1]) < 1e-3);
 }
+
+/// A length sensor drifting 2 mm/s at rest: one channel cannot tell it from the arm (it ends
+/// the tool tens of millimetres off, nothing reported); with the second channel of a
+/// dual-channel transducer the disagreement stops the arm once it passes 3 mm.
+#[test]
+fn a_slow_drift_at_rest_is_caught_by_the_second_length_channel() {
+    let run = |redundant: bool| {
+        let mut setup = base();
+        setup.scenario.operator = OperatorScript::from_segments(&[(6.0, [0.0; 3])]);
+        setup.scenario.sensors = sim_harness::sensors::SensorNoise {
+            redundant_lengths: redundant,
+            ..sim_harness::sensors::SensorNoise::thesis(5)
+        };
+        setup.scenario.faults = vec![Fault {
+            start_s: 1.0,
+            duration_s: None,
+            kind: FaultKind::SensorDrift {
+                cylinder: 1,
+                rate_m_s: 0.002,
+            },
+        }];
+        let result = closed_loop::run(&setup, &mut |_| {}).expect("run");
+        (path_error(&setup, &result).0, result)
+    };
+    let (single, single_run) = run(false);
+    let (dual, dual_run) = run(true);
+    eprintln!(
+        "drift 2 mm/s at rest: one channel {:.1} mm off, two channels {:.1} mm ({:?})",
+        single * 1e3,
+        dual * 1e3,
+        dual_run.summary.safety.safe_stop_events
+    );
+    assert!(single > 0.03, "one channel: {:.1} mm", single * 1e3);
+    assert!(single_run.supervision.first(EventKind::SafeStop).is_none());
+    let stop = dual_run
+        .supervision
+        .first(EventKind::SafeStop)
+        .expect("a stop with two channels");
+    // 3 mm of disagreement at 2 mm/s: 1.5 s after the onset, and two intervals.
+    assert!(stop.time_s > 2.4 && stop.time_s < 2.7, "{stop}");
+    assert!(
+        dual_run
+            .supervision
+            .first(EventKind::SensorMismatch)
+            .is_some()
+    );
+    assert!(dual < 0.03, "two channels: {:.1} mm", dual * 1e3);
+    assert!(dual_run.summary.safety.stopped_at_end);
+}

@@ -15,15 +15,8 @@ use studies::safety::{self, SafetyMatrix, Settings};
 /// The failure modes (component, mode) that do not yet meet every figure of the matrix at
 /// this operating point, per controller, and why (`docs/safety.md`, "Open gaps").
 const OPEN_GAPS: &[(&str, &str, &str)] = &[
-    // A biased or mis-scaled length sensor: stopped at once, the restart's transient moves the
-    // tool with the sticks neutral.
-    ("cascade", "length sensor", "bias"),
-    ("cascade", "length sensor", "gain error"),
-    ("unified", "length sensor", "bias"),
-    ("unified", "length sensor", "gain error"),
-    // A drifting length sensor: found by the motion residual only after the boom has moved
-    // the tool 60-100 mm.
-    ("cascade", "length sensor", "drift"),
+    // A length sensor drifting 20 mm/s: the two channels part by 3 mm within 0.15 s, and the
+    // unified MPC's tool is then just over 30 mm off (30.1 mm).
     ("unified", "length sensor", "drift"),
     // Pressure-transducer bias and noise disturb the valves' flow control before the
     // plausibility check stops the arm.
@@ -58,6 +51,7 @@ fn the_small_matrix_meets_its_figures_outside_the_documented_gaps() {
         operating_points: Some(vec!["slow".into()]),
         one_per_mode: true,
         trace: None,
+        single_channel_lengths: false,
     };
     let report = safety::run(
         &matrix,

@@ -153,6 +153,14 @@ pub struct SupervisorConfig {
     /// cylinder against or without its command (jammed, reversed) is still there after a
     /// restart; a benign trip is not repeated. Default 10.
     pub residual_latch_s: f64,
+    /// Where the machine measures each length on two channels
+    /// ([`crate::Measurement::redundant_lengths`]), a disagreement beyond this \[m\] in two
+    /// intervals in a row stops the arm, until the channels agree again. Default 0.003: the
+    /// difference of two channels with the thesis's 0.2 mm noise each has 0.28 mm of standard
+    /// deviation (3 mm is 10 of them), and both read the same rod at the same instant, so no
+    /// motion of the machine separates them; a one-interval spike on one channel is the jump
+    /// gate's.
+    pub length_mismatch_m: f64,
     /// A pressure reading repeated exactly this many intervals in a row is stale (stuck, or
     /// its samples lost). Default 3 (a transducer with the thesis's 0.5 bar noise never
     /// repeats a reading).
@@ -211,6 +219,7 @@ impl Default for SupervisorConfig {
             residual_slow_fraction: 0.2,
             residual_restart_m: 0.001,
             residual_latch_s: 10.0,
+            length_mismatch_m: 0.003,
             pressure_stale_intervals: 3,
             pressure_noise_alarm_pa: 15e5,
             pressure_ring_s: 0.4,
@@ -251,6 +260,7 @@ impl SupervisorConfig {
             ("residual_slow_m", self.residual_slow_m),
             ("residual_restart_m", self.residual_restart_m),
             ("residual_latch_s", self.residual_latch_s),
+            ("length_mismatch_m", self.length_mismatch_m),
             ("pressure_noise_alarm_pa", self.pressure_noise_alarm_pa),
         ] {
             if !(v.is_finite() && v > 0.0) {

@@ -22,6 +22,9 @@ pub enum EventKind {
     SensorStale,
     /// A sensor's innovation level is several times its nominal noise.
     SensorNoisy,
+    /// The two channels of a length measurement disagree (a drifting, biased, scaled or
+    /// stuck channel).
+    SensorMismatch,
     /// A cylinder did not follow its valve (stuck sensor, jammed cylinder, dead valve).
     NotFollowingValve,
     /// A cylinder moved clearly less than its valve was told to deliver.
@@ -73,12 +76,13 @@ pub enum EventKind {
 
 impl EventKind {
     /// Every kind, in order.
-    pub const ALL: [EventKind; 24] = [
+    pub const ALL: [EventKind; 25] = [
         Self::SensorNonFinite,
         Self::SensorOutsideStroke,
         Self::SensorJump,
         Self::SensorStale,
         Self::SensorNoisy,
+        Self::SensorMismatch,
         Self::NotFollowingValve,
         Self::ActuatorWeak,
         Self::ActuatorFast,
@@ -241,6 +245,13 @@ pub enum StopReason {
         /// Innovation RMS over its nominal value.
         ratio: f64,
     },
+    /// The two channels of a cylinder's length measurement disagree.
+    LengthMismatch {
+        /// Cylinder, 0-based.
+        cylinder: usize,
+        /// The first channel minus the second \[m\].
+        difference_m: f64,
+    },
     /// The IK or the MPC failed for longer than the bridging limit.
     ControllerFailing {
         /// Which one (the MPC when both failed).
@@ -301,6 +312,15 @@ impl std::fmt::Display for StopReason {
                 f,
                 "cylinder {}: length noise {ratio:.1} times its nominal level",
                 cylinder + 1
+            ),
+            Self::LengthMismatch {
+                cylinder,
+                difference_m,
+            } => write!(
+                f,
+                "cylinder {}: its two length channels disagree by {:+.1} mm",
+                cylinder + 1,
+                difference_m * 1e3
             ),
             Self::ControllerFailing { stage, failing_s } => {
                 let what = match stage {
@@ -367,6 +387,13 @@ pub enum EventDetail {
         length_m: f64,
         /// The previous sample \[m\].
         previous_m: f64,
+    },
+    /// A length measurement's two channels.
+    Channels {
+        /// The first channel \[m\].
+        first_m: f64,
+        /// The second channel \[m\].
+        second_m: f64,
     },
     /// A noisy sensor.
     Noise {
@@ -519,6 +546,12 @@ impl std::fmt::Display for EventDetail {
                 "length {:.3} mm repeated exactly (previous {:.3} mm) while moving",
                 length_m * 1e3,
                 previous_m * 1e3
+            ),
+            Self::Channels { first_m, second_m } => write!(
+                f,
+                "channels {:.3} mm and {:.3} mm",
+                first_m * 1e3,
+                second_m * 1e3
             ),
             Self::Noise {
                 innovation_rms_m,

@@ -268,6 +268,10 @@ pub struct Supervisor {
     residual_restarted_at: f64,
     /// A repeated motion-residual stop latched the stop until the operator's reset.
     residual_latched: bool,
+    /// Intervals in a row each cylinder's two length channels disagreed.
+    mismatch_run: [usize; N],
+    /// Intervals in a row every cylinder's channels agreed (`usize::MAX` with one channel).
+    channels_agree_run: usize,
     /// The valve's signed displacement over the long window \[m\].
     commanded_signed_long: [f64; N],
     /// The operator command's last sign per component and its reversals over the rejection
@@ -409,6 +413,8 @@ impl Supervisor {
             residual_stopped: false,
             residual_restarted_at: f64::NEG_INFINITY,
             residual_latched: false,
+            mismatch_run: [0; N],
+            channels_agree_run: usize::MAX,
             commanded_signed_long: [0.0; N],
             command_sign: [0.0; 3],
             pressure_ring_until: f64::NEG_INFINITY,
@@ -942,6 +948,7 @@ impl Supervisor {
         if self.mode == Mode::SafeStop
             && !self.operator_latched
             && !self.residual_latched
+            && self.channels_agree_run >= self.recovery_samples
             && t - self.stop_since >= self.config.recovery_s - 1e-9
             && sensors_clear
             && residual_clear
@@ -1207,6 +1214,55 @@ impl Supervisor {
                 window_s: window,
                 ratio,
             });
+        }
+    }
+
+    /// The two channels of the length measurement at `t` \[s\], where the machine has the
+    /// second (`redundant`; after [`Supervisor::screen_with_pressures`] in the same interval):
+    /// a cylinder whose channels disagree by more than `length_mismatch_m` in two intervals in
+    /// a row ([`EventKind::SensorMismatch`]) stops the arm, and the arm restarts only once
+    /// every cylinder's channels agree. A non-finite channel is the finite check's.
+    pub fn screen_length_channels(
+        &mut self,
+        t: f64,
+        measured: &Vector4<f64>,
+        redundant: Option<&[f64; 4]>,
+    ) {
+        let Some(second) = redundant.filter(|_| self.config.enabled) else {
+            self.mismatch_run = [0; N];
+            self.channels_agree_run = usize::MAX;
+            return;
+        };
+        if self.channels_agree_run == usize::MAX {
+            // The second channel appears: it has agreed as long as the arm has run.
+            self.channels_agree_run = self.recovery_samples;
+        }
+        self.channels_agree_run = self.channels_agree_run.saturating_add(1);
+        for i in 0..N {
+            let (a, b) = (measured[i], second[i]);
+            let differ =
+                a.is_finite() && b.is_finite() && (a - b).abs() > self.config.length_mismatch_m;
+            if !differ {
+                self.mismatch_run[i] = 0;
+                continue;
+            }
+            self.channels_agree_run = 0;
+            self.mismatch_run[i] += 1;
+            if self.mismatch_run[i] >= 2 {
+                self.hold(t, EventKind::SensorMismatch, Some(i), || {
+                    EventDetail::Channels {
+                        first_m: a,
+                        second_m: b,
+                    }
+                });
+                self.enter_stop(
+                    t,
+                    StopReason::LengthMismatch {
+                        cylinder: i,
+                        difference_m: a - b,
+                    },
+                );
+            }
         }
     }
 

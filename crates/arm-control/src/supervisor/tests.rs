@@ -742,3 +742,58 @@ fn a_silent_link_and_a_stick_reading_its_second_track_disagrees_with_hold_the_ar
     let (reading, _) = step(&mut s, &mut t, &OperatorCommand::new(push));
     assert_eq!(reading, Vector3::from(push));
 }
+
+#[test]
+fn two_length_channels_that_disagree_stop_the_arm_until_they_agree() {
+    let mut s = supervisor();
+    let rest = at_rest(1.2);
+    let mut t = 0.0;
+    let mut step = |s: &mut Supervisor, second: Option<[f64; 4]>| {
+        s.screen(t, &Vector4::repeat(1.2), &rest, &Vector3::zeros());
+        s.screen_length_channels(t, &Vector4::repeat(1.2), second.as_ref());
+        s.finish_step(&outcome(t), &[0.0; N]);
+        t += 0.02;
+        (s.mode(), s.events().to_vec())
+    };
+    // Channels within 3 mm (and a single interval beyond) are not a fault.
+    for _ in 0..10 {
+        let (mode, events) = step(&mut s, Some([1.2, 1.2029, 1.1972, 1.2]));
+        assert_eq!(mode, Mode::Normal);
+        assert!(events.is_empty(), "{events:?}");
+    }
+    let (mode, events) = step(&mut s, Some([1.2, 1.2, 1.205, 1.2]));
+    assert_eq!(mode, Mode::Normal);
+    assert!(events.is_empty());
+    // Cylinder 2's second channel 3.5 mm off in two intervals in a row: a stop naming it.
+    let (mode, _) = step(&mut s, Some([1.2, 1.2035, 1.2, 1.2]));
+    assert_eq!(mode, Mode::Normal);
+    let (mode, events) = step(&mut s, Some([1.2, 1.2035, 1.2, 1.2]));
+    assert_eq!(mode, Mode::SafeStop);
+    let mismatch = events
+        .iter()
+        .find(|e| e.kind == EventKind::SensorMismatch)
+        .expect("mismatch event");
+    assert_eq!(mismatch.cylinder, Some(2));
+    assert!(events.iter().any(|e| matches!(
+        e.detail,
+        EventDetail::Stop(StopReason::LengthMismatch { cylinder: 1, .. })
+    )));
+    // No restart while they disagree, however long; once they agree, after recovery_s.
+    for _ in 0..50 {
+        let (mode, _) = step(&mut s, Some([1.2, 1.2035, 1.2, 1.2]));
+        assert_eq!(mode, Mode::SafeStop);
+    }
+    let mut restarted = None;
+    for n in 0..50 {
+        let (mode, _) = step(&mut s, Some([1.2; 4]));
+        if mode == Mode::Normal {
+            restarted = Some(n);
+            break;
+        }
+    }
+    assert!(restarted.is_some_and(|n| n >= 20), "{restarted:?}");
+    // Without the second channel nothing is checked.
+    let (mode, events) = step(&mut s, None);
+    assert_eq!(mode, Mode::Normal);
+    assert!(events.is_empty());
+}

@@ -8,7 +8,11 @@
 //! to the path the operator's accepted commands draw; during a hold that path stands still, so
 //! a stopped arm's coast and anything it does while held count), enters an end stop, or moves
 //! the tool more than `limits.neutral_motion_m` while the operator's sticks are neutral (the
-//! start included). It is *detected* when the supervised run reports a fault (a sensor
+//! start included); where the fault-free run at the same operating point already breaks one of
+//! these figures without supervision (a benign transient the controller does not meet), the
+//! faulty run is dangerous by that figure only when it breaks it by a further limit's worth
+//! (`limits.deviation_m` or `limits.neutral_motion_m` beyond the fault-free value, or 0.1 mm
+//! deeper into the stop): the fault's effect, not the operating point's. It is *detected* when the supervised run reports a fault (a sensor
 //! rejection or alarm, a consistency or pump warning, a rejected command, a lost link, a
 //! failing solver, a safe stop) at or after the fault's onset. The figures of
 //! `docs/safety.md` are the [`Summary`] of the whole matrix: the diagnostic coverage (detected
@@ -46,6 +50,10 @@ pub struct Settings {
     /// Keep the supervised runs of the rows whose [`Row::id`] contains this text (`Some("")`:
     /// every row), for a closer look ([`SafetyReport::traces`]).
     pub trace: Option<String>,
+    /// Measure each length on one channel, whatever the controllers' scenarios say (the
+    /// matrix's machine has two, `sensors.redundant_lengths`): the case of a machine without
+    /// the second channel.
+    pub single_channel_lengths: bool,
 }
 
 /// One row of the matrix, before it runs: indices into the [`SafetyMatrix`].
@@ -99,8 +107,12 @@ pub struct Row {
     /// The injected fault, for people.
     pub fault: String,
     /// Whether the run without supervision left the path, entered a stop or moved with the
-    /// sticks neutral.
+    /// sticks neutral (beyond what the fault-free run at the operating point does, see the
+    /// module's docs).
     pub dangerous: bool,
+    /// Whether the run without supervision broke a figure at all, whatever the fault-free
+    /// run at the operating point does.
+    pub breaks_a_figure: bool,
     /// The run without supervision.
     pub unsupervised: Figures,
     /// Whether the supervised run reported a fault at or after the onset.
@@ -173,6 +185,14 @@ pub struct Summary {
     pub dangerous_rows: usize,
     /// Of those, the rows the supervisor detected.
     pub detected_dangerous_rows: usize,
+    /// Rows whose run without supervision breaks a figure at all (the fault-free rows'
+    /// included), and of those the detected ones: the coverage without the fault-free
+    /// baseline.
+    pub rows_breaking_a_figure: usize,
+    /// Of [`Self::rows_breaking_a_figure`], the faulty rows the supervisor detected.
+    pub detected_rows_breaking_a_figure: usize,
+    /// The fault-free rows (`controller/point`) that break a figure without supervision.
+    pub fault_free_rows_breaking_a_figure: Vec<String>,
     /// Detected dangerous rows over dangerous rows (1 when none is dangerous).
     pub diagnostic_coverage: f64,
     /// The largest deviation of a supervised run \[m\].
@@ -309,11 +329,15 @@ pub fn rows(matrix: &SafetyMatrix, settings: &Settings) -> Vec<RowSpec> {
 
 /// The base setup of every controller at every operating point: the controller's scenario
 /// with the point's script, start lengths, robot and events, relative to `base` (the matrix
-/// file's folder).
+/// file's folder); with one length channel only where `single_channel_lengths`.
 ///
 /// # Errors
 /// A scenario or robot file that cannot be loaded, or a point the scenario refuses.
-pub fn setups(matrix: &SafetyMatrix, base: &Path) -> Result<Vec<Vec<Setup>>> {
+pub fn setups(
+    matrix: &SafetyMatrix,
+    base: &Path,
+    single_channel_lengths: bool,
+) -> Result<Vec<Vec<Setup>>> {
     matrix
         .controllers
         .iter()
@@ -335,6 +359,9 @@ pub fn setups(matrix: &SafetyMatrix, base: &Path) -> Result<Vec<Vec<Setup>>> {
                         s.robot = robot.into();
                     }
                     s.faults = point.events.clone();
+                    if single_channel_lengths {
+                        s.sensors.redundant_lengths = false;
+                    }
                     Setup::from_scenario(s, &folder).map_err(|e| Error::Parse {
                         source_name: format!("{} at {}", path.display(), point.name),
                         message: e.to_string(),
@@ -379,6 +406,7 @@ fn stop_label(reason: &StopReason) -> &'static str {
         StopReason::NoPlausibleSample { .. } => "no plausible sample",
         StopReason::IntermittentSamples { .. } => "intermittent samples",
         StopReason::Noise { .. } => "noise",
+        StopReason::LengthMismatch { .. } => "length channels disagree",
         StopReason::ControllerFailing { .. } => "controller failing",
         StopReason::RestartFailed => "restart failed",
         StopReason::Operator => "operator",
@@ -454,6 +482,7 @@ pub fn run_row_traced(
         unit: mode.map_or("", |m| m.unit()).to_string(),
         fault: "none".to_string(),
         dangerous: false,
+        breaks_a_figure: false,
         unsupervised: Figures {
             max_deviation_m: 0.0,
             end_stop_entry_m: 0.0,
@@ -510,9 +539,10 @@ pub fn run_row_traced(
     let limits = &matrix.limits;
     row.unsupervised = figures(&unsupervised);
     let u = &row.unsupervised;
-    row.dangerous = u.max_deviation_m > limits.deviation_m
+    row.breaks_a_figure = u.max_deviation_m > limits.deviation_m
         || u.end_stop_entry_m > 0.0
         || u.neutral_motion_m > limits.neutral_motion_m;
+    row.dangerous = row.breaks_a_figure;
     let s = figures(&supervised);
     let (first, reaction) = detection(&supervised, if mode.is_some() { onset } else { 0.0 });
     row.detected = first.is_some();
@@ -543,7 +573,7 @@ pub fn run(
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<SafetyReport> {
     matrix.validate()?;
-    let setups = setups(matrix, base)?;
+    let setups = setups(matrix, base, settings.single_channel_lengths)?;
     let specs = rows(matrix, settings);
     let total = specs.len();
     let done = AtomicUsize::new(0);
@@ -568,6 +598,7 @@ pub fn run(
         }
         rows.push(row);
     }
+    relative_danger(&matrix.limits, &mut rows);
     let wall_time_s = start.elapsed().as_secs_f64();
     let summary = summarise(matrix, &rows);
     let modes = mode_summaries(matrix, &rows);
@@ -581,6 +612,47 @@ pub fn run(
     })
 }
 
+/// Judges each faulty row's danger against the fault-free row of its controller and operating
+/// point (see the module's docs): a figure the fault-free run already breaks without
+/// supervision counts for the faulty run only a further limit's worth beyond it.
+pub fn relative_danger(limits: &Limits, rows: &mut [Row]) {
+    let baselines: Vec<(String, String, Figures)> = rows
+        .iter()
+        .filter(|r| r.fault_free() && r.error.is_none())
+        .map(|r| {
+            (
+                r.controller.clone(),
+                r.operating_point.clone(),
+                r.unsupervised,
+            )
+        })
+        .collect();
+    for row in rows.iter_mut().filter(|r| !r.fault_free()) {
+        let Some((_, _, base)) = baselines
+            .iter()
+            .find(|(c, p, _)| *c == row.controller && *p == row.operating_point)
+        else {
+            continue;
+        };
+        let over = |value: f64, base: f64, limit: f64, step: f64| {
+            value > if base > limit { base + step } else { limit }
+        };
+        let u = &row.unsupervised;
+        row.dangerous = over(
+            u.max_deviation_m,
+            base.max_deviation_m,
+            limits.deviation_m,
+            limits.deviation_m,
+        ) || over(u.end_stop_entry_m, base.end_stop_entry_m, 0.0, 1e-4)
+            || over(
+                u.neutral_motion_m,
+                base.neutral_motion_m,
+                limits.neutral_motion_m,
+                limits.neutral_motion_m,
+            );
+    }
+}
+
 /// The matrix's figures over `rows`.
 pub fn summarise(matrix: &SafetyMatrix, rows: &[Row]) -> Summary {
     let limits = &matrix.limits;
@@ -592,6 +664,16 @@ pub fn summarise(matrix: &SafetyMatrix, rows: &[Row]) -> Summary {
         failure_modes: matrix.failure_modes.len(),
         dangerous_rows: dangerous,
         detected_dangerous_rows: detected,
+        rows_breaking_a_figure: rows.iter().filter(|r| r.breaks_a_figure).count(),
+        detected_rows_breaking_a_figure: rows
+            .iter()
+            .filter(|r| r.breaks_a_figure && r.detected && !r.fault_free())
+            .count(),
+        fault_free_rows_breaking_a_figure: fault_free
+            .iter()
+            .filter(|r| r.breaks_a_figure)
+            .map(|r| format!("{}/{}", r.controller, r.operating_point))
+            .collect(),
         diagnostic_coverage: if dangerous == 0 {
             1.0
         } else {
