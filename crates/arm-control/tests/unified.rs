@@ -9,6 +9,7 @@ use arm_control::arm_kinematics::Robot;
 use arm_control::ik_qp::{CylinderKinematics, Error as IkError};
 use arm_control::mpc_core::nalgebra::{DMatrix, DVector};
 use arm_control::mpc_core::{Backend, SolverSettings};
+use arm_control::path::{PathPlan, TaskPath, Waypoint};
 use arm_control::unified::{Linearisation, NX, ONE, POSE, TaskModel};
 use arm_control::{
     Controller, ControllerConfig, MachineModel, OperatorCommand, UnifiedController,
@@ -501,5 +502,67 @@ fn open_loop_the_measurement_feeds_nothing_back() {
     assert!(
         e.contains("controller.disturbance_gain") && e.contains("open_loop"),
         "{e}"
+    );
+}
+
+#[test]
+fn on_a_predefined_path_the_reference_is_the_path_and_the_tool_follows_it() {
+    // The joystick stays neutral: every motion comes from the path. The controller's
+    // reference after each step is the path compiled independently at the start pose, and
+    // the stand-in machine's tool ends within 1 mm of the path's last waypoint.
+    let path = TaskPath {
+        hold_start_s: 0.1,
+        waypoints: vec![
+            Waypoint {
+                offset: [0.05, 0.03, 0.0],
+                speed_m_s: 0.1,
+                pitch_rate_rad_s: 0.2,
+                hold_s: 0.0,
+            },
+            Waypoint {
+                offset: [0.0, 0.0, 0.0],
+                speed_m_s: 0.1,
+                pitch_rate_rad_s: 0.2,
+                hold_s: 1.5,
+            },
+        ],
+        acceleration_m_s2: 0.5,
+        pitch_acceleration_rad_s2: 1.0,
+    };
+    let mut config = config();
+    config.path = Some(path.clone());
+    let robot = Robot::default_machine();
+    let mut controller =
+        UnifiedController::new(config, UnifiedSettings::default(), &robot, &hydraulics())
+            .expect("controller");
+    let mut plant = StandIn::at(robot.home_lengths().into());
+    controller.reset(&plant.measure()).expect("starts");
+    let start = *controller.reference();
+    let plan = PathPlan::new(&path, start);
+    let steps = ((plan.duration() + 0.5) / H) as usize;
+    let mut moved = 0.0f64;
+    for k in 0..steps {
+        let t = k as f64 * H;
+        let flows = *controller.step(t, &plant.measure(), &OperatorCommand::NEUTRAL);
+        assert!(common::admissible_flows(&controller, &flows.flows));
+        let (now, velocity) = plan.sample(k as f64 * H);
+        let expected = now + velocity * H;
+        assert!(
+            (controller.reference() - expected).amax() < 1e-12,
+            "step {k}: reference {:?}, path {expected:?}",
+            controller.reference()
+        );
+        moved = moved.max((now - start).xy().norm());
+        plant.run(&flows, H);
+    }
+    assert!(moved > 0.05, "the path moved the reference {moved} m");
+    let pose = robot
+        .evaluate(&Vector4::from(plant.lengths))
+        .expect("inside")
+        .pose;
+    let end = plan.sample(plan.duration()).0;
+    assert!(
+        (pose - end).xy().norm() < 1e-3,
+        "tool {pose:?}, path's end {end:?}"
     );
 }

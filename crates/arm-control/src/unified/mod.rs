@@ -59,6 +59,7 @@ use crate::error::{Error, Result};
 use crate::estimator::Estimate;
 use crate::machine::{MachineModel, N};
 use crate::measurement::Measurement;
+use crate::path::PathPlan;
 use crate::supervised::{Plan, PlanInput, Planner, Supervised};
 
 /// Distance from an end stop within which a cylinder's flow-disturbance estimate is frozen
@@ -171,6 +172,13 @@ pub struct UnifiedPlanner<K: CylinderKinematics = Robot> {
     /// The last QP's solver iterations (0 when no QP ran).
     qp_iterations: u32,
     pending: Pending,
+    /// The task reference of every stage of the horizon, `r_1 .. r_N`.
+    future: Vec<Vector3<f64>>,
+    /// A predefined path ([`crate::path`]), compiled at the pose the controller starts at: the
+    /// stages' references are then the path's own future, not the command extrapolated.
+    path_plan: Option<PathPlan>,
+    /// Time along the predefined path \[s\] (it advances while the arm is not stopped).
+    path_time: f64,
 }
 
 impl Supervised<UnifiedPlanner<Robot>> {
@@ -305,6 +313,9 @@ impl<K: CylinderKinematics> UnifiedPlanner<K> {
                 position: Vector3::zeros(),
                 velocity: Vector3::zeros(),
             },
+            future: vec![Vector3::zeros(); horizon],
+            path_plan: None,
+            path_time: 0.0,
             machine,
             config,
         })
@@ -405,6 +416,14 @@ impl<K: CylinderKinematics> UnifiedPlanner<K> {
         let h = self.config.control_interval_s;
         let limits = &self.config.ik.limits;
         let pitch_free = self.config.ik.mode == ControlMode::LinearPitchFree;
+        if self.path_plan.is_none() {
+            // The operator's command integrated over the horizon.
+            for (k, future) in self.future.iter_mut().enumerate() {
+                for j in 0..3 {
+                    future[j] = position[j] + (k + 1) as f64 * h * velocity[j];
+                }
+            }
+        }
         let mut first_pattern = 0;
         for k in 0..horizon {
             let at =
@@ -425,7 +444,7 @@ impl<K: CylinderKinematics> UnifiedPlanner<K> {
             row[..N].copy_from_slice(self.desired.as_slice());
             row[N..POSE].fill(0.0);
             for j in 0..3 {
-                let target = position[j] + (k + 1) as f64 * h * velocity[j];
+                let target = self.future[k][j];
                 row[POSE + j] = target.clamp(limits.cartesian_min[j], limits.cartesian_max[j]);
             }
             if pitch_free {
@@ -497,6 +516,13 @@ impl<K: CylinderKinematics> Planner for UnifiedPlanner<K> {
         }
         let (pose, _) = self.kinematics.pose_and_jacobian(reference_lengths)?;
         self.reference = pose;
+        // A predefined path starts at the pose the controller starts at.
+        self.path_plan = self
+            .config
+            .path
+            .as_ref()
+            .map(|path| PathPlan::new(path, pose));
+        self.path_time = 0.0;
         self.desired = match self.config.ik.null_space.desired_lengths {
             Some(desired) => Vector4::from(desired),
             None => *reference_lengths,
@@ -523,7 +549,7 @@ impl<K: CylinderKinematics> Planner for UnifiedPlanner<K> {
 
     fn plan(&mut self, input: &PlanInput<'_>, flows: &mut [f64; N]) -> Plan {
         let stopped = input.stopped;
-        let accepted = input.accepted;
+        let mut accepted = input.accepted;
         // The task reference and the linearisation along the shifted prediction.
         let lin_start = Instant::now();
         let (lengths, _) = self.start_state(input.estimate);
@@ -551,6 +577,20 @@ impl<K: CylinderKinematics> Planner for UnifiedPlanner<K> {
                 position[j] = position[j].clamp(start.pose[j] - leash[j], start.pose[j] + leash[j]);
             }
             velocity = self.config.ik.mode.command_to_base(&accepted, position[2]);
+        }
+        if let (Some(plan), false) = (&self.path_plan, stopped) {
+            // A predefined path: the reference now and over the horizon is the path's own;
+            // what the run is scored against is the path's motion over this interval.
+            let h = self.config.control_interval_s;
+            let (now, now_velocity) = plan.sample(self.path_time);
+            let (next, _) = plan.sample(self.path_time + h);
+            for (k, future) in self.future.iter_mut().enumerate() {
+                *future = plan.sample(self.path_time + (k + 1) as f64 * h).0;
+            }
+            position = now;
+            velocity = now_velocity;
+            accepted = (next - now) / h;
+            self.path_time += h;
         }
         let kinematics_ok = start.is_ok();
         let lin_us = lin_start.elapsed().as_secs_f64() * 1e6;
