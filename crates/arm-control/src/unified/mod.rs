@@ -16,7 +16,8 @@
 //! ```
 //!
 //! with `r_k = x_ref + k h x_dot_cmd` (the operator's command integrated over the horizon, the
-//! reference kept in the cartesian box and on the IK's leash of the measured pose). The forward
+//! reference kept in the cartesian box and on the IK's leash of the measured pose), or on a
+//! predefined path ([`crate::path`]) the path's own future, `r_k = path(t + k h)`. The forward
 //! kinematics is nonlinear in the lengths, so the QP is a real-time iteration (one QP per step,
 //! no SQP loop): every stage's kinematics is linearised around the previous step's prediction,
 //! shifted by one stage and moved by the difference between the estimate and what was
