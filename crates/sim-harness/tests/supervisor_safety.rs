@@ -386,7 +386,7 @@ fn a_valve_that_drives_against_its_command_twice_latches_the_stop() {
 
 /// A length sensor drifting 2 mm/s at rest: one channel cannot tell it from the arm (it ends
 /// the tool tens of millimetres off, nothing reported); with the second channel of a
-/// dual-channel transducer the disagreement stops the arm once it passes 3 mm.
+/// dual-channel transducer the disagreement stops the arm once it passes 1.5 mm.
 #[test]
 fn a_slow_drift_at_rest_is_caught_by_the_second_length_channel() {
     let run = |redundant: bool| {
@@ -421,8 +421,8 @@ fn a_slow_drift_at_rest_is_caught_by_the_second_length_channel() {
         .supervision
         .first(EventKind::SafeStop)
         .expect("a stop with two channels");
-    // 3 mm of disagreement at 2 mm/s: 1.5 s after the onset, and two intervals.
-    assert!(stop.time_s > 2.4 && stop.time_s < 2.7, "{stop}");
+    // 1.5 mm of disagreement at 2 mm/s: 0.75 s after the onset, and two intervals.
+    assert!(stop.time_s > 1.6 && stop.time_s < 2.0, "{stop}");
     assert!(
         dual_run
             .supervision

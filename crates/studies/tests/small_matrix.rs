@@ -15,8 +15,8 @@ use studies::safety::{self, SafetyMatrix, Settings};
 /// The failure modes (component, mode) that do not yet meet every figure of the matrix at
 /// this operating point, per controller, and why (`docs/safety.md`, "Open gaps").
 const OPEN_GAPS: &[(&str, &str, &str)] = &[
-    // A length sensor drifting 20 mm/s: the two channels part by 3 mm within 0.15 s, and the
-    // unified MPC's tool is then just over 30 mm off (30.1 mm).
+    // A length sensor drifting 20 mm/s: the two channels part by 1.5 mm within 0.1 s, and the
+    // unified MPC's tool is then just over 30 mm off (31 mm).
     ("unified", "length sensor", "drift"),
     // Pressure-transducer bias and noise disturb the valves' flow control before the
     // plausibility check stops the arm.
@@ -25,7 +25,8 @@ const OPEN_GAPS: &[(&str, &str, &str)] = &[
     ("unified", "pressure sensor", "bias"),
     ("unified", "pressure sensor", "noise"),
     // Valves that pass flow whatever their command, and leaking pistons: without load-holding
-    // valves nothing the controller sends can hold the arm.
+    // valves nothing the controller sends can hold the arm (a reversed valve is stopped, but
+    // its spool's lag carries the tool 43-88 mm).
     ("cascade", "valve", "jammed spool"),
     ("cascade", "valve", "reversed polarity"),
     ("cascade", "valve", "internal leak"),
@@ -34,10 +35,10 @@ const OPEN_GAPS: &[(&str, &str, &str)] = &[
     ("unified", "valve", "reversed polarity"),
     ("unified", "valve", "internal leak"),
     ("unified", "cylinder", "piston seal leak"),
-    // A slow valve: its lag carries the tool a little past the neutral-motion limit.
+    // A slow valve: its lag carries the cascade's tool a little past the neutral-motion limit.
     ("cascade", "valve", "slow spool"),
-    ("unified", "valve", "slow spool"),
-    // A pump that lost its displacement: warned of, not stopped.
+    // A pump that lost its displacement: stopped by the motion residual once a cylinder is
+    // far behind its valve, 27-36 mm off.
     ("cascade", "pump", "displacement loss"),
     ("unified", "pump", "displacement loss"),
 ];

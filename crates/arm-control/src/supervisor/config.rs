@@ -155,11 +155,11 @@ pub struct SupervisorConfig {
     pub residual_latch_s: f64,
     /// Where the machine measures each length on two channels
     /// ([`crate::Measurement::redundant_lengths`]), a disagreement beyond this \[m\] in two
-    /// intervals in a row stops the arm, until the channels agree again. Default 0.003: the
+    /// intervals in a row stops the arm, until the channels agree again. Default 0.0015: the
     /// difference of two channels with the thesis's 0.2 mm noise each has 0.28 mm of standard
-    /// deviation (3 mm is 10 of them), and both read the same rod at the same instant, so no
-    /// motion of the machine separates them; a one-interval spike on one channel is the jump
-    /// gate's.
+    /// deviation (1.5 mm is 5.3 of them: a false trip in two intervals in a row has a
+    /// probability near 1e-14 per interval), and a sampling skew of 1 ms between them at the
+    /// fastest 0.23 m/s adds 0.23 mm; a one-interval spike on one channel is the jump gate's.
     pub length_mismatch_m: f64,
     /// A pressure reading repeated exactly this many intervals in a row is stale (stuck, or
     /// its samples lost). Default 3 (a transducer with the thesis's 0.5 bar noise never
@@ -219,7 +219,7 @@ impl Default for SupervisorConfig {
             residual_slow_fraction: 0.2,
             residual_restart_m: 0.001,
             residual_latch_s: 10.0,
-            length_mismatch_m: 0.003,
+            length_mismatch_m: 0.0015,
             pressure_stale_intervals: 3,
             pressure_noise_alarm_pa: 15e5,
             pressure_ring_s: 0.4,

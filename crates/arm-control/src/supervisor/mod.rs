@@ -1001,8 +1001,10 @@ impl Supervisor {
         let len = self.residual_ring.len();
         let slot = self.residual_count % len;
         // Where the valve model cannot be held to its word, the interval counts as nothing: a
-        // pump that does not hold its margin cannot give what the valves were told, a stop
-        // blocks the motion towards it, and a force step rings the linkage.
+        // stop blocks the motion towards it, and a force step rings the linkage. A pump that
+        // does not hold its margin cannot give what the valves were told, and lets a load
+        // driven cylinder run ahead of its command: then only motion against the command (or
+        // without one) counts, which no starved valve gives (its meter-in check valve holds).
         let starved = self.supply_margin.is_finite()
             && self.supply_margin < self.config.pump_margin_fraction * self.limits.margin_pressure;
         for i in 0..N {
@@ -1016,10 +1018,19 @@ impl Supervisor {
             } else {
                 self.last_displacement[i]
             };
-            let counted = change.is_finite() && !starved && !near_stop && !exempt;
+            let counted = change.is_finite() && !near_stop && !exempt;
             // Signed: the long window's check compares the measured with the commanded motion.
-            (self.residual_ring[slot][i], self.commanded_ring[slot][i]) = if counted {
+            (self.residual_ring[slot][i], self.commanded_ring[slot][i]) = if counted && !starved {
                 (change - commanded, commanded)
+            } else if counted {
+                let against = if commanded > 0.0 {
+                    change.min(0.0)
+                } else if commanded < 0.0 {
+                    change.max(0.0)
+                } else {
+                    change
+                };
+                (against, 0.0)
             } else {
                 (0.0, 0.0)
             };

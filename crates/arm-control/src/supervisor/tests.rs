@@ -755,9 +755,9 @@ fn two_length_channels_that_disagree_stop_the_arm_until_they_agree() {
         t += 0.02;
         (s.mode(), s.events().to_vec())
     };
-    // Channels within 3 mm (and a single interval beyond) are not a fault.
+    // Channels within 1.5 mm (and a single interval beyond) are not a fault.
     for _ in 0..10 {
-        let (mode, events) = step(&mut s, Some([1.2, 1.2029, 1.1972, 1.2]));
+        let (mode, events) = step(&mut s, Some([1.2, 1.2014, 1.1986, 1.2]));
         assert_eq!(mode, Mode::Normal);
         assert!(events.is_empty(), "{events:?}");
     }
