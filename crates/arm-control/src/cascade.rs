@@ -10,7 +10,10 @@ use std::time::Instant;
 
 use arm_kinematics::Robot;
 use hydro_model::HydraulicParameters;
-use ik_qp::{ConstraintReport, ControlMode, HorizonMode, IkConfig, IkController, TaskReference};
+use ik_qp::{
+    ConstraintReport, ControlMode, EXTRA_ROWS, ExtraRow, HorizonMode, IkConfig, IkController,
+    TaskReference,
+};
 use nalgebra::Vector4;
 
 use crate::config::{ControllerConfig, MAX_HORIZON};
@@ -21,6 +24,7 @@ use crate::mpc_setup::CylinderMpc;
 use crate::path::PathPlan;
 use crate::shaping::Shaper;
 use crate::supervised::{Plan, PlanInput, Planner, Supervised};
+use crate::worksite::{tipping_row, wall_rows};
 
 /// The cartesian controller of thesis section 3.5: the shared supervisor and estimator around
 /// the CLIK-QP + MPC cascade. Built once ([`CartesianController::new`]), started at the
@@ -97,6 +101,27 @@ impl CascadePlanner {
     pub fn ik(&self) -> &IkController {
         &self.ik
     }
+
+    /// The work-site rows of the IK at the estimated `lengths`: the tipping guard's (with the
+    /// estimated payload where the estimator feeds it) and the walls'.
+    fn set_worksite_rows(&mut self, lengths: &Vector4<f64>, payload: Option<f64>) {
+        let worksite = &self.config.worksite;
+        let mut rows = [ExtraRow::default(); EXTRA_ROWS];
+        let mut count = 0;
+        if let Some(guard) = &worksite.tipping_guard
+            && let Some((row, _)) = tipping_row(
+                guard,
+                &self.robot,
+                lengths,
+                payload.unwrap_or(guard.payload_kg),
+            )
+        {
+            rows[0] = row;
+            count = 1;
+        }
+        count += wall_rows(worksite, &self.robot, lengths, &mut rows[count..]);
+        self.ik.set_extra_rows(&rows[..count]);
+    }
 }
 
 impl Planner for CascadePlanner {
@@ -150,6 +175,12 @@ impl Planner for CascadePlanner {
         let stopped = input.stopped;
         let lengths = &input.estimate.lengths;
         let mut accepted = input.accepted;
+        if let Some(payload) = input.tool_mass_kg {
+            self.ik.set_payload(payload);
+        }
+        if self.config.worksite.constrains() && !stopped {
+            self.set_worksite_rows(lengths, input.tool_mass_kg);
+        }
         let ik_start = Instant::now();
         let ik_solved = if stopped {
             true
@@ -246,7 +277,7 @@ impl Supervised<CascadePlanner> {
         config.validate()?;
         let machine = MachineModel::new(robot, hydraulics, &config.mpc)?;
         let home = robot.home_lengths();
-        Self::with_planner(CascadePlanner::new(config, robot, machine)?, home)
+        Self::with_planner(CascadePlanner::new(config, robot, machine)?, home)?.with_worksite(robot)
     }
 
     /// The IK (its last output holds the horizon targets).

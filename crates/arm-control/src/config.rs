@@ -14,6 +14,7 @@ pub use crate::measurement::SensorSpec;
 use crate::path::TaskPath;
 use crate::shaping::CommandShaping;
 use crate::supervisor::SupervisorConfig;
+use crate::worksite::Worksite;
 
 /// The MPC of section 3.4 in the thesis's terms; SI units, weights as in eqs 4.1-4.2.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -120,6 +121,10 @@ pub struct ControllerConfig {
     /// restart after a safe stop). Default `None`: the operator's joystick drives the arm.
     #[serde(default)]
     pub path: Option<TaskPath>,
+    /// The work-site functions (the tool's mass from the pressures; [`crate::worksite`]).
+    /// Default: all off.
+    #[serde(default)]
+    pub worksite: Worksite,
 }
 
 /// Most control steps the horizon may span (the IK and MPC buffers are sized by it).
@@ -148,6 +153,7 @@ impl ControllerConfig {
             sensors: SensorSpec::default(),
             shaping: CommandShaping::default(),
             path: None,
+            worksite: Worksite::default(),
         }
     }
 
@@ -199,6 +205,6 @@ impl ControllerConfig {
         if let Some(path) = &self.path {
             path.validate("path")?;
         }
-        Ok(())
+        self.worksite.validate()
     }
 }

@@ -61,6 +61,11 @@ pub struct StepReport {
     pub ik_us: f64,
     /// Wall time of the MPC step and the flow guard \[us\].
     pub mpc_us: f64,
+    /// The tool-mass estimator's payload at the tool point \[kg\] (NaN: estimator off).
+    pub tool_mass_kg: f64,
+    /// The payload's centre of mass along the tool from joint 4 \[m\] (NaN: off, or not
+    /// observable).
+    pub tool_mass_along_m: f64,
 }
 
 impl StepReport {
@@ -95,6 +100,8 @@ impl StepReport {
             },
             ik_us: 0.0,
             mpc_us: 0.0,
+            tool_mass_kg: f64::NAN,
+            tool_mass_along_m: f64::NAN,
         }
     }
 

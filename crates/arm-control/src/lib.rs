@@ -45,6 +45,12 @@
 //! - [`shaping::CommandShaping`] (`ControllerConfig::shaping`: a delay and moving averages of
 //!   the operator's command) and its [`shaping::Shaper`]: the operator look-ahead of thesis
 //!   sections 5.1.3 and 6.2, the shaped command's future handed to the IK over the horizon.
+//! - [`worksite::Worksite`] (`ControllerConfig::worksite`, all off by default): the work-site
+//!   functions beyond the thesis: the tool's mass read off the chamber pressures
+//!   ([`payload::ToolMassEstimator`], eq 3.51 solved for a payload), virtual walls
+//!   ([`worksite::Wall`]: velocity dampers in the IK over a braking time as the cartesian box
+//!   of eq 3.27, and the supervisor's crossing check [`wall_check::WallCheck`]) and the
+//!   tipping guard ([`worksite::TippingGuard`]).
 //! - [`Error`]: construction and configuration errors (a step never fails).
 //!
 //! `examples/embed.rs` runs the controller against a stand-in plant and shows the whole API a
@@ -59,10 +65,13 @@ pub mod machine;
 pub mod measurement;
 pub mod mpc_setup;
 pub mod path;
+pub mod payload;
 pub mod shaping;
 pub mod supervised;
 pub mod supervisor;
 pub mod unified;
+pub mod wall_check;
+pub mod worksite;
 
 pub use cascade::{CartesianController, CascadePlanner};
 pub use config::{ControllerConfig, MAX_HORIZON, MpcSettings};

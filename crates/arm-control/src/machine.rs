@@ -49,6 +49,9 @@ pub struct MachineModel {
     /// The highest pressure the hydraulics can hold \[Pa\]: the pump's P_s,max, or a port
     /// relief's full-flow pressure where one is fitted higher.
     pub pressure_max: f64,
+    /// Each cylinder's nominal friction (F_c \[N\], c_v \[N s/m\], k_tanh \[s/m\]): the force
+    /// F_c tanh(k_tanh L_dot) + c_v L_dot the tool-mass estimator takes off the measured force.
+    pub friction: [[f64; 3]; N],
 }
 
 impl MachineModel {
@@ -116,6 +119,10 @@ impl MachineModel {
                 .filter_map(|a| a.port_valves.relief.as_ref())
                 .map(|r| r.cracking_pressure + r.pressure_override)
                 .fold(hydraulics.pump.max_supply_pressure, f64::max),
+            friction: std::array::from_fn(|i| {
+                let c = &hydraulics.actuators[i].cylinder;
+                [c.coulomb_friction, c.viscous_damping, c.friction_smoothing]
+            }),
         })
     }
 }

@@ -23,6 +23,7 @@
 
 use std::time::Instant;
 
+use arm_kinematics::Robot;
 use ik_qp::{ConstraintReport, ControlMode};
 use nalgebra::{Vector3, Vector4};
 
@@ -32,9 +33,11 @@ use crate::error::{Error, Result};
 use crate::estimator::{BuiltinEstimator, Estimate, Estimator};
 use crate::machine::{MachineModel, N};
 use crate::measurement::{Measurement, OperatorCommand, ValveCommand};
+use crate::payload::ToolMassEstimator;
 use crate::supervisor::{
     ChamberPressures, Event, MachineLimits, StepOutcome, StopReason, Supervisor,
 };
+use crate::wall_check::WallCheck;
 
 /// What a planner is given in one control interval.
 #[derive(Debug, Clone, Copy)]
@@ -52,6 +55,9 @@ pub struct PlanInput<'a> {
     /// Whether the supervisor holds the arm (the planner does not run its solvers; the flows
     /// stay zero).
     pub stopped: bool,
+    /// The tool-mass estimator's payload at the tool point \[kg\], where it runs and feeds the
+    /// planner (`None`: the masses of the settings).
+    pub tool_mass_kg: Option<f64>,
 }
 
 /// What a planner did in one control interval.
@@ -150,6 +156,10 @@ pub struct Supervised<P: Planner> {
     applied: [f64; N],
     output: ValveCommand,
     report: StepReport,
+    tool_mass: Option<ToolMassEstimator>,
+    /// The arm's model for the walls' check (`None`: no walls).
+    wall_robot: Option<Robot>,
+    wall_check: WallCheck,
 }
 
 /// What the supervisor knows of the machine under `config`.
@@ -196,7 +206,35 @@ impl<P: Planner> Supervised<P> {
             applied: [0.0; N],
             output: ValveCommand::default(),
             report: StepReport::stopped(0.0, [0.0; 3]),
+            tool_mass: None,
+            wall_robot: None,
+            wall_check: WallCheck::new(),
         })
+    }
+
+    /// Builds the work-site functions of the settings that need the arm's model (the
+    /// tool-mass estimator) for `robot`.
+    ///
+    /// # Errors
+    /// Settings outside their domain.
+    pub(crate) fn with_worksite(mut self, robot: &Robot) -> Result<Self> {
+        let config = self.planner.config();
+        self.tool_mass = match config.worksite.tool_mass {
+            Some(settings) => Some(ToolMassEstimator::new(
+                settings,
+                robot,
+                self.planner.machine(),
+                config.sensors.pressure_std_pa,
+            )?),
+            None => None,
+        };
+        self.wall_robot = (!config.worksite.walls.is_empty()).then(|| robot.clone());
+        Ok(self)
+    }
+
+    /// The tool-mass estimator, where the settings switch it on.
+    pub fn tool_mass(&self) -> Option<&ToolMassEstimator> {
+        self.tool_mass.as_ref()
     }
 
     /// The settings.
@@ -272,6 +310,9 @@ impl<P: Planner> Supervised<P> {
             lengths: measured,
             velocities: Vector4::zeros(),
         };
+        if let Some(tool_mass) = &mut self.tool_mass {
+            tool_mass.reset();
+        }
         self.started = true;
         Ok(())
     }
@@ -321,6 +362,26 @@ impl<P: Planner> Controller for Supervised<P> {
         }
         self.estimate = self.estimator.update(&screened.lengths, h).0;
         let estimated_flows = self.planner.machine().areas.flow(&self.estimate.velocities);
+        let tool_mass = self.tool_mass.as_mut().map(|estimator| {
+            *estimator.update(
+                measurement,
+                &self.estimate.lengths,
+                &self.estimate.velocities,
+                h,
+            )
+        });
+
+        // The virtual walls: a crossing stops the arm.
+        if let Some(robot) = &self.wall_robot
+            && let Some((wall, depth_m)) = self.wall_check.check(
+                &self.planner.config().worksite,
+                robot,
+                &self.estimate.lengths,
+            )
+        {
+            self.supervisor
+                .enter_stop(t, StopReason::WallCrossed { wall, depth_m });
+        }
 
         // 3. The operator's command, screened: the link's own checks, then the values.
         let reading = self.supervisor.screen_link(t, command);
@@ -335,6 +396,9 @@ impl<P: Planner> Controller for Supervised<P> {
             estimated_flows: &estimated_flows,
             accepted,
             stopped,
+            tool_mass_kg: tool_mass
+                .filter(|_| self.tool_mass.as_ref().is_some_and(|e| e.settings().feed))
+                .map(|e| e.mass_kg),
         };
         let mpc_start = Instant::now();
         let plan = self.planner.plan(&input, &mut self.applied);
@@ -374,6 +438,8 @@ impl<P: Planner> Controller for Supervised<P> {
             supervisor: *self.supervisor.status(),
             ik_us: plan.ik_us,
             mpc_us,
+            tool_mass_kg: tool_mass.map_or(f64::NAN, |e| e.mass_kg),
+            tool_mass_along_m: tool_mass.and_then(|e| e.along_m).unwrap_or(f64::NAN),
         };
         self.output = ValveCommand {
             flows: self.applied,

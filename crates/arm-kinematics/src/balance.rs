@@ -15,7 +15,31 @@
 use nalgebra::{Vector3, Vector4};
 
 use crate::Error;
+use crate::description::CenterOfMass;
 use crate::robot::Robot;
+
+/// The cylinder forces per kilogram of a point mass carried by link 4 (the tool), at a distance
+/// `s` along the tool from joint 4 \[N/kg\]: F = m (at_joint + s per_metre), the gradient of
+/// m g z(L) (eq 3.51 with F_ext = xi^T g(q); positive resists extension). A payload at the tool
+/// point has s = r_4; `tool_length` is r_4 \[m\]. What the tool-mass estimator regresses the
+/// measured cylinder forces on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PayloadRegressors {
+    /// g dz/dL of joint 4's axis \[N/kg\].
+    pub at_joint: Vector4<f64>,
+    /// g d(x_4,z)/dL, the change per metre along the tool \[N/(kg m)\].
+    pub per_metre: Vector4<f64>,
+    /// The tool's length r_4 from joint 4 to the tool point \[m\].
+    pub tool_length: f64,
+}
+
+impl PayloadRegressors {
+    /// The cylinder forces per kilogram of a point mass at the tool point \[N/kg\].
+    #[must_use]
+    pub fn at_tool_point(&self) -> Vector4<f64> {
+        self.at_joint + self.per_metre * self.tool_length
+    }
+}
 
 /// The balance of the machine at one configuration (see the module docs). SI units.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -90,6 +114,76 @@ pub fn chord_middle(polygon: &[[f64; 2]], y: f64) -> f64 {
 }
 
 impl Robot {
+    /// The cylinder forces \[N\] that gravity on the arm's own bodies (links 1-4 and the tool of
+    /// the description, no payload) puts on the cylinders at `lengths` \[m\]: the gradient of the
+    /// potential energy, F = d/dL sum_b m_b g z_b(L) = sum_b m_b g (J_b,z(q) xi(L))^T (eq 3.51
+    /// with g(q) the gravity torques; positive resists extension). Kinematics and masses only:
+    /// what a controller that does not know the dynamics needs to read a payload off its
+    /// cylinder forces.
+    ///
+    /// # Errors
+    /// As [`Robot::joint_angles`].
+    pub fn gravity_cylinder_forces(&self, lengths: &Vector4<f64>) -> Result<Vector4<f64>, Error> {
+        let (joints, xi) = self.joints_and_xi(lengths)?;
+        let frames = self.frames(&joints);
+        let mut d_potential_dq = nalgebra::RowVector4::<f64>::zeros();
+        for body in self.rigid_bodies() {
+            if body.mass == 0.0 {
+                continue;
+            }
+            let point = Robot::body_point(&frames, body.link, &body.center_of_mass);
+            let jacobian = Robot::point_jacobian(&frames, &point, body.link);
+            d_potential_dq += jacobian.row(2) * body.mass;
+        }
+        Ok((d_potential_dq * xi).transpose() * self.gravity())
+    }
+
+    /// The cylinder forces per kilogram of a point mass on the tool at `lengths` \[m\]
+    /// ([`PayloadRegressors`]).
+    ///
+    /// # Errors
+    /// As [`Robot::joint_angles`].
+    pub fn payload_regressors(&self, lengths: &Vector4<f64>) -> Result<PayloadRegressors, Error> {
+        let (joints, xi) = self.joints_and_xi(lengths)?;
+        let frames = self.frames(&joints);
+        let joint4 = frames[3].fixed_view::<3, 1>(0, 3).into_owned();
+        let tip = frames[4].fixed_view::<3, 1>(0, 3).into_owned();
+        let tool_length = self.link_lengths()[3];
+        let g = self.gravity();
+        let at_joint: Vector4<f64> =
+            (Robot::point_jacobian(&frames, &joint4, 4).row(2) * xi).transpose() * g;
+        let at_tip: Vector4<f64> =
+            (Robot::point_jacobian(&frames, &tip, 4).row(2) * xi).transpose() * g;
+        let per_metre = if tool_length > 0.0 {
+            (at_tip - at_joint) / tool_length
+        } else {
+            Vector4::zeros()
+        };
+        Ok(PayloadRegressors {
+            at_joint,
+            per_metre,
+            tool_length,
+        })
+    }
+
+    /// The machine's balance at `lengths` \[m\] with `payload` \[kg\] at the tool point (where
+    /// a payload estimated from the cylinder forces sits; [`Robot::balance`] puts it at the
+    /// tool's centre of mass).
+    ///
+    /// # Errors
+    /// As [`Robot::balance`].
+    pub fn balance_at_tool_point(
+        &self,
+        lengths: &Vector4<f64>,
+        payload: f64,
+    ) -> Result<Balance, Error> {
+        let offset = CenterOfMass {
+            along: self.link_lengths()[3],
+            across: 0.0,
+        };
+        self.balance_with_payload_at(lengths, payload, offset)
+    }
+
     /// The machine's balance at cylinder lengths `lengths` \[m\] with `payload` \[kg\] at the
     /// tool's centre of mass (see the module docs).
     ///
@@ -97,6 +191,16 @@ impl Robot {
     /// As [`Robot::joint_angles`]; [`Error::NonFinite`] for a non-finite payload;
     /// [`Error::Invalid`] for a negative one, or a machine without mass.
     pub fn balance(&self, lengths: &Vector4<f64>, payload: f64) -> Result<Balance, Error> {
+        let offset = self.rigid_bodies()[4].center_of_mass;
+        self.balance_with_payload_at(lengths, payload, offset)
+    }
+
+    fn balance_with_payload_at(
+        &self,
+        lengths: &Vector4<f64>,
+        payload: f64,
+        offset: CenterOfMass,
+    ) -> Result<Balance, Error> {
         if !payload.is_finite() {
             return Err(Error::NonFinite {
                 name: "payload".to_owned(),
@@ -114,7 +218,7 @@ impl Robot {
         let mut d_moment_dq = nalgebra::RowVector4::<f64>::zeros();
         let bodies = self.rigid_bodies();
         let tool = bodies[4];
-        let payload_body = (tool.link, payload, tool.center_of_mass);
+        let payload_body = (tool.link, payload, offset);
         for (link, mass, offset) in bodies
             .iter()
             .map(|b| (b.link, b.mass, b.center_of_mass))

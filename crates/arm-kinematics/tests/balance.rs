@@ -7,6 +7,7 @@
 #![allow(clippy::unwrap_used)]
 
 use arm_kinematics::balance::{chord_middle, polygon_margin};
+use arm_kinematics::nalgebra::Vector4;
 use arm_kinematics::{Error, Robot};
 
 /// The default machine with every centre of mass on its link's line (across = 0), so that the
@@ -151,4 +152,75 @@ fn the_chassis_has_defaults_and_its_bad_values_are_named() {
         robot.balance(&robot.home_lengths(), -1.0),
         Err(Error::Invalid { .. })
     ));
+}
+
+/// The potential energy sum_b m_b g z_b of the arm's bodies at `lengths`, plus `payload` at
+/// `along` metres along the tool from joint 4, by the DH frames.
+fn potential(robot: &Robot, lengths: &Vector4<f64>, payload: f64, along: f64) -> f64 {
+    let q = robot.joint_angles(lengths).unwrap();
+    let frames = robot.frames(&q);
+    let mut v = 0.0;
+    for b in robot.rigid_bodies() {
+        v += b.mass * robot.gravity() * Robot::body_point(&frames, b.link, &b.center_of_mass).z;
+    }
+    let offset = arm_kinematics::CenterOfMass { along, across: 0.0 };
+    v + payload * robot.gravity() * Robot::body_point(&frames, 4, &offset).z
+}
+
+fn central_gradient(f: impl Fn(&Vector4<f64>) -> f64, at: &Vector4<f64>) -> Vector4<f64> {
+    let step = 1e-6;
+    Vector4::from_fn(|i, _| {
+        let mut plus = *at;
+        let mut minus = *at;
+        plus[i] += step;
+        minus[i] -= step;
+        (f(&plus) - f(&minus)) / (2.0 * step)
+    })
+}
+
+#[test]
+fn gravity_cylinder_forces_are_the_gradient_of_the_potential_energy() {
+    let robot = Robot::default_machine();
+    for lengths in [
+        robot.home_lengths(),
+        Vector4::new(0.9, 1.6, 0.9, 0.8),
+        Vector4::new(1.2, 1.5, 1.0, 0.7),
+    ] {
+        let ours = robot.gravity_cylinder_forces(&lengths).unwrap();
+        let truth = central_gradient(|l| potential(&robot, l, 0.0, 0.0), &lengths);
+        assert!(
+            (ours - truth).norm() < 1e-5 * truth.norm(),
+            "{ours} vs {truth}"
+        );
+    }
+}
+
+#[test]
+fn payload_regressors_are_the_gradient_of_a_point_mass_potential() {
+    let robot = Robot::default_machine();
+    let r4 = robot.link_lengths()[3];
+    for lengths in [robot.home_lengths(), Vector4::new(1.2, 1.5, 1.0, 0.7)] {
+        let regressors = robot.payload_regressors(&lengths).unwrap();
+        assert_eq!(regressors.tool_length, r4);
+        for along in [0.0, 0.3, r4] {
+            let ours = regressors.at_joint + regressors.per_metre * along;
+            let truth = central_gradient(|l| potential(&robot, l, 1.0, along), &lengths)
+                - central_gradient(|l| potential(&robot, l, 0.0, 0.0), &lengths);
+            assert!(
+                (ours - truth).norm() < 1e-5 * truth.norm(),
+                "{ours} vs {truth}"
+            );
+        }
+        // At the tool point: m g dz/dL, the z row of J_bar (eq 3.48) times g.
+        let state = robot.evaluate(&lengths).unwrap();
+        let z_row: Vector4<f64> = state.cylinder_jacobian.row(1).transpose() * robot.gravity();
+        assert!((regressors.at_tool_point() - z_row).norm() < 1e-9 * z_row.norm());
+        // The balance with the payload at the tool point moves the centre of mass by m x / M.
+        let plain = robot.balance(&lengths, 0.0).unwrap();
+        let loaded = robot.balance_at_tool_point(&lengths, 200.0).unwrap();
+        let x_tool = state.pose[0];
+        let expected = (plain.centre_of_mass[0] * plain.total_mass + 200.0 * x_tool)
+            / (plain.total_mass + 200.0);
+        assert!((loaded.centre_of_mass[0] - expected).abs() < 1e-12);
+    }
 }

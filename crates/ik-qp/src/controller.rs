@@ -273,6 +273,25 @@ impl IkController {
         &self.config
     }
 
+    /// The extra rows ([`crate::ExtraRow`]: virtual walls, the tipping guard) of the following
+    /// solves, at most [`crate::EXTRA_ROWS`] ([`crate::IkQp::set_extra_rows`]).
+    pub fn set_extra_rows(&mut self, rows: &[crate::ExtraRow]) {
+        self.qp.set_extra_rows(rows);
+    }
+
+    /// Sets the payload \[kg\] of the centre-of-mass objective
+    /// ([`NullSpaceObjective::CentreOfMass`]) from an estimate; without that objective it
+    /// changes nothing. Non-finite or negative values are ignored.
+    pub fn set_payload(&mut self, payload_kg: f64) {
+        if let NullSpaceObjective::CentreOfMass { payload_kg: p } =
+            &mut self.config.null_space.objective
+            && payload_kg.is_finite()
+            && payload_kg >= 0.0
+        {
+            *p = payload_kg;
+        }
+    }
+
     /// The current control mode.
     pub fn mode(&self) -> ControlMode {
         self.mode

@@ -41,11 +41,36 @@ pub const VARIABLES: usize = 7;
 /// Number of constraint rows: 8 cylinder bounds, 6 task bounds, 3 slack signs.
 pub const ROWS: usize = 17;
 
+/// Most extra rows ([`ExtraRow`]: virtual walls, the tipping guard) one solve takes.
+pub const EXTRA_ROWS: usize = 12;
+/// Variables of the QP with extra rows: one more slack, shared by the extra rows.
+const EXTENDED_VARIABLES: usize = VARIABLES + 1;
+/// Rows of the QP with extra rows: the extra rows and the sign of their slack.
+const EXTENDED_ROWS: usize = ROWS + EXTRA_ROWS + 1;
+/// The extra slack's penalties: an exact penalty far above any task cost, so an extra row
+/// gives only where no cylinder velocity satisfies it (a point already past its wall and
+/// held by a stroke limit).
+const EXTRA_SLACK_QUADRATIC: f64 = 1e8;
+const EXTRA_SLACK_LINEAR: f64 = 1e6;
+
 const CYLINDER_UPPER: usize = 0;
 const CYLINDER_LOWER: usize = 4;
 const TASK_UPPER: usize = 8;
 const TASK_LOWER: usize = 11;
 const SLACK_SIGN: usize = 14;
+
+/// One extra linear constraint on the cylinder velocities, `a^T L_dot <= b`, in the QP beside
+/// the stroke and cartesian rows: a virtual wall's velocity damper or the tipping guard (a
+/// position limit turned into a velocity bound over a braking time, as the cartesian box is).
+/// Softened by one slack shared by all extra rows with an exact penalty, so the QP stays
+/// feasible.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ExtraRow {
+    /// The row a \[per m/s of each cylinder\].
+    pub row: Vector4<f64>,
+    /// The bound b.
+    pub bound: f64,
+}
 
 /// Which kind of limit binds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -95,6 +120,8 @@ pub struct ConstraintReport {
     /// `Some(s)` when the solution asked for more than the total-flow budget
     /// ([`crate::Limits::total_flow_max`]) and was scaled by `s` in (0, 1) to fit it.
     pub flow_scaled: Option<f64>,
+    /// Whether an extra row ([`ExtraRow`]: a virtual wall, the tipping guard) was active.
+    pub extra_active: bool,
 }
 
 impl ConstraintReport {
@@ -103,6 +130,7 @@ impl ConstraintReport {
         self.cylinders.iter().any(|b| b.is_active())
             || self.task.iter().any(|b| b.is_active())
             || self.flow_scaled.is_some()
+            || self.extra_active
     }
     /// Whether any cartesian constraint had to give.
     pub fn any_relaxed(&self) -> bool {
@@ -246,6 +274,11 @@ fn merge_interval(
 #[derive(Debug, Clone)]
 pub struct IkQp {
     qp: DenseQp<VARIABLES, ROWS>,
+    /// The QP with extra rows (boxed: it is large; built with the QP, so a solve allocates
+    /// nothing; `None` only while it solves).
+    extended: Option<Box<DenseQp<EXTENDED_VARIABLES, EXTENDED_ROWS>>>,
+    extra: [ExtraRow; EXTRA_ROWS],
+    extra_count: usize,
     interval: f64,
     /// max(h, braking time): the time over which a position limit becomes a velocity bound.
     braking_time: f64,
@@ -275,19 +308,7 @@ impl IkQp {
     pub fn new(config: &IkConfig) -> Result<Self, Error> {
         config.validate()?;
         let mut qp = DenseQp::<VARIABLES, ROWS>::new();
-        // Fixed structure of A: identity blocks for cylinders and slack signs.
-        let a = qp.constraint_matrix_mut();
-        a.fill(0.0);
-        for i in 0..4 {
-            a[(CYLINDER_UPPER + i, i)] = 1.0;
-            a[(CYLINDER_LOWER + i, i)] = -1.0;
-        }
-        for j in 0..3 {
-            a[(TASK_UPPER + j, 4 + j)] = -1.0;
-            a[(TASK_LOWER + j, 4 + j)] = -1.0;
-            a[(SLACK_SIGN + j, 4 + j)] = -1.0;
-        }
-        qp.constraint_bound_mut().fill(0.0);
+        fixed_structure(&mut qp);
         let null_space = &config.null_space;
         let weights = if null_space.enabled {
             Vector4::from(null_space.weights)
@@ -297,6 +318,13 @@ impl IkQp {
         let largest_weight = weights.max();
         Ok(Self {
             qp,
+            extended: Some({
+                let mut extended = Box::<DenseQp<EXTENDED_VARIABLES, EXTENDED_ROWS>>::default();
+                fixed_structure(extended.as_mut());
+                extended
+            }),
+            extra: [ExtraRow::default(); EXTRA_ROWS],
+            extra_count: 0,
             interval: config.interval,
             braking_time: config.interval.max(config.limits.braking_time),
             cartesian_min: Vector3::from(config.limits.cartesian_min),
@@ -349,6 +377,19 @@ impl IkQp {
         &self.solution
     }
 
+    /// The extra rows of the following solves (at most [`EXTRA_ROWS`]; more are dropped, so
+    /// the caller sorts them by urgency). Without any, the QP is the thesis's, bit for bit.
+    /// A row that is not finite is dropped.
+    pub fn set_extra_rows(&mut self, rows: &[ExtraRow]) {
+        self.extra_count = 0;
+        for row in rows.iter().take(EXTRA_ROWS) {
+            if row.bound.is_finite() && row.row.iter().all(|v| v.is_finite()) {
+                self.extra[self.extra_count] = *row;
+                self.extra_count += 1;
+            }
+        }
+    }
+
     /// Assemble and solve the QP of eq 3.31 under the constraints of eq 3.29 (merged intervals,
     /// slack-relaxed cartesian rows).
     ///
@@ -365,6 +406,34 @@ impl IkQp {
         check_finite("cylinder_min", input.cylinder_min.as_slice())?;
         check_finite("cylinder_max", input.cylinder_max.as_slice())?;
 
+        // The extended QP is `None` only while it solves, so the plain branch never stands in
+        // for it.
+        match self.extended.take() {
+            Some(mut qp) if self.extra_count > 0 => {
+                let extra = self.extra;
+                let result = self.solve_in(qp.as_mut(), input, &extra[..self.extra_count]);
+                self.extended = Some(qp);
+                result?;
+            }
+            extended => {
+                self.extended = extended;
+                let mut qp = std::mem::take(&mut self.qp);
+                let result = self.solve_in(&mut qp, input, &[]);
+                self.qp = qp;
+                result?;
+            }
+        }
+        Ok(&self.solution)
+    }
+
+    /// [`IkQp::solve`] in `qp`: the thesis's QP (`V = VARIABLES`, `R = ROWS`) or the one with
+    /// the extra rows and their slack.
+    fn solve_in<const V: usize, const R: usize>(
+        &mut self,
+        qp: &mut DenseQp<V, R>,
+        input: &IkInput,
+        extra: &[ExtraRow],
+    ) -> Result<(), Error> {
         // Position limits become velocity bounds over max(h, T_b) (eq 3.27 for T_b <= h).
         let braking = self.braking_time;
         let jacobian = &input.cylinder_jacobian;
@@ -388,7 +457,7 @@ impl IkQp {
             * row_weights.component_mul(&input.task_velocity))
             + projector * weights * deviation * self.null_space_gain;
         {
-            let hessian = self.qp.hessian_mut();
+            let hessian = qp.hessian_mut();
             hessian.fill(0.0);
             for r in 0..4 {
                 for c in 0..4 {
@@ -399,21 +468,27 @@ impl IkQp {
             for j in 0..3 {
                 hessian[(4 + j, 4 + j)] = self.slack_quadratic;
             }
+            if V > VARIABLES {
+                hessian[(VARIABLES, VARIABLES)] = EXTRA_SLACK_QUADRATIC;
+            }
         }
         {
-            let cost = self.qp.linear_cost_mut();
+            let cost = qp.linear_cost_mut();
             for i in 0..4 {
                 cost[i] = cylinder_cost[i];
             }
             for j in 0..3 {
                 cost[4 + j] = self.slack_linear;
             }
+            if V > VARIABLES {
+                cost[VARIABLES] = EXTRA_SLACK_LINEAR;
+            }
         }
 
         // Constraint data.
         let mut cylinder_recovery = [false; 4];
         let mut task_recovery = [false; 3];
-        let mut bounds = SVector::<f64, ROWS>::zeros();
+        let mut bounds = SVector::<f64, R>::zeros();
         for i in 0..4 {
             let (lower, upper, lower_kind, upper_kind, recovering) = merge_interval(
                 (input.cylinder_min[i] - input.lengths[i]) / braking,
@@ -442,20 +517,40 @@ impl IkQp {
             self.upper_kinds.1[j] = upper_kind;
             task_recovery[j] = recovering;
         }
-        *self.qp.constraint_bound_mut() = bounds;
         {
-            let a = self.qp.constraint_matrix_mut();
+            let a = qp.constraint_matrix_mut();
             for j in 0..3 {
                 for c in 0..4 {
                     a[(TASK_UPPER + j, c)] = jacobian[(j, c)];
                     a[(TASK_LOWER + j, c)] = -jacobian[(j, c)];
                 }
             }
+            // The extra rows a^T L_dot - s_e <= b; unused ones 0 <= 1.
+            if R > ROWS {
+                for k in 0..EXTRA_ROWS {
+                    let row = ROWS + k;
+                    match extra.get(k) {
+                        Some(e) => {
+                            for c in 0..4 {
+                                a[(row, c)] = e.row[c];
+                            }
+                            bounds[row] = e.bound;
+                        }
+                        None => {
+                            for c in 0..4 {
+                                a[(row, c)] = 0.0;
+                            }
+                            bounds[row] = 1.0;
+                        }
+                    }
+                }
+            }
         }
+        *qp.constraint_bound_mut() = bounds;
 
-        self.qp.solve()?;
-        let z = *self.qp.solution();
-        let active = *self.qp.active();
+        qp.solve()?;
+        let z = *qp.solution();
+        let active = *qp.active();
         let cylinder_velocity = Vector4::new(z[0], z[1], z[2], z[3]);
         let slack = Vector3::new(z[4], z[5], z[6]);
         let task_velocity = jacobian * cylinder_velocity;
@@ -463,6 +558,7 @@ impl IkQp {
         let mut report = ConstraintReport {
             cylinder_recovery,
             task_recovery,
+            extra_active: (0..extra.len()).any(|k| active[ROWS + k]),
             ..Default::default()
         };
         for i in 0..4 {
@@ -501,10 +597,33 @@ impl IkQp {
             report,
             smallest_singular_value: smallest,
             damping,
-            iterations: self.qp.iterations(),
+            iterations: qp.iterations(),
         };
-        Ok(&self.solution)
+        Ok(())
     }
+}
+
+/// The fixed structure of the constraint matrix: identity blocks for the cylinders and the slack
+/// signs; with the extra rows, their shared slack's column and its sign row.
+fn fixed_structure<const V: usize, const R: usize>(qp: &mut DenseQp<V, R>) {
+    let a = qp.constraint_matrix_mut();
+    a.fill(0.0);
+    for i in 0..4 {
+        a[(CYLINDER_UPPER + i, i)] = 1.0;
+        a[(CYLINDER_LOWER + i, i)] = -1.0;
+    }
+    for j in 0..3 {
+        a[(TASK_UPPER + j, 4 + j)] = -1.0;
+        a[(TASK_LOWER + j, 4 + j)] = -1.0;
+        a[(SLACK_SIGN + j, 4 + j)] = -1.0;
+    }
+    if V > VARIABLES && R > ROWS {
+        for k in 0..EXTRA_ROWS {
+            a[(ROWS + k, VARIABLES)] = -1.0;
+        }
+        a[(ROWS + EXTRA_ROWS, VARIABLES)] = -1.0;
+    }
+    qp.constraint_bound_mut().fill(0.0);
 }
 
 /// Which selected task coordinates a solution's task velocity does not realise, to

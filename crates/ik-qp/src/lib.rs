@@ -48,8 +48,8 @@ pub use config::{
 pub use controller::{CylinderAreas, CylinderKinematics, IkController, IkStep, TaskReference};
 pub use error::Error;
 pub use formulation::{
-    Binding, ConstraintReport, IkInput, IkQp, IkSolution, LimitKind, ROWS, VARIABLES,
-    damping_factor, null_space_projector, pseudo_inverse,
+    Binding, ConstraintReport, EXTRA_ROWS, ExtraRow, IkInput, IkQp, IkSolution, LimitKind, ROWS,
+    VARIABLES, damping_factor, null_space_projector, pseudo_inverse,
 };
 pub use mode::{ControlMode, HorizonMode};
 pub use qp::{DenseQp, QpError};

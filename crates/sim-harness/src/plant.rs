@@ -352,6 +352,16 @@ impl SimulatedMachine {
         self.injector.any_active(k)
     }
 
+    /// The payload on the tool point at step `k` \[kg\]: [`SimulatedMachine::set_tool_load`]
+    /// plus the active `ToolLoad` faults (the truth a tool-mass estimate is scored against; the
+    /// controller never sees it). Read as the injector's payload force on a unit regressor:
+    /// J_bar with dz/dL_1 = 1 and g = 1 turn the force on cylinder 1 into the mass.
+    pub fn payload_kg(&self, k: usize) -> f64 {
+        let mut unit = nalgebra::Matrix3x4::zeros();
+        unit[(1, 0)] = 1.0;
+        self.tool_load + self.injector.extra_forces(k, &unit, 1.0)[0]
+    }
+
     /// Holds the valve command `flows` \[m^3/s\] and the loads on the rods over interval `k`: the
     /// cylinder forces at the true state (gravity, or eq 3.55 with the arm's reflected inertia as
     /// a rigid load inside the plant), an injected payload, and the valves' pressure-reading

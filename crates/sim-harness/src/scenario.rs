@@ -17,6 +17,7 @@ use std::path::{Path, PathBuf};
 use arm_control::estimator::EstimatorKind;
 use arm_control::shaping::CommandShaping;
 use arm_control::supervisor::SupervisorConfig;
+use arm_control::worksite::Worksite;
 use arm_control::{ControllerConfig, ControllerKind, MpcSettings, SensorSpec};
 use arm_kinematics::Robot;
 use hydro_model::HydraulicParameters;
@@ -159,6 +160,10 @@ pub struct Scenario {
     /// `arm_control::shaping`). Default: none.
     #[serde(default)]
     pub shaping: CommandShaping,
+    /// The controller's work-site functions (the tool's mass from the pressures;
+    /// `arm_control::worksite`). Default: all off.
+    #[serde(default)]
+    pub worksite: Worksite,
 }
 
 fn check_positive(field: &str, value: f64) -> Result<()> {
@@ -253,6 +258,7 @@ impl Scenario {
             },
             shaping: self.shaping.clone(),
             path: self.operator.path().cloned(),
+            worksite: self.worksite.clone(),
         }
     }
 

@@ -252,6 +252,13 @@ pub enum StopReason {
     RestartFailed,
     /// The operator's emergency stop (latched until released with every input neutral).
     Operator,
+    /// A point of the arm is past a virtual wall (`crate::wall_check`).
+    WallCrossed {
+        /// The wall, 0-based in `worksite.walls`.
+        wall: usize,
+        /// How far past it \[m\].
+        depth_m: f64,
+    },
     /// A pressure transducer's reading is implausible.
     PressureSensor {
         /// Which (see [`PressureCheck::sensor_name`]: 0-3 the cap sides, 4-7 the rod sides, 8
@@ -315,6 +322,9 @@ impl std::fmt::Display for StopReason {
             }
             Self::RestartFailed => f.write_str("the IK rejected the measured lengths at restart"),
             Self::Operator => f.write_str("the operator's emergency stop"),
+            Self::WallCrossed { wall, depth_m } => {
+                write!(f, "the arm {:.1} mm past wall {wall}", depth_m * 1e3)
+            }
             Self::PressureSensor { sensor, check } => write!(
                 f,
                 "pressure sensor {}: {check:?}",

@@ -188,7 +188,7 @@ impl Supervised<UnifiedPlanner<Robot>> {
     ) -> Result<Self> {
         config.validate()?;
         let machine = MachineModel::new(robot, hydraulics, &config.mpc)?;
-        Self::with_kinematics(config, settings, machine, robot.clone())
+        Self::with_kinematics(config, settings, machine, robot.clone())?.with_worksite(robot)
     }
 }
 

@@ -13,12 +13,14 @@
 
 pub mod contour;
 mod record;
+mod site_summary;
 mod summary;
 
 pub use record::{
     CSV_COLUMNS, Record, SupervisionLog, SupervisionRecord, csv_header, supervision_csv_header,
     write_csv, write_supervision_csv,
 };
+pub use site_summary::{TOOL_MASS_FLOOR_KG, TOOL_MASS_SETTLING_S, WorksiteSummary};
 pub use summary::{
     EnergySummary, PressureSummary, SafeStopRecord, Safety, Summary, Timing, TimingBreakdown,
     TippingSummary, Xz, commanded_frame_errors, end_stop_entry, in_commanded_frame, neutral_motion,
@@ -277,6 +279,7 @@ impl Stepper {
             log.push(&report, controller.events(), machine.fault_active(k));
         }
         let mut record = Record::new(t, &truth, &measurement.lengths, &report, &forces);
+        record.payload_kg = machine.payload_kg(k);
         self.scoring.advance(&mut record, &report, h);
 
         let plant_start = Instant::now();
@@ -446,6 +449,8 @@ impl Record {
             margin_loss_j: 0.0,
             leakage_loss_j: 0.0,
             piston_work_j: 0.0,
+            payload_kg: 0.0,
+            tool_mass_estimate_kg: report.tool_mass_kg,
         }
     }
 }

@@ -86,6 +86,11 @@ pub struct Record {
     pub leakage_loss_j: f64,
     /// Work the oil did on the pistons, `int sum (P_C1 A_C1 - P_C2 A_C2) v dt` \[J\].
     pub piston_work_j: f64,
+    /// The true payload on the tool point \[kg\] (`ToolLoad` faults; not in `trajectory.csv`).
+    pub payload_kg: f64,
+    /// The controller's tool-mass estimate \[kg\] (NaN: estimator off; not in
+    /// `trajectory.csv`).
+    pub tool_mass_estimate_kg: f64,
 }
 
 /// The supervisor's view of one control step.
@@ -416,6 +421,8 @@ mod tests {
             margin_loss_j: 401.0,
             leakage_loss_j: 402.0,
             piston_work_j: 403.0,
+            payload_kg: 0.0,
+            tool_mass_estimate_kg: f64::NAN,
         }
     }
 

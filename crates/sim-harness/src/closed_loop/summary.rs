@@ -137,6 +137,10 @@ pub struct Summary {
     /// Smallest distance of each true cylinder length from its nearer end stop over the run
     /// \[m\] (negative: past it).
     pub min_stroke_margin_m: [f64; 4],
+    /// The work-site figures: the tool-mass estimate and the tipping margin with the true
+    /// payload (flattened into `summary.json`; see [`super::WorksiteSummary`]).
+    #[serde(flatten)]
+    pub worksite: super::WorksiteSummary,
 }
 
 /// The error `base` (x, z in the base frame) in the frame the operator commands in `mode`, at
@@ -653,6 +657,7 @@ pub(super) fn summarise(
         safety: Safety::default(),
         energy: EnergySummary::of(records),
         tipping: TippingSummary::of(&setup.robot, records),
+        worksite: super::WorksiteSummary::of(&setup.robot, &scenario.worksite.walls, records, h),
         control_mode: mode,
         error_frame: match mode {
             ik_qp::ControlMode::ToolFrame => "tool",

@@ -382,6 +382,7 @@ fn stop_label(reason: &StopReason) -> &'static str {
         StopReason::ControllerFailing { .. } => "controller failing",
         StopReason::RestartFailed => "restart failed",
         StopReason::Operator => "operator",
+        StopReason::WallCrossed { .. } => "wall crossed",
         StopReason::PressureSensor { .. } => "pressure sensor",
         StopReason::MotionResidual { .. } => "motion residual",
     }
