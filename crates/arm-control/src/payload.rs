@@ -31,8 +31,23 @@ use nalgebra::{Matrix2, Vector2, Vector4};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::machine::{MachineModel, N};
 use crate::measurement::Measurement;
+
+const N: usize = 4;
+
+/// What the estimator knows of the cylinders (from the nominal hydraulics; the controller's
+/// `MachineModel` has them all). SI units.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CylinderForces {
+    /// Cap-side areas A_C1 \[m^2\].
+    pub cap_area: [f64; N],
+    /// Rod-side areas A_C2 \[m^2\].
+    pub rod_area: [f64; N],
+    /// Friction (F_c \[N\], c_v \[N s/m\], k_tanh \[s/m\]) per cylinder.
+    pub friction: [[f64; 3]; N],
+    /// Stroke minimum and maximum L \[m\].
+    pub stroke: [[f64; 2]; N],
+}
 
 /// The settings of the tool-mass estimator (`ControllerConfig::tool_mass`; `None`: off).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -132,8 +147,8 @@ pub struct ToolMassEstimator {
 }
 
 impl ToolMassEstimator {
-    /// The estimator for `robot` on the machine model `machine` (areas and friction of the
-    /// nominal hydraulics) with pressure sensors of standard deviation `pressure_std_pa` \[Pa\]
+    /// The estimator for `robot` with the cylinders `cylinders` (areas and friction of the
+    /// nominal hydraulics) and pressure sensors of standard deviation `pressure_std_pa` \[Pa\]
     /// (0 is taken as 0.1 bar: the weights only need the ratio between cylinders).
     ///
     /// # Errors
@@ -141,13 +156,13 @@ impl ToolMassEstimator {
     pub fn new(
         settings: ToolMassSettings,
         robot: &Robot,
-        machine: &MachineModel,
+        cylinders: &CylinderForces,
         pressure_std_pa: f64,
     ) -> Result<Self> {
         settings.validate()?;
-        let cap: [f64; N] = std::array::from_fn(|i| machine.models[i].cap_area);
-        let rod: [f64; N] =
-            std::array::from_fn(|i| machine.models[i].cap_area * machine.models[i].area_ratio);
+        let cap = cylinders.cap_area;
+        let rod = cylinders.rod_area;
+        let friction = cylinders.friction;
         let sigma = if pressure_std_pa > 0.0 {
             pressure_std_pa
         } else {
@@ -158,11 +173,11 @@ impl ToolMassEstimator {
             robot: robot.clone(),
             cap_area: cap,
             rod_area: rod,
-            coulomb: std::array::from_fn(|i| machine.friction[i][0]),
-            viscous: std::array::from_fn(|i| machine.friction[i][1]),
-            smoothing: std::array::from_fn(|i| machine.friction[i][2]),
-            stroke_min: machine.stroke_min,
-            stroke_max: machine.stroke_max,
+            coulomb: std::array::from_fn(|i| friction[i][0]),
+            viscous: std::array::from_fn(|i| friction[i][1]),
+            smoothing: std::array::from_fn(|i| friction[i][2]),
+            stroke_min: Vector4::from_fn(|i, _| cylinders.stroke[i][0]),
+            stroke_max: Vector4::from_fn(|i, _| cylinders.stroke[i][1]),
             force_std: std::array::from_fn(|i| sigma * cap[i].hypot(rod[i])),
             normal: Matrix2::zeros(),
             right: Vector2::zeros(),
@@ -312,20 +327,32 @@ impl ToolMassEstimator {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::MpcSettings;
     use hydro_model::HydraulicParameters;
 
-    fn machine(robot: &Robot) -> MachineModel {
+    fn machine(robot: &Robot) -> CylinderForces {
         let text = include_str!("../../../scenarios/hydraulics/arm.ron");
         let hydraulics = HydraulicParameters::from_ron_str(text, "arm.ron").expect("hydraulics");
-        MachineModel::new(robot, &hydraulics, &MpcSettings::default()).expect("machine")
+        let c = |i: usize| &hydraulics.actuators[i].cylinder;
+        let (min, max) = (robot.cylinder_min(), robot.cylinder_max());
+        CylinderForces {
+            cap_area: std::array::from_fn(|i| c(i).cap_area),
+            rod_area: std::array::from_fn(|i| c(i).rod_side_area),
+            friction: std::array::from_fn(|i| {
+                [
+                    c(i).coulomb_friction,
+                    c(i).viscous_damping,
+                    c(i).friction_smoothing,
+                ]
+            }),
+            stroke: std::array::from_fn(|i| [min[i], max[i]]),
+        }
     }
 
     /// The chamber pressures that hold `payload` at `along` on the tool at rest: the force
     /// balance F = F_arm + m (a + s b) put on the cap side over a fixed rod-side pressure.
     fn pressures(
         robot: &Robot,
-        machine: &MachineModel,
+        machine: &CylinderForces,
         lengths: &Vector4<f64>,
         payload: f64,
         along: f64,
@@ -336,8 +363,8 @@ mod tests {
         let mut m = Measurement::lengths((*lengths).into());
         for i in 0..N {
             let force = arm[i] + payload * (r.at_joint[i] + along * r.per_metre[i]);
-            let a1 = machine.models[i].cap_area;
-            let a2 = a1 * machine.models[i].area_ratio;
+            let a1 = machine.cap_area[i];
+            let a2 = machine.rod_area[i];
             m.cap_pressures[i] = Some((force + rod * a2) / a1);
             m.rod_pressures[i] = Some(rod);
         }

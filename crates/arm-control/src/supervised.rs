@@ -33,7 +33,7 @@ use crate::error::{Error, Result};
 use crate::estimator::{BuiltinEstimator, Estimate, Estimator};
 use crate::machine::{MachineModel, N};
 use crate::measurement::{Measurement, OperatorCommand, ValveCommand};
-use crate::payload::ToolMassEstimator;
+use crate::payload::{CylinderForces, ToolMassEstimator};
 use crate::supervisor::{
     ChamberPressures, Event, MachineLimits, StepOutcome, StopReason, Supervisor,
 };
@@ -220,12 +220,23 @@ impl<P: Planner> Supervised<P> {
     pub(crate) fn with_worksite(mut self, robot: &Robot) -> Result<Self> {
         let config = self.planner.config();
         self.tool_mass = match config.worksite.tool_mass {
-            Some(settings) => Some(ToolMassEstimator::new(
-                settings,
-                robot,
-                self.planner.machine(),
-                config.sensors.pressure_std_pa,
-            )?),
+            Some(settings) => {
+                let m = self.planner.machine();
+                let cylinders = CylinderForces {
+                    cap_area: std::array::from_fn(|i| m.models[i].cap_area),
+                    rod_area: std::array::from_fn(|i| {
+                        m.models[i].cap_area * m.models[i].area_ratio
+                    }),
+                    friction: m.friction,
+                    stroke: std::array::from_fn(|i| [m.stroke_min[i], m.stroke_max[i]]),
+                };
+                Some(ToolMassEstimator::new(
+                    settings,
+                    robot,
+                    &cylinders,
+                    config.sensors.pressure_std_pa,
+                )?)
+            }
             None => None,
         };
         self.wall_robot = (!config.worksite.walls.is_empty()).then(|| robot.clone());
