@@ -11,13 +11,18 @@
 //!   modes, the operating points and the controllers, `scenarios/safety/matrix.ron`) expands
 //!   to [`safety::RowSpec`]s; [`safety::run`] runs each with and without supervision (rayon)
 //!   and returns a [`safety::SafetyReport`] (its rows and the diagnostic coverage).
+//! - [`walls`]: the virtual walls' campaign: randomized full-stick approaches to a wall
+//!   (random pose, direction, speed, payload, sensor noise, both controllers);
+//!   [`walls::run`] returns a [`walls::WallsReport`] (penetration, stopping distance, slide,
+//!   chatter per approach).
 //! - [`Error`]: every failure names its field or file.
 //!
-//! rayon runs the rows in parallel (results written back by index, identical for any thread
+//! rand and rand_chacha draw the walls' approaches from seeded streams; rayon runs the rows in parallel (results written back by index, identical for any thread
 //! count); serde carries the reports to JSON; the matrix file is RON, read through
 //! `config-io`.
 
 pub mod error;
 pub mod safety;
+pub mod walls;
 
 pub use error::{Error, Result};
