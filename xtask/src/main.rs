@@ -30,6 +30,7 @@ mod step;
 mod test_all;
 mod text;
 mod tipping;
+mod walls;
 mod workspace;
 
 /// The workspace root as compiled in (the parent of this crate's manifest directory), where the
@@ -92,6 +93,9 @@ enum Command {
     /// The tipping margin under three null-space objectives (centre of mass, the thesis's W,
     /// none) on the square and a far reach with a heavy tool (thesis 6.2): table, CSV, plot.
     Tipping(tipping::Args),
+    /// The virtual walls' campaign: randomized full-stick approaches to a wall with both
+    /// controllers (penetration, stopping distance, slide, chatter): table, CSV, JSON, plot.
+    Walls(walls::Args),
     /// Whole-machine robustness of the closed loop (issue 19): Morris screening and Monte Carlo
     /// over every actuator, the pump, the tool and the sensors; shards for batch jobs.
     Robustness(robustness::Args),
@@ -138,6 +142,7 @@ fn main() -> std::process::ExitCode {
         Command::Test(args) => test_all::run(args),
         Command::Estimators(args) => estimators::run(args),
         Command::Tipping(args) => tipping::run(args),
+        Command::Walls(args) => walls::run(args),
         Command::Robustness(args) => robustness::run(args),
         Command::Lookahead(args) => lookahead::run(args),
         Command::EndStop(args) => end_stop::run(args),
@@ -268,6 +273,7 @@ mod tests {
             &["test", "--stage", "rust"],
             &["estimators", "--rate-weight", "1e4"],
             &["tipping"],
+            &["walls", "--count", "10"],
             &["lookahead", "--delay-ms", "40", "--delay-ms", "0"],
         ] {
             let mut full = vec!["xtask"];

@@ -18,6 +18,7 @@
 use std::path::Path;
 
 use arm_control::ControllerKind;
+use arm_control::supervisor::EventDetail;
 use arm_control::worksite::{Wall, clearance};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -39,7 +40,7 @@ pub const DRIVE_S: f64 = 3.0;
 pub const WALL_AHEAD_M: f64 = 0.25;
 
 /// One approach's draw and result (SI units).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Approach {
     /// Index of the draw.
     pub index: usize,
@@ -70,6 +71,8 @@ pub struct Approach {
     pub ripple_m: f64,
     /// Whether the run completed (no early stop of the harness).
     pub completed: bool,
+    /// Why the supervisor first stopped the arm, and when \[s\] (`None`: it did not).
+    pub first_stop: Option<(f64, String)>,
 }
 
 /// One controller's figures over its approaches (SI units).
@@ -243,6 +246,14 @@ fn run_one(base: &[Setup; 2], seed: u64, index: usize) -> Result<Option<Approach
         },
         ripple_m: if ripple.is_finite() { ripple } else { 0.0 },
         completed: result.summary.completed,
+        first_stop: result
+            .supervision
+            .events
+            .iter()
+            .find_map(|e| match &e.detail {
+                EventDetail::Stop(reason) => Some((e.time_s, reason.to_string())),
+                _ => None,
+            }),
     }))
 }
 
