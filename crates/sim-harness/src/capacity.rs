@@ -8,18 +8,21 @@
 //! (plus the valve's drop): a pump whose P_s,max is below it cannot lift the arm. A chamber
 //! pressure above the port relief's cracking pressure is one the machine cannot hold at all.
 
+use std::path::Path;
+
 use arm_dynamics::Dynamics;
+use arm_kinematics::Robot;
+use hydro_model::HydraulicParameters;
 use nalgebra::Vector4;
 
 use crate::error::{Error, Result};
-use crate::fault::{FaultKind, payload_cylinder_forces};
-use crate::scenario::Setup;
+use crate::fault::{Fault, FaultKind, payload_cylinder_forces};
 
 /// The chamber pressure \[Pa\] that holds the static force `force` \[N\] on cylinder `i`
 /// with the other chamber at tank, and whether it is the cap side.
-fn holding_pressure(setup: &Setup, i: usize, force: f64) -> (f64, bool) {
-    let c = &setup.plant_hydraulics.actuators[i].cylinder;
-    let tank = setup.plant_hydraulics.pump.tank_pressure;
+fn holding_pressure(hydraulics: &HydraulicParameters, i: usize, force: f64) -> (f64, bool) {
+    let c = &hydraulics.actuators[i].cylinder;
+    let tank = hydraulics.pump.tank_pressure;
     if force >= 0.0 {
         (tank + force / c.cap_area, true)
     } else {
@@ -27,27 +30,32 @@ fn holding_pressure(setup: &Setup, i: usize, force: f64) -> (f64, bool) {
     }
 }
 
-/// Refuses a machine whose pump cannot lift the arm from its start pose, and a `ToolLoad`
-/// fault whose payload the machine cannot hold there (a holding pressure above the port
-/// relief's cracking pressure, or, without relief valves, above the pump's P_s,max).
+/// Refuses a machine (`robot` at `lengths` \[m\], the plant's `hydraulics`, read from the
+/// file `hydraulics_file`) whose pump cannot lift the arm from its start pose, and a
+/// `ToolLoad` of `faults` whose payload the machine cannot hold there (a holding pressure above
+/// the port relief's cracking pressure, or, without relief valves, above the pump's P_s,max).
 ///
 /// # Errors
 /// [`Error::Invalid`] naming the hydraulics field or the fault, with the pressure the start
 /// pose needs and the cylinder.
-pub(crate) fn check(setup: &Setup) -> Result<()> {
-    let robot = &setup.robot;
-    let lengths = setup.initial_lengths;
+pub(crate) fn check(
+    robot: &Robot,
+    lengths: Vector4<f64>,
+    hydraulics: &HydraulicParameters,
+    hydraulics_file: &Path,
+    faults: &[Fault],
+) -> Result<()> {
     let dynamics = Dynamics::new(robot);
     let gravity_forces = dynamics.gravity_cylinder_forces(&lengths)?;
-    let pump_max = setup.plant_hydraulics.pump.max_supply_pressure;
+    let pump_max = hydraulics.pump.max_supply_pressure;
     let bar = |p: f64| p / 1e5;
     for i in 0..4 {
-        let (p, cap) = holding_pressure(setup, i, gravity_forces[i]);
+        let (p, cap) = holding_pressure(hydraulics, i, gravity_forces[i]);
         if p > pump_max {
             return Err(Error::invalid(
                 format!(
                     "pump.max_supply_pressure (of {})",
-                    setup.scenario.hydraulics.display()
+                    hydraulics_file.display()
                 ),
                 pump_max,
                 format!(
@@ -61,15 +69,15 @@ pub(crate) fn check(setup: &Setup) -> Result<()> {
         }
     }
     let jacobian = robot.evaluate(&lengths)?.cylinder_jacobian;
-    for (n, fault) in setup.scenario.faults.iter().enumerate() {
+    for (n, fault) in faults.iter().enumerate() {
         let FaultKind::ToolLoad { mass_kg } = fault.kind else {
             continue;
         };
         let forces: Vector4<f64> =
             gravity_forces + payload_cylinder_forces(&jacobian, mass_kg, robot.gravity());
         for i in 0..4 {
-            let (p, cap) = holding_pressure(setup, i, forces[i]);
-            let relief = setup.plant_hydraulics.actuators[i]
+            let (p, cap) = holding_pressure(hydraulics, i, forces[i]);
+            let relief = hydraulics.actuators[i]
                 .port_valves
                 .relief
                 .as_ref()

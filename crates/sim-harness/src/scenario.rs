@@ -383,7 +383,13 @@ impl Setup {
             plant_hydraulics,
             initial_lengths,
         };
-        crate::capacity::check(&setup)?;
+        crate::capacity::check(
+            &setup.robot,
+            setup.initial_lengths,
+            &setup.plant_hydraulics,
+            &setup.scenario.hydraulics,
+            &setup.scenario.faults,
+        )?;
         Ok(setup)
     }
 }
