@@ -1,22 +1,16 @@
 //! `cargo xtask estimators [--rate-weight S ...] [--out DIR]`: the thesis's finite differences
-//! against the controller's Kalman filter on the noisy square (thesis 6.2, "filtering or
-//! estimation methods"), each over a sweep of the MPC's rate penalty S (the thesis argues that S
-//! works as a low-pass filter on the flow references: does the filter allow a smaller S?).
-//!
-//! The two scenarios (`scenarios/square/noise.ron` and `noise_kalman.ron` by default) differ
-//! only in their estimator. For each estimator and each S the closed loop runs the square; the
-//! figures are the largest and RMS |operator path - tool|, the total variation of the flow
-//! references, the RMS error of the flow estimate the MPC starts from (Q_hat against the true
-//! valve flow), and the pump energy per metre. Writes `estimators.csv` (SI units),
-//! `estimators.md` (the table, mm and L/min) and `estimators.png` (the figures against S).
+//! against the controller's Kalman filter on the noisy square over a sweep of the MPC's rate
+//! penalty S (`studies::estimators`, thesis 6.2). The two scenarios are
+//! `scenarios/square/noise.ron` and `noise_kalman.ron` by default. Writes `estimators.csv` (SI
+//! units), `estimators.md` (the table, mm and L/min) and `estimators.png` (the figures against S).
 
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
-use sim_harness::closed_loop::{self, Record};
 use sim_harness::scenario::Setup;
+use studies::estimators::{self, ESTIMATORS, Row};
 
 use crate::output::{self, OutputDir};
 use crate::plot::{Panel, Series, save_png};
@@ -40,67 +34,8 @@ pub struct Args {
     out: PathBuf,
 }
 
-/// Largest number of runs of one sweep (two estimators times the rate penalties).
-const MAX_RUNS: usize = 40;
 const MM: f64 = 1e3;
 const L_MIN: f64 = 60_000.0;
-
-/// The figures of one run of the sweep.
-#[derive(Debug, Clone)]
-struct Row {
-    estimator: &'static str,
-    rate_weight: f64,
-    completed: bool,
-    max_error_m: f64,
-    rms_error_m: f64,
-    total_variation_m3_s: f64,
-    flow_estimate_rms_m3_s: f64,
-    energy_per_metre_j_m: Option<f64>,
-}
-
-/// RMS over the run of |Q_hat - Q| over the four valves \[m^3/s\].
-fn flow_estimate_rms(records: &[Record]) -> f64 {
-    let n = (records.len() * 4).max(1) as f64;
-    let sum: f64 = records
-        .iter()
-        .flat_map(|r| (0..4).map(move |i| (r.estimated_flows[i] - r.valve_flows[i]).powi(2)))
-        .sum();
-    (sum / n).sqrt()
-}
-
-fn run_one(setup: &Setup, estimator: &'static str, rate_weight: f64) -> Result<Row> {
-    let mut setup = setup.clone();
-    setup.scenario.mpc.rate_weight = rate_weight;
-    setup
-        .scenario
-        .validate()
-        .with_context(|| format!("S = {rate_weight}"))?;
-    let bar = progress::bar(
-        1000,
-        &text::name(&format!("{estimator}, S = {rate_weight:e}")),
-    );
-    let result = closed_loop::run(&setup, &mut |f| bar.set_position((f * 1000.0) as u64))?;
-    bar.finish_and_clear();
-    let records = &result.records;
-    let n = records.len().max(1) as f64;
-    let (mut max_error, mut sum_sq) = (0.0f64, 0.0);
-    for r in records {
-        let e = (r.reference[0] - r.pose[0]).hypot(r.reference[1] - r.pose[1]);
-        max_error = max_error.max(e);
-        sum_sq += e * e;
-    }
-    let s = &result.summary;
-    Ok(Row {
-        estimator,
-        rate_weight,
-        completed: s.completed,
-        max_error_m: max_error,
-        rms_error_m: (sum_sq / n).sqrt(),
-        total_variation_m3_s: s.flow_reference_total_variation_m3_s,
-        flow_estimate_rms_m3_s: flow_estimate_rms(records),
-        energy_per_metre_j_m: s.energy.pump_energy_per_metre_j_m,
-    })
-}
 
 /// The plotted abscissa: log10 S, with S = 0 drawn one decade below the smallest positive S.
 fn abscissa(s: f64, floor: f64) -> f64 {
@@ -110,15 +45,16 @@ fn abscissa(s: f64, floor: f64) -> f64 {
 /// Entry point.
 pub fn run(args: Args) -> Result<()> {
     let weights = if args.rate_weights.is_empty() {
-        vec![1e7, 1e6, 1e5, 1e4, 1e3, 0.0]
+        estimators::DEFAULT_RATE_WEIGHTS.to_vec()
     } else {
         args.rate_weights.clone()
     };
-    if 2 * weights.len() > MAX_RUNS {
+    if 2 * weights.len() > estimators::MAX_RUNS {
         bail!(
-            "{} rate weights make {} runs, more than the {MAX_RUNS} a sweep may run",
+            "{} rate weights make {} runs, more than the {} a sweep may run",
             weights.len(),
-            2 * weights.len()
+            2 * weights.len(),
+            estimators::MAX_RUNS
         );
     }
     let out = OutputDir::lock(&args.out)?;
@@ -129,19 +65,19 @@ pub fn run(args: Args) -> Result<()> {
         |path: &PathBuf| Setup::load(path).with_context(|| format!("loading {}", path.display()));
     let fd = load(&args.finite_difference)?;
     let kalman = load(&args.kalman)?;
-    if fd.scenario.estimator == kalman.scenario.estimator {
-        bail!(
-            "{} and {} use the same estimator",
+    let bar = progress::bar((2 * weights.len()) as u64, "estimators");
+    let rows = estimators::run(&fd, &kalman, &weights, &mut |done, _, running| {
+        bar.set_position(done as u64);
+        bar.set_message(text::name(running));
+    })
+    .with_context(|| {
+        format!(
+            "{} against {}",
             args.finite_difference.display(),
             args.kalman.display()
-        );
-    }
-    let mut rows = Vec::with_capacity(2 * weights.len());
-    for (setup, name) in [(&fd, "finite differences"), (&kalman, "Kalman")] {
-        for &s in &weights {
-            rows.push(run_one(setup, name, s)?);
-        }
-    }
+        )
+    })?;
+    bar.finish_and_clear();
 
     let mut csv = String::from(
         "estimator,rate_weight,completed,max_error_m,rms_error_m,flow_reference_total_variation_m3_s,flow_estimate_rms_m3_s,pump_energy_per_metre_j_m\n",
@@ -192,7 +128,7 @@ pub fn run(args: Args) -> Result<()> {
             "log10 S (S = 0 drawn one decade below the rest)",
             unit,
         );
-        for (k, name) in ["finite differences", "Kalman"].iter().enumerate() {
+        for (k, name) in ESTIMATORS.iter().enumerate() {
             let mut pts: Vec<(f64, f64)> = rows
                 .iter()
                 .filter(|r| r.estimator == *name)

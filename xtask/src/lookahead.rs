@@ -1,20 +1,14 @@
 //! `cargo xtask lookahead [--out DIR] [--scenario FILE ...] [--delays-ms D ...]`: the operator
-//! look-ahead's trade-off (issue 20, thesis sections 5.1.3 and 6.2). Every scenario (by default
-//! the nominal square and the two paths of `scenarios/lookahead/`: diagonals with quick
-//! reversals, pitch changes) runs with its operator's command shaped by each added delay d: a
-//! pure delay, a moving average of the same group delay (window 2 d + h), and both (a delay of
-//! d / 2 and a window of d + h). Writes
+//! look-ahead's trade-off (`studies::lookahead`, thesis sections 5.1.3 and 6.2). Writes
 //! `DIR/lookahead.csv` and `DIR/lookahead.json` (one row per run: the max and RMS contour error,
 //! the time-indexed error, the added delay) and `DIR/lookahead.png` (max and RMS contour error
 //! against the added delay, in mm and ms).
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use clap::Parser;
-use serde::Serialize;
-use sim_harness::arm_control::shaping::CommandShaping;
-use sim_harness::closed_loop;
+use studies::lookahead::{self, Family, Row};
 
 use crate::output::{self, OutputDir};
 use crate::plot::{Panel, Series, save_png};
@@ -45,155 +39,44 @@ fn delay_ms(value: &str) -> Result<f64, String> {
     }
 }
 
-const DEFAULT_DELAYS_MS: [f64; 9] = [0.0, 20.0, 40.0, 60.0, 80.0, 100.0, 120.0, 160.0, 200.0];
-const DEFAULT_SCENARIOS: [&str; 3] = [
-    "scenarios/square/nominal.ron",
-    "scenarios/lookahead/diagonals_reversals.ron",
-    "scenarios/lookahead/pitch_changes.ron",
-];
 const FILES: [&str; 3] = ["lookahead.csv", "lookahead.json", "lookahead.png"];
-
-/// The two shapings of one added delay d \[s\] at interval h \[s\].
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-enum Family {
-    /// A pure delay of d.
-    Delay,
-    /// A moving average over 2 d + h: group delay d.
-    MovingAverage,
-    /// Both: a delay of d / 2 and a moving average over d + h (group delay d / 2 + d / 2).
-    Both,
-}
-
-impl Family {
-    fn label(self) -> &'static str {
-        match self {
-            Self::Delay => "delay",
-            Self::MovingAverage => "moving average",
-            Self::Both => "delay + moving average",
-        }
-    }
-
-    fn shaping(self, delay_s: f64, h: f64) -> CommandShaping {
-        match self {
-            Self::Delay => CommandShaping::delay(delay_s),
-            Self::MovingAverage => CommandShaping {
-                delay_s: 0.0,
-                smoothing_windows_s: if delay_s > 0.0 {
-                    vec![2.0 * delay_s + h]
-                } else {
-                    Vec::new()
-                },
-            },
-            Self::Both => CommandShaping {
-                delay_s: 0.5 * delay_s,
-                smoothing_windows_s: if delay_s > 0.0 {
-                    vec![delay_s + h]
-                } else {
-                    Vec::new()
-                },
-            },
-        }
-    }
-}
-
-/// One run of the sweep (SI units).
-#[derive(Debug, Clone, Serialize)]
-struct Row {
-    case: String,
-    shaping: Family,
-    requested_delay_s: f64,
-    added_delay_s: f64,
-    completed: bool,
-    max_contour_error_m: f64,
-    rms_contour_error_m: f64,
-    max_position_error_x_m: f64,
-    max_position_error_z_m: f64,
-    max_pitch_error_rad: f64,
-    ik_relaxations: usize,
-    solver_failures: usize,
-}
 
 /// Entry point.
 pub fn run(args: Args) -> Result<()> {
     let paths: Vec<PathBuf> = if args.scenarios.is_empty() {
-        DEFAULT_SCENARIOS.iter().map(PathBuf::from).collect()
+        lookahead::DEFAULT_SCENARIOS
+            .iter()
+            .map(PathBuf::from)
+            .collect()
     } else {
         args.scenarios.clone()
     };
-    let delays: Vec<f64> = if args.delays_ms.is_empty() {
-        DEFAULT_DELAYS_MS.to_vec()
+    let settings = if args.delays_ms.is_empty() {
+        lookahead::Settings::default()
     } else {
-        args.delays_ms.clone()
+        lookahead::Settings {
+            delays_s: args.delays_ms.iter().map(|d| d * 1e-3).collect(),
+        }
     };
     let out = OutputDir::lock(&args.out)?;
     let files: Vec<PathBuf> = FILES.iter().map(|f| out.path(f)).collect();
     output::remove_stale(&files.iter().map(PathBuf::as_path).collect::<Vec<_>>())?;
     let loaded = cases::load(&paths, "scenario", args.limits.max_steps)?;
-    for case in &loaded {
-        if case.setup.scenario.operator.path().is_some() {
-            bail!(
-                "{}: a predefined path is followed unshaped; the look-ahead sweep needs a joystick script",
-                case.path.display()
-            );
-        }
-    }
-    // Every run: (case, family, delay); the zero delay once per case.
-    let mut runs = Vec::new();
-    for (index, _) in loaded.iter().enumerate() {
-        for &d in &delays {
-            runs.push((index, Family::Delay, d * 1e-3));
-            if d > 0.0 {
-                runs.push((index, Family::MovingAverage, d * 1e-3));
-                runs.push((index, Family::Both, d * 1e-3));
-            }
-        }
-    }
+    let runs = lookahead::plan(loaded.len(), &settings);
     let total_steps: usize = runs.iter().map(|(i, _, _)| loaded[*i].steps).sum();
+    let setups: Vec<_> = loaded.into_iter().map(|c| c.setup).collect();
     println!(
         "{} runs ({} cases x {} delays, three shapings), {total_steps} control intervals",
         runs.len(),
-        loaded.len(),
-        delays.len()
+        setups.len(),
+        settings.delays_s.len(),
     );
     let bar = progress::bar(runs.len() as u64, "look-ahead sweep");
-    let mut rows = Vec::with_capacity(runs.len());
-    for (index, family, delay_s) in runs {
-        let case = &loaded[index];
-        let mut setup = case.setup.clone();
-        let h = setup.scenario.control_interval_s;
-        setup.scenario.shaping = family.shaping(delay_s, h);
-        setup.scenario.validate().with_context(|| {
-            format!(
-                "{} with {} {delay_s} s",
-                case.path.display(),
-                family.label()
-            )
-        })?;
-        bar.set_message(format!(
-            "{} {} {:.0} ms",
-            text::name(&setup.scenario.name),
-            family.label(),
-            delay_s * 1e3
-        ));
-        let result = closed_loop::run(&setup, &mut |_| {})
-            .with_context(|| format!("running {}", case.path.display()))?;
-        let s = &result.summary;
-        rows.push(Row {
-            case: s.case.clone(),
-            shaping: family,
-            requested_delay_s: delay_s,
-            added_delay_s: s.added_delay_s,
-            completed: s.completed,
-            max_contour_error_m: s.max_contour_error_m,
-            rms_contour_error_m: s.rms_contour_error_m,
-            max_position_error_x_m: s.max_abs_position_error_m.x,
-            max_position_error_z_m: s.max_abs_position_error_m.z,
-            max_pitch_error_rad: s.max_abs_pitch_error_rad,
-            ik_relaxations: s.ik_relaxations,
-            solver_failures: s.solver_failures,
-        });
-        bar.inc(1);
-    }
+    let rows = lookahead::run(&setups, &settings, &mut |done, _, running| {
+        bar.set_position(done as u64);
+        bar.set_message(text::name(running));
+    })
+    .context("the look-ahead sweep")?;
     bar.finish_and_clear();
 
     output::with_partial(&out.path("lookahead.csv"), |partial| {
@@ -257,7 +140,7 @@ fn plot(rows: &[Row], out: &OutputDir) -> Result<()> {
         "RMS contour error [mm]",
     );
     for (color, case) in cases.iter().enumerate() {
-        for family in [Family::Delay, Family::MovingAverage, Family::Both] {
+        for family in Family::ALL {
             let of_line =
                 |r: &&Row| r.case == *case && (r.shaping == family || r.requested_delay_s == 0.0);
             let mut line: Vec<&Row> = rows.iter().filter(of_line).collect();

@@ -92,17 +92,17 @@ enum Command {
     /// The tipping margin under three null-space objectives (centre of mass, the thesis's W,
     /// none) on the square and a far reach with a heavy tool (thesis 6.2): table, CSV, plot.
     Tipping(tipping::Args),
-    /// Whole-machine robustness of the closed loop (issue 19): Morris screening and Monte Carlo
+    /// Whole-machine robustness of the closed loop: Morris screening and Monte Carlo
     /// over every actuator, the pump, the tool and the sensors; shards for batch jobs.
     Robustness(robustness::Args),
-    /// The operator look-ahead's trade-off (issue 20): max and RMS contour error against the
+    /// The operator look-ahead's trade-off: max and RMS contour error against the
     /// added delay of a command shaping (a delay, a moving average), on the square and on paths
     /// with diagonals, quick reversals and pitch changes; CSV, JSON and a PNG plot.
     Lookahead(lookahead::Args),
-    /// The end-stop guard's figure (issue 14): out of reach at 0.5 m/s with the guard's valve
+    /// The end-stop guard's figure: out of reach at 0.5 m/s with the guard's valve
     /// model alone and with its meter-out gain; cylinder 3's approach to its lower end (CSV, PNG).
     EndStop(end_stop::Args),
-    /// The stability and feasibility map of the unconstrained MPC + CLIK loop (issue 19): the
+    /// The stability and feasibility map of the unconstrained MPC + CLIK loop: the
     /// closed-loop eigenvalues over valve time constant, area and leakage errors, checked by
     /// simulation; CSV, JSON and a PNG map.
     Stability(stability::Args),

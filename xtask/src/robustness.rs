@@ -1,4 +1,5 @@
-//! `cargo xtask robustness`: the closed loop's robustness over the whole machine (issue 19): a
+//! `cargo xtask robustness`: the closed loop's robustness over the whole machine
+//! (`studies::robustness`): a
 //! Morris screening and a Monte Carlo run over the uncertain parameters of the four actuators,
 //! the pump, the fluid, the tool and the sensors (`scenarios/robustness/machine.ron`), each run
 //! a closed-loop scenario (the noisy square), on the rayon pool or as shards of a batch job.
@@ -33,15 +34,10 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use sensitivity::files::ShardLabel;
-use sensitivity::morris::{
-    AnalysisSettings, DEFAULT_MAX_RUNS, DEFAULT_SEED, MetricAnalysis, MorrisAnalysis,
-    MorrisSettings, THESIS_LEVELS,
-};
+use sensitivity::morris::{DEFAULT_MAX_RUNS, DEFAULT_SEED, MorrisAnalysis};
 use sensitivity::{ParameterSpace, Scale, Shard, Table, files};
-use serde_json::json;
-use sim_harness::robustness::{
-    METRIC_NAMES, MachineStudy, RobustnessAnalysis, StudyDesign, analyse, metric_unit,
-};
+use sim_harness::robustness::{METRIC_NAMES, RobustnessAnalysis, StudyDesign, metric_unit};
+use studies::robustness::{self, Plan, RobustnessReport, Settings, Timing, ranking};
 
 use crate::limits::{FIGURE_BYTES, OutputLimit, csv_bytes};
 use crate::output::{self, AtomicFile, OutputDir};
@@ -100,30 +96,37 @@ const STUDY_FILES: [&str; 7] = [
     "robustness.json",
 ];
 
+impl Args {
+    /// The study's size and seeds.
+    fn settings(&self) -> Settings {
+        Settings {
+            r: self.r,
+            samples: self.samples,
+            seed: self.seed,
+            max_runs: self.max_runs,
+        }
+    }
+}
+
 /// Runs `cargo xtask robustness ...`.
 pub fn run(args: Args) -> Result<()> {
     let started = Instant::now();
     let problem = args
         .problem
         .clone()
-        .unwrap_or_else(|| workspace_root().join("scenarios/robustness/machine.ron"));
-    let study = MachineStudy::load(&problem)?;
-    let scenario = &study.setup().scenario;
+        .unwrap_or_else(|| workspace_root().join(robustness::DEFAULT_PROBLEM));
+    let settings = args.settings();
+    let plan = robustness::plan(&problem, &settings)?;
+    let scenario = &plan.study.setup().scenario;
     scenario
         .operator
         .steps(scenario.control_interval_s, args.max_steps)
         .context("the scenario (the limit is raised with --max-steps)")?;
-    let k = study.space().len();
-    let settings =
-        MorrisSettings::new(args.r, THESIS_LEVELS, None, args.seed).with_max_runs(args.max_runs);
-    settings.validate()?;
-    let morris_runs = settings
-        .runs(k)
-        .context("the Morris design (the limit is raised with --max-runs)")?;
-    let runs = morris_runs.saturating_add(args.samples);
+    let (k, runs) = (plan.study.space().len(), plan.runs);
     if runs > args.max_runs {
         bail!(
-            "{runs} runs (Morris {morris_runs} + Monte Carlo {}) are above the limit of {} (raise it with --max-runs)",
+            "{runs} runs (Morris {} + Monte Carlo {}) are above the limit of {} (raise it with --max-runs)",
+            plan.morris_runs,
             args.samples,
             args.max_runs
         );
@@ -144,14 +147,9 @@ pub fn run(args: Args) -> Result<()> {
         ],
         &format!("{runs} runs"),
     )?;
-    let design = StudyDesign::generate(
-        study.space(),
-        settings,
-        args.samples,
-        args.seed.wrapping_add(1),
-    )?;
+    let design = plan.design(&settings)?;
     if let Some(shard) = args.shard {
-        return run_shard(&args, &study, &design, shard, started);
+        return run_shard(&args, &plan, &design, shard, started);
     }
     let out = OutputDir::lock(
         &args
@@ -160,52 +158,67 @@ pub fn run(args: Args) -> Result<()> {
             .unwrap_or_else(|| workspace_root().join("target/robustness")),
     )?;
     remove_stale(&out)?;
-    let (outputs, timing) = if args.merge.is_empty() {
+    let (outputs, mut timing) = if args.merge.is_empty() {
         let bar = progress::bar(runs as u64, "robustness");
         let eval_start = Instant::now();
-        let evaluation = study.evaluate_rows(&design.inputs, 0..runs, |done, _| {
+        let (outputs, failures) = robustness::evaluate(&plan, &design, 0..runs, |done, _| {
             bar.set_position(done as u64);
         })?;
         bar.finish_and_clear();
         let wall = eval_start.elapsed().as_secs_f64();
-        for failure in evaluation.failures.iter().take(5) {
+        for failure in failures.iter().take(5) {
             eprintln!("run {} failed: {}", failure.run, failure.reason);
         }
-        let timing = json!({
-            "evaluation_wall_time_s": wall,
-            "runs_per_s": runs as f64 / wall,
-            "threads": sim_harness::robustness::worker_threads(),
-        });
-        (evaluation.outputs, timing)
+        let timing = Timing {
+            evaluation_wall_time_s: Some(wall),
+            merged_shards: None,
+            runs_per_s: Some(runs as f64 / wall),
+            threads: Some(sim_harness::robustness::worker_threads()),
+            wall_time_s: 0.0,
+        };
+        (outputs, timing)
     } else {
         let paths: Vec<PathBuf> = args.merge.iter().map(|d| d.join("outputs.csv")).collect();
         let bytes = (args.max_input_mb as u64).saturating_mul(1 << 20);
         let outputs =
             files::read_outputs_for(&paths, &design.inputs, bytes).context("merging the shards")?;
-        (outputs, json!({ "merged_shards": paths.len() }))
+        let timing = Timing {
+            evaluation_wall_time_s: None,
+            merged_shards: Some(paths.len()),
+            runs_per_s: None,
+            threads: None,
+            wall_time_s: 0.0,
+        };
+        (outputs, timing)
     };
-    let settings = AnalysisSettings {
-        seed: args.seed,
-        ..AnalysisSettings::default()
-    };
-    let analysis = analyse(&design, &outputs, &settings)?;
-    write_study(
+    let analysis = robustness::analyse_outputs(&settings, &design, &outputs)?;
+    let joined = robustness::monte_carlo_table(&design, &analysis)?;
+    let figures = write_study(
         &out,
-        &problem,
-        &args,
-        study.space(),
+        plan.study.space(),
         &design,
         &outputs,
+        &joined,
         &analysis,
-        timing,
-        started,
-    )
+    )?;
+    timing.wall_time_s = started.elapsed().as_secs_f64();
+    let report = robustness::report(&problem, &settings, &design, &analysis, timing);
+    output::write_atomically(&out.path("robustness.json"), json_text(&report)?)?;
+    print_summary(out.dir(), &analysis, &report, &figures);
+    Ok(())
+}
+
+/// `value` as pretty JSON with its keys sorted (as the files have always had them) and a final
+/// newline.
+fn json_text(value: &impl serde::Serialize) -> Result<String> {
+    let value = serde_json::to_value(value)?;
+    Ok(format!("{}\n", serde_json::to_string_pretty(&value)?))
 }
 
 /// `--shard I/N`: evaluates the shard's runs and writes its labelled outputs.
 fn run_shard(
     args: &Args,
-    study: &MachineStudy,
+    plan: &Plan,
     design: &StudyDesign,
     shard: Shard,
     started: Instant,
@@ -220,42 +233,23 @@ fn run_shard(
     output::remove_stale(&[&out.path("outputs.csv"), &out.path("shard.json")])?;
     let rows = shard.rows(design.inputs.rows());
     let bar = progress::bar(rows.len() as u64, "shard");
-    let evaluation = study.evaluate_rows(&design.inputs, rows.clone(), |done, _| {
+    let (outputs, failures) = robustness::evaluate(plan, design, rows.clone(), |done, _| {
         bar.set_position(done as u64);
     })?;
     bar.finish_and_clear();
     let label = ShardLabel::new(shard, &design.inputs);
     let mut file = AtomicFile::create(&out.path("outputs.csv"))?;
-    files::write_outputs(&mut file, &evaluation.outputs, Some(&label))?;
+    files::write_outputs(&mut file, &outputs, Some(&label))?;
     file.commit()?;
     let wall = started.elapsed().as_secs_f64();
-    let failures: Vec<_> = evaluation
-        .failures
-        .iter()
-        .map(|f| json!({"run": f.run, "reason": f.reason}))
-        .collect();
-    let summary = json!({
-        "shard": shard.to_string(),
-        "rows": [rows.start, rows.end],
-        "design_rows": design.inputs.rows(),
-        "failed_runs": failures.len(),
-        "failures": failures,
-        "timing": {
-            "wall_time_s": wall,
-            "runs_per_s": rows.len() as f64 / wall,
-            "threads": sim_harness::robustness::worker_threads(),
-        },
-    });
-    output::write_atomically(
-        &out.path("shard.json"),
-        format!("{}\n", serde_json::to_string_pretty(&summary)?),
-    )?;
+    let failed = failures.len();
+    let summary = robustness::shard_report(shard, design, rows.clone(), failures, wall);
+    output::write_atomically(&out.path("shard.json"), json_text(&summary)?)?;
     println!(
-        "shard {shard}: runs {}..{} of {} in {wall:.1} s ({} failed) -> {}",
+        "shard {shard}: runs {}..{} of {} in {wall:.1} s ({failed} failed) -> {}",
         rows.start,
         rows.end,
         design.inputs.rows(),
-        evaluation.failures.len(),
         out.dir().display()
     );
     Ok(())
@@ -315,20 +309,6 @@ fn in_plot_units(analysis: &MorrisAnalysis) -> MorrisAnalysis {
     scaled
 }
 
-/// The parameters of `metric` ordered by mu*, largest first (NaN last).
-fn ranking(metric: &MetricAnalysis) -> Vec<(String, f64)> {
-    let mut ranked: Vec<(String, f64)> = metric
-        .indices
-        .iter()
-        .map(|i| (i.name.clone(), i.mu_star))
-        .collect();
-    ranked.sort_by(|a, b| match (a.1.is_nan(), b.1.is_nan()) {
-        (false, false) => b.1.total_cmp(&a.1),
-        (x, y) => x.cmp(&y),
-    });
-    ranked
-}
-
 fn write_table(path: &Path, table: &Table, label: Option<&ShardLabel>) -> Result<()> {
     let mut file = AtomicFile::create(path)?;
     files::write_outputs(&mut file, table, label)
@@ -336,32 +316,19 @@ fn write_table(path: &Path, table: &Table, label: Option<&ShardLabel>) -> Result
     file.commit()
 }
 
+/// Writes the study's tables and figures; returns the figures.
 fn write_study(
     out: &OutputDir,
-    problem: &Path,
-    args: &Args,
     study_space: &ParameterSpace,
     design: &StudyDesign,
     outputs: &Table,
+    joined: &Table,
     analysis: &RobustnessAnalysis,
-    timing: serde_json::Value,
-    started: Instant,
-) -> Result<()> {
+) -> Result<Vec<PathBuf>> {
     write_table(&out.path("design.csv"), &design.inputs, None)?;
     let label = ShardLabel::new(Shard::new(0, 1)?, &design.inputs);
     write_table(&out.path("outputs.csv"), outputs, Some(&label))?;
-    let mc_inputs = design.inputs.slice_rows(design.monte_carlo_rows())?;
-    let mut names = mc_inputs.names().to_vec();
-    names.extend(analysis.monte_carlo_outputs.names().iter().cloned());
-    let mut joined = Table::with_columns(names)?;
-    for (x, y) in mc_inputs
-        .iter_rows()
-        .zip(analysis.monte_carlo_outputs.iter_rows())
-    {
-        let row: Vec<f64> = x.iter().chain(y).copied().collect();
-        joined.push_row(&row)?;
-    }
-    write_table(&out.path("monte_carlo.csv"), &joined, None)?;
+    write_table(&out.path("monte_carlo.csv"), joined, None)?;
     morris::write_data(out.dir(), &analysis.morris)?;
     let mut figures = morris::write_figures(out.dir(), &in_plot_units(&analysis.morris), |m| {
         format!("{} per unit range", plot_unit(m))
@@ -378,64 +345,21 @@ fn write_study(
         .unwrap_or_default();
     let top: Vec<String> = influential.iter().take(3).map(|(n, _)| n.clone()).collect();
     let scatter = out.path("error_vs_parameters.png");
-    plot_error_vs_parameters(&scatter, &top, &joined, study_space)?;
+    plot_error_vs_parameters(&scatter, &top, joined, study_space)?;
     figures.push(scatter);
-
-    let rankings: serde_json::Map<String, serde_json::Value> = analysis
-        .morris
-        .metrics
-        .iter()
-        .map(|m| {
-            let names: Vec<String> = ranking(m).into_iter().map(|(n, _)| n).collect();
-            (m.metric.clone(), json!(names))
-        })
-        .collect();
-    let mut timing = timing;
-    timing["wall_time_s"] = json!(started.elapsed().as_secs_f64());
-    let report = json!({
-        "problem": problem.display().to_string(),
-        "scenario": design_scenario_name(problem),
-        "parameters": analysis.morris.parameters,
-        "r": args.r,
-        "samples": args.samples,
-        "seed": args.seed,
-        "monte_carlo_seed": args.seed.wrapping_add(1),
-        "runs": design.inputs.rows(),
-        "morris_runs": design.morris_rows().len(),
-        "morris": analysis.morris.report(args.seed),
-        "ranking_by_mu_star": rankings,
-        "monte_carlo": analysis.monte_carlo,
-        "timing": timing,
-    });
-    output::write_atomically(
-        &out.path("robustness.json"),
-        format!("{}\n", serde_json::to_string_pretty(&report)?),
-    )?;
-    print_summary(out.dir(), analysis, &report, &figures);
-    Ok(())
-}
-
-/// The scenario's file name as the problem names it (for the report).
-fn design_scenario_name(problem: &Path) -> String {
-    sim_harness::robustness::RobustnessProblem::load(problem)
-        .map(|p| p.scenario.display().to_string())
-        .unwrap_or_default()
+    Ok(figures)
 }
 
 fn print_summary(
     out: &Path,
     analysis: &RobustnessAnalysis,
-    report: &serde_json::Value,
+    report: &RobustnessReport,
     figures: &[PathBuf],
 ) {
     let mc = &analysis.monte_carlo;
     println!(
         "robustness: {} runs ({} Morris, {} Monte Carlo), {} Morris runs failed, {} Monte Carlo runs failed",
-        report["runs"],
-        report["morris_runs"],
-        mc.samples,
-        analysis.morris.failed_runs,
-        mc.failed_runs
+        report.runs, report.morris_runs, mc.samples, analysis.morris.failed_runs, mc.failed_runs
     );
     for metric in &analysis.morris.metrics {
         let top: Vec<String> = ranking(metric)
@@ -455,13 +379,11 @@ fn print_summary(
     } else {
         print_monte_carlo(mc);
     }
-    let t = &report["timing"];
-    if let Some(rate) = t["runs_per_s"].as_f64() {
+    let t = &report.timing;
+    if let (Some(rate), Some(threads)) = (t.runs_per_s, t.threads) {
         println!(
-            "  {:.2} runs/s on {} threads; wall time {:.1} s",
-            rate,
-            t["threads"],
-            t["wall_time_s"].as_f64().unwrap_or(f64::NAN)
+            "  {rate:.2} runs/s on {threads} threads; wall time {:.1} s",
+            t.wall_time_s
         );
     }
     println!(

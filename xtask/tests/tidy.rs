@@ -95,7 +95,16 @@ const LAYERS: &[(&str, &[&str])] = &[
     // line may run it, so no library of the project pulls in a server.
     ("operator-station", &["sim-harness"]),
     // The studies: the closed loop's questions as a library (reports, no terminal I/O).
-    ("studies", &["arm-control", "config-io", "sim-harness"]),
+    (
+        "studies",
+        &[
+            "arm-control",
+            "config-io",
+            "ik-qp",
+            "sensitivity",
+            "sim-harness",
+        ],
+    ),
     (
         "xtask",
         &[

@@ -285,17 +285,9 @@ impl MachineStudy {
 
 /// [`METRIC_NAMES`] of a finished run.
 pub fn run_metrics(run: &RunResult) -> [f64; 5] {
-    let mut max = 0.0_f64;
-    let mut sum_sq = 0.0;
-    for r in &run.records {
-        let e = (r.reference[0] - r.pose[0]).hypot(r.reference[1] - r.pose[1]);
-        max = max.max(e);
-        sum_sq += e * e;
-    }
-    let n = run.records.len().max(1) as f64;
     [
-        max,
-        (sum_sq / n).sqrt(),
+        run.summary.max_position_error_xz_m,
+        run.summary.rms_position_error_xz_m,
         // The study's `completed`: the script ran to its end and the arm was not left
         // stopped (whether the path was travelled within the scenario's tolerance is the
         // error's business here).

@@ -21,9 +21,20 @@ pub enum Error {
         /// What is wrong.
         message: String,
     },
+    /// A scenario does not suit the study: `message` says why.
+    #[error("scenario `{case}`: {message}")]
+    Scenario {
+        /// The scenario's name.
+        case: String,
+        /// What the study needs of it.
+        message: String,
+    },
     /// A file could not be read, or is not valid RON for what it should hold.
     #[error(transparent)]
     File(#[from] config_io::Error),
+    /// A design, a table or an analysis of the sensitivity studies failed.
+    #[error(transparent)]
+    Sensitivity(#[from] sensitivity::Error),
     /// A scenario, the simulated machine or the controller failed.
     #[error(transparent)]
     Simulation(#[from] sim_harness::Error),

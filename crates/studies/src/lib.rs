@@ -11,13 +11,31 @@
 //!   modes, the operating points and the controllers, `scenarios/safety/matrix.ron`) expands
 //!   to [`safety::RowSpec`]s; [`safety::run`] runs each with and without supervision (rayon)
 //!   and returns a [`safety::SafetyReport`] (its rows and the diagnostic coverage).
+//! - [`lookahead`]: the operator look-ahead's trade-off; [`lookahead::run`] sweeps the added
+//!   delay of three shaping families ([`lookahead::Family`]) and returns one [`lookahead::Row`]
+//!   per run (contour and time-indexed errors).
+//! - [`tipping`]: the tipping margin under three null-space objectives
+//!   ([`tipping::Objective`]); [`tipping::run`] returns a [`tipping::Run`] each (the margin over
+//!   time).
+//! - [`estimators`]: finite differences against the Kalman filter over the MPC's rate penalty S
+//!   (thesis 6.2); [`estimators::run`] returns one [`estimators::Row`] per run.
+//! - [`end_stop`]: the end-stop guard with its valve model alone and with its meter-out gain;
+//!   [`end_stop::run`] returns cylinder 3's approach to its lower end per guard.
+//! - [`robustness`]: the whole machine's Morris screening and Monte Carlo run of the closed
+//!   loop, whole or by shard; [`robustness::plan`], [`robustness::evaluate`] and
+//!   [`robustness::report`] ([`robustness::RobustnessReport`], [`robustness::ShardReport`]).
 //! - [`Error`]: every failure names its field or file.
 //!
 //! rayon runs the rows in parallel (results written back by index, identical for any thread
 //! count); serde carries the reports to JSON; the matrix file is RON, read through
 //! `config-io`.
 
+pub mod end_stop;
 pub mod error;
+pub mod estimators;
+pub mod lookahead;
+pub mod robustness;
 pub mod safety;
+pub mod tipping;
 
 pub use error::{Error, Result};

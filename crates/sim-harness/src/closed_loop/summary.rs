@@ -74,6 +74,10 @@ pub struct Summary {
     pub max_abs_position_error_m: Xz,
     /// RMS of reference - pose, along the axes of [`Summary::error_frame`] \[m\].
     pub rms_position_error_m: Xz,
+    /// Largest length of the x/z error |reference - pose| (the same in every frame) \[m\].
+    pub max_position_error_xz_m: f64,
+    /// RMS of the x/z error's length over the run \[m\].
+    pub rms_position_error_xz_m: f64,
     /// Largest |pitch reference - pitch| \[rad\].
     pub max_abs_pitch_error_rad: f64,
     /// Largest |commanded - true task velocity|, along the axes of [`Summary::error_frame`]
@@ -554,6 +558,7 @@ pub(super) fn summarise(
     let h = scenario.control_interval_s;
     let mut max_err = [0.0f64; 3];
     let mut sum_sq = [0.0f64; 2];
+    let (mut max_xz, mut sum_sq_xz) = (0.0f64, 0.0f64);
     let mut max_vel = [0.0f64; 2];
     let mut max_flow = 0.0f64;
     let mut violation = 0.0f64;
@@ -566,6 +571,9 @@ pub(super) fn summarise(
     let mut stroke_margin = [f64::INFINITY; 4];
     for r in records {
         let (error, velocity_error) = commanded_frame_errors(mode, r);
+        let xz_error = (r.reference[0] - r.pose[0]).hypot(r.reference[1] - r.pose[1]);
+        max_xz = max_xz.max(xz_error);
+        sum_sq_xz += xz_error * xz_error;
         for j in 0..3 {
             max_err[j] = max_err[j].max(error[j].abs());
         }
@@ -622,6 +630,8 @@ pub(super) fn summarise(
             x: (sum_sq[0] / n).sqrt(),
             z: (sum_sq[1] / n).sqrt(),
         },
+        max_position_error_xz_m: max_xz,
+        rms_position_error_xz_m: (sum_sq_xz / n).sqrt(),
         max_abs_pitch_error_rad: max_err[2],
         max_abs_velocity_error_m_s: Xz {
             x: max_vel[0],
