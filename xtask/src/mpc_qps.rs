@@ -5,9 +5,9 @@
 //! The steps are those of `crates/mpc-core/benches/mpc_step.rs`: the thesis-sized problem (four
 //! cylinders, first-order model of eq 3.26, N = 10, weights of section 4.2, soft stroke and
 //! flow limits, valve box, pump limit), 300 steps of the closed loop on a sinusoidal reference,
-//! recorded with Clarabel at 1e-10. The problem is written here a second time (the benchmark's
-//! copy lives in that crate's test helpers, `tests/common/hydraulic.rs`, which the xtask cannot
-//! include); the numbers are the same.
+//! recorded with Clarabel at 1e-10. The problem and the recording are the benchmark's own: this
+//! module includes mpc-core's test helper `crates/mpc-core/tests/common/hydraulic.rs` by
+//! `#[path]`, so both use one copy.
 //!
 //! Files in DIR:
 //! - `step_NNN.json`, one per step:

@@ -1,5 +1,5 @@
 //! `cargo xtask stability`: the stability and feasibility map of the unconstrained MPC + CLIK
-//! loop on the first-order model (issue 19; the analysis is `sim_harness::stability`).
+//! loop on the first-order model (the analysis is `sim_harness::stability`).
 //!
 //! `stability [--scenario FILE] [--grid N] [--out DIR]` linearises the cascade of the scenario
 //! (default `scenarios/square/nominal.ron`) at the four sides of its square, maps the spectral

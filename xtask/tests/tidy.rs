@@ -10,6 +10,8 @@
 //!   dependency is used.
 //! - Inside a crate the top-level modules form no cycle.
 //! - Every library opens with its crate documentation.
+//! - No issue numbers (history is in the commits), every repository path that is named exists,
+//!   and files and functions stay within length budgets that may only shrink.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -91,7 +93,7 @@ const LAYERS: &[(&str, &[&str])] = &[
             "sensitivity",
         ],
     ),
-    // The operator station (a web server, issue 17) sits on the closed loop; only the command
+    // The operator station (a web server) sits on the closed loop; only the command
     // line may run it, so no library of the project pulls in a server.
     ("operator-station", &["sim-harness"]),
     // The studies: the closed loop's questions as a library (reports, no terminal I/O).
@@ -608,4 +610,272 @@ fn lints_come_from_the_workspace_and_only_pyo3_writes_unsafe_code() {
             );
         }
     }
+}
+
+/// The text files of the repository a reader meets: sources, manifests, scenarios, docs and
+/// scripts under `crates/`, `xtask/`, `docs/`, `scenarios/` and `.ci/`, and the README (build
+/// output and test fixtures aside).
+fn repository_text_files() -> Vec<PathBuf> {
+    fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            return;
+        };
+        for entry in entries.flatten() {
+            let path = entry.path();
+            let name = entry.file_name().to_string_lossy().into_owned();
+            if path.is_dir() {
+                if !matches!(
+                    name.as_str(),
+                    "target" | "fixtures" | "node_modules" | ".venv"
+                ) {
+                    walk(&path, out);
+                }
+            } else if [".rs", ".md", ".ron", ".toml", ".py", ".sh", ".c", ".h"]
+                .iter()
+                .any(|e| name.ends_with(e))
+                || name == "run"
+            {
+                out.push(path);
+            }
+        }
+    }
+    let root = root();
+    let mut files = vec![root.join("README.md")];
+    for dir in ["crates", "xtask", "docs", "scenarios", ".ci"] {
+        walk(&root.join(dir), &mut files);
+    }
+    files.sort();
+    files
+}
+
+fn relative(path: &Path) -> String {
+    let canonical = |p: &Path| p.canonicalize().unwrap_or_else(|_| p.to_path_buf());
+    let (root, path) = (canonical(&root()), canonical(path));
+    path.strip_prefix(&root)
+        .unwrap_or(&path)
+        .display()
+        .to_string()
+}
+
+/// Files that still name an issue number: the work in progress elsewhere (the MPC core, the
+/// controller's supervisor, IK and unified files). This list may only shrink.
+const ISSUE_NUMBERS_LEFT: [&str; 8] = [
+    "crates/arm-control/src/config.rs",
+    "crates/arm-control/src/lib.rs",
+    "crates/arm-control/src/supervisor/config.rs",
+    "crates/arm-control/src/unified/config.rs",
+    "crates/arm-control/tests/unified.rs",
+    "crates/ik-qp/benches/ik_solve.rs",
+    "crates/mpc-core/README.md",
+    "crates/mpc-core/benches/factorisations.rs",
+];
+
+/// History lives in the commit messages: no source, doc or scenario names an issue number
+/// ("issue 14", "Issue-14"), since none of those issues is in the repository.
+#[test]
+fn no_issue_numbers_in_the_repository() {
+    let mut found = Vec::new();
+    for file in repository_text_files() {
+        let name = relative(&file);
+        if ISSUE_NUMBERS_LEFT.contains(&name.as_str()) || name == "xtask/tests/tidy.rs" {
+            continue;
+        }
+        let Ok(text) = std::fs::read_to_string(&file) else {
+            continue;
+        };
+        for (n, line) in text.lines().enumerate() {
+            let lower = line.to_lowercase();
+            let mut rest = lower.as_str();
+            while let Some(at) = rest.find("issue") {
+                let after = rest[at + 5..].trim_start_matches('s');
+                let after = after.strip_prefix([' ', '-']).unwrap_or(after);
+                if after.starts_with(|c: char| c.is_ascii_digit()) {
+                    found.push(format!("{name}:{}: {}", n + 1, line.trim()));
+                    break;
+                }
+                rest = &rest[at + 5..];
+            }
+        }
+    }
+    assert!(
+        found.is_empty(),
+        "issue numbers (history goes into commit messages):\n{}",
+        found.join("\n")
+    );
+}
+
+/// Paths that a doc names before the file is in this branch: the safety case's page.
+const PATHS_TO_COME: [&str; 1] = ["docs/safety.md"];
+
+/// Every repository path a doc, a comment or a scenario names (`crates/...`, `docs/...`,
+/// `scenarios/...`, `xtask/...`) exists; a pattern (`docs/*.md`, `unified*.ron`) is not a path.
+#[test]
+fn every_repository_path_that_is_named_exists() {
+    let root = root();
+    let is_path_char = |c: char| c.is_ascii_alphanumeric() || "_./-".contains(c);
+    let mut missing = BTreeSet::new();
+    for file in repository_text_files() {
+        let Ok(text) = std::fs::read_to_string(&file) else {
+            continue;
+        };
+        for prefix in ["crates/", "docs/", "scenarios/", "xtask/"] {
+            for (at, _) in text.match_indices(prefix) {
+                if text[..at].chars().next_back().is_some_and(is_path_char) {
+                    continue;
+                }
+                let token: String = text[at..]
+                    .chars()
+                    .take_while(|c| is_path_char(*c))
+                    .collect();
+                let next = text[at + token.len()..].chars().next();
+                if next.is_some_and(|c| "*<{$".contains(c)) {
+                    continue;
+                }
+                let path = token.trim_end_matches(['.', '-']);
+                if PATHS_TO_COME.contains(&path) || root.join(path).exists() {
+                    continue;
+                }
+                missing.insert(format!("{}: {path}", relative(&file)));
+            }
+        }
+    }
+    assert!(
+        missing.is_empty(),
+        "paths named that do not exist:\n{}",
+        missing.into_iter().collect::<Vec<_>>().join("\n")
+    );
+}
+
+/// The longest a source file under `crates/*/src` or `xtask/src` may be.
+const FILE_LINES: usize = 1000;
+/// The longest a function may be.
+const FUNCTION_LINES: usize = 150;
+
+/// Files over [`FILE_LINES`] and their budgets. A budget may only shrink: lower it when its
+/// file shrinks, remove the entry when the file is within the limit, never raise one.
+const FILE_BUDGETS: [(&str, usize); 8] = [
+    ("crates/arm-control/src/supervisor/mod.rs", 1623),
+    ("crates/fmi2/src/abi.rs", 1090),
+    ("crates/hydro-model/src/params.rs", 1155),
+    ("crates/hydro-model/src/rosenbrock.rs", 1221),
+    ("crates/hydro-model/src/simulator.rs", 1073),
+    ("crates/mpc-core/src/riccati.rs", 1284),
+    ("crates/sensitivity/src/files.rs", 1057),
+    ("crates/sim-harness/src/stability.rs", 1533),
+];
+
+/// Functions over [`FUNCTION_LINES`] (file, name) and their budgets, under the same rule.
+const FUNCTION_BUDGETS: [(&str, &str, usize); 16] = [
+    (
+        "crates/arm-control/src/supervisor/mod.rs",
+        "screen_with_pressures",
+        279,
+    ),
+    ("crates/arm-kinematics/src/robot.rs", "linkage_margins", 174),
+    ("crates/hydro-model/src/model/mod.rs", "algebra", 173),
+    ("crates/hydro-model/src/model/mod.rs", "jacobian", 190),
+    ("crates/ik-qp/src/qp.rs", "solve", 200),
+    ("crates/mpc-core/src/condensed_qp.rs", "from_problem", 193),
+    ("crates/mpc-core/src/problem.rs", "from_config", 173),
+    ("crates/mpc-core/src/riccati.rs", "direction", 178),
+    ("crates/mpc-core/src/riccati.rs", "measure", 192),
+    ("crates/mpc-core/src/sparse_qp.rs", "new", 232),
+    ("crates/sim-harness/src/fault/mod.rs", "validate", 288),
+    ("crates/sim-harness/src/report.rs", "new", 157),
+    ("crates/sim-harness/src/stability.rs", "map", 193),
+    ("xtask/src/faults.rs", "plots", 194),
+    ("xtask/src/square.rs", "plots", 240),
+    ("xtask/src/workspace.rs", "run", 283),
+];
+
+/// The functions of a rustfmt-formatted source and their lengths in lines (from the `fn` line
+/// to the closing brace at the same indentation).
+fn function_lengths(text: &str) -> Vec<(String, usize)> {
+    let lines: Vec<&str> = text.lines().collect();
+    let mut out = Vec::new();
+    for (i, line) in lines.iter().enumerate() {
+        let trimmed = line.trim_start();
+        let indent = &line[..line.len() - trimmed.len()];
+        let mut rest = trimmed;
+        for qualifier in [
+            "pub(crate) ",
+            "pub(super) ",
+            "pub ",
+            "const ",
+            "async ",
+            "unsafe ",
+            "extern \"C\" ",
+        ] {
+            rest = rest.strip_prefix(qualifier).unwrap_or(rest);
+        }
+        let Some(signature) = rest.strip_prefix("fn ") else {
+            continue;
+        };
+        let name: String = signature
+            .chars()
+            .take_while(|c| c.is_alphanumeric() || *c == '_')
+            .collect();
+        let Some(open) = (i..lines.len()).find(|&j| {
+            let l = lines[j].trim_end();
+            l.ends_with('{') || l.ends_with(';') || l.ends_with('}')
+        }) else {
+            continue;
+        };
+        if !lines[open].trim_end().ends_with('{') {
+            continue;
+        }
+        let close = format!("{indent}}}");
+        if let Some(end) = (open + 1..lines.len()).find(|&k| lines[k] == close) {
+            out.push((name, end - i + 1));
+        }
+    }
+    out
+}
+
+/// No source file over [`FILE_LINES`] and no function over [`FUNCTION_LINES`] lines, except
+/// within the budgets above, which may only shrink.
+#[test]
+fn files_and_functions_stay_within_their_budgets() {
+    let mut over = Vec::new();
+    for m in members() {
+        let mut files = Vec::new();
+        rust_files(&m.dir.join("src"), &mut files);
+        for file in files {
+            let name = relative(&file);
+            let text = std::fs::read_to_string(&file).expect("source");
+            let lines = text.lines().count();
+            let budget = FILE_BUDGETS
+                .iter()
+                .find(|(f, _)| *f == name)
+                .map_or(FILE_LINES, |(_, b)| *b);
+            if lines > budget {
+                over.push(format!("{name}: {lines} lines (budget {budget})"));
+            }
+            for (function, length) in function_lengths(&text) {
+                let budget = FUNCTION_BUDGETS
+                    .iter()
+                    .find(|(f, n, _)| *f == name && *n == function)
+                    .map_or(FUNCTION_LINES, |(_, _, b)| *b);
+                if length > budget {
+                    over.push(format!(
+                        "{name}: fn {function} is {length} lines (budget {budget})"
+                    ));
+                }
+            }
+        }
+    }
+    assert!(
+        over.is_empty(),
+        "over budget (split by concern; a budget may only shrink):\n{}",
+        over.join("\n")
+    );
+}
+
+#[test]
+fn function_lengths_are_counted_from_fn_to_its_brace() {
+    let text = "fn a() {\n    x;\n}\n\n    pub(crate) fn b(\n        y: u8,\n    ) -> u8 {\n        y\n    }\nfn c();\nfn d() {}\n";
+    assert_eq!(
+        function_lengths(text),
+        [("a".to_owned(), 3), ("b".to_owned(), 5)]
+    );
 }

@@ -1,4 +1,4 @@
-//! Speed of the dynamics that run several times per control step. Targets (issue 3): g(q) and the
+//! Speed of the dynamics that run several times per control step. Targets: g(q) and the
 //! gravity cylinder forces F_ext = xi^T g under 2 microseconds each.
 
 // A failed unwrap in a benchmark setup is a broken benchmark.

@@ -1,4 +1,4 @@
-//! Speed of the maps that run several times per control step. Target (issue 3): forward kinematics
+//! Speed of the maps that run several times per control step. Target: forward kinematics
 //! + J + xi + J_bar for one configuration under 2 microseconds.
 
 // A failed unwrap in a benchmark setup is a broken benchmark.

@@ -4,7 +4,7 @@
 //!
 //! What a user gets from it, whichever file they got wrong:
 //! - **One line per mistake, naming the file, the position and the whole path of the field**:
-//!   `scenarios/square/x.ron:12:30: Expected float (field `operator.segments\[2\].duration_s`,
+//!   `scenarios/square/nominal.ron:12:30: Expected float (field `operator.segments\[2\].duration_s`,
 //!   found `"two"`)`. The path comes from [`serde_path_to_error`] wrapped around RON's own
 //!   deserializer (RON alone names only the innermost field, and for a wrong type no field at
 //!   all); line and column are RON's.

@@ -1,5 +1,5 @@
-//! Whether faer pays for the plant's dense linear algebra (issue 15: "use it where it
-//! measurably pays, or say why not"). With a rigid load on the rods the iteration matrix
+//! Whether faer pays for the plant's dense linear algebra (used where it
+//! measurably pays, or the reason why not stated). With a rigid load on the rods the iteration matrix
 //! `I - h gamma J` of ROS34PW2 is a dense 22 x 22 matrix, factorised once per step size and
 //! solved four times per step: that is what the integrator's own partial-pivoting LU
 //! (`hydro_model::kernels`) does on every rigid-load step. Compared side by side in one run, on

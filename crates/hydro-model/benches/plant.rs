@@ -1,11 +1,11 @@
-//! Speed of the plant integration. Targets (issue 2, release build on the project machine):
+//! Speed of the plant integration. Targets (release build on the project machine):
 //! the single-actuator 3 s step test under 5 ms, and the four-cylinder system on one pump over
 //! 1 s in 20 ms control intervals (inputs changing every interval) under 20 ms. The same
 //! four-cylinder second with a coupled rigid load on the rods (a reflected inertia of about
 //! 1e3 kg, set anew every interval, as the closed loop's full-dynamics option does) measures
 //! the load path; the first two are the no-load path, which the load must not slow down. The
 //! last four run the same seconds with `SolverSettings::fast()` (TR-BDF2, looser) and with
-//! `SolverSettings::closed_loop()` (ROS34PW2, the scenarios' default; issue 15: the plant's
+//! `SolverSettings::closed_loop()` (ROS34PW2, the scenarios' default: the plant's
 //! share of a closed-loop step), compared side by side in one run.
 
 use std::hint::black_box;

@@ -39,7 +39,7 @@
 //!   `(diag(m_p) + M_load) dv/dt = F` ([`load`]; the cylinder-space form of eq 3.55 with the
 //!   load's inertia D~ as M_load and its other terms in F_ext).
 //! - 3.5-3.8: first-order spool and the orifice flows of the critically centred valve, with the
-//!   sign outside the square root (SPEC-NOTES) and a C1 regularisation below a small transition
+//!   sign outside the square root (`docs/thesis-corrections.md`) and a C1 regularisation below a small transition
 //!   pressure ([`smooth::signed_root`]); the supply orifice has a load-holding check valve
 //!   ([`smooth::check_root`]), the chamber side of eq 3.15's `max(Q, 0)`.
 //! - 2.15, 3.9-3.10: feed-forward flow control, branch selected by the sign of the flow

@@ -4,7 +4,7 @@
 //! Jacobian are computed from the same expressions.
 
 /// Regularised signed square root, the pressure part of the orifice equation with the sign
-/// outside the root (eqs 3.7-3.8 as corrected in SPEC-NOTES): `sign(dp) sqrt(|dp|)` for
+/// outside the root (eqs 3.7-3.8 as corrected in `docs/thesis-corrections.md`): `sign(dp) sqrt(|dp|)` for
 /// `|dp| >= p_tr`, and below the transition pressure `p_tr` the odd cubic
 /// `sqrt(p_tr) (5u - u^3) / 4` with `u = dp / p_tr`, which meets the root with equal value and
 /// slope at `|u| = 1` and has the finite slope `5 / (4 sqrt(p_tr))` at `dp = 0` (the pure root's

@@ -21,7 +21,7 @@
 //! - [`machine::PyController`] (`CartesianController`): the controller a scenario file's
 //!   `controller` field names ([`arm_control::SelectedController`]): `arm-control`'s
 //!   [`arm_control::CartesianController`] (thesis section 3.5, the default) or
-//!   [`arm_control::UnifiedController`] (issue 16), `kind` saying which;
+//!   [`arm_control::UnifiedController`], `kind` saying which;
 //!   `step(t, measurement, command)`, its `report` and `events`.
 //! - [`machine::PyMachine`] (`SimulatedMachine`): `sim-harness`'s
 //!   [`sim_harness::plant::SimulatedMachine`] built from the RON files; `set_inputs`,

@@ -140,7 +140,7 @@ fn report_dict<'py>(py: Python<'py>, r: &StepReport) -> PyResult<Bound<'py, PyDi
 
 /// The cartesian controller of a scenario: the one its `controller` field names, the cascade of
 /// thesis section 3.5 (supervisor, estimator, CLIK-QP, MPC: arm-control's
-/// `CartesianController`, the default) or the unified task-space MPC of issue 16 (supervisor,
+/// `CartesianController`, the default) or the unified task-space MPC (supervisor,
 /// estimator, one MPC: arm-control's `UnifiedController`); `kind` says which.
 ///
 /// CartesianController(scenario): the controller a scenario file (RON, e.g.

@@ -80,7 +80,7 @@ def test_plain_lengths_are_a_measurement_and_shapes_are_checked(root):
 
 @pytest.mark.parametrize("name, kind", [("nominal", "cascade"), ("unified", "unified")])
 def test_the_controller_is_the_one_the_scenario_names(root, name, kind):
-    """Issue 16: `CartesianController(scenario)` builds the controller of the scenario's
+    """`CartesianController(scenario)` builds the controller of the scenario's
     `controller` field and says which; a Python loop with it gives the valve commands of the
     Rust closed loop (which builds the same) step for step."""
     scenario = root / f"scenarios/square/{name}.ron"

@@ -1,4 +1,4 @@
-//! Time of one whole control step and of the whole closed-loop square (issue 15).
+//! Time of one whole control step and of the whole closed-loop square.
 //!
 //! - `control_step/<backend>`: one [`CartesianController::step`] (supervisor, estimator,
 //!   CLIK-QP, MPC data update and solve, flow guard) on the measurements and operator commands
@@ -7,7 +7,7 @@
 //!   (`active-set`: `Backend::ActiveSet`, what the default `Backend::Auto` runs here;
 //!   `riccati`: the interior point, the default before). Replaying the
 //!   recorded inputs makes every backend step through the same sequence.
-//! - `control_step/unified`: one step of the unified task-space MPC (issue 16), replayed from
+//! - `control_step/unified`: one step of the unified task-space MPC, replayed from
 //!   its own closed loop of `scenarios/square/unified.ron`.
 //! - `closed_loop/nominal_square`: `closed_loop::run` of the whole nominal square (controller,
 //!   stiff plant, sensors, records), one iteration per run.
@@ -168,7 +168,7 @@ fn selected(rec: &Recording) -> Box<dyn Controller> {
     closed_loop::selected_controller(&rec.setup, &mut machine).expect("controller")
 }
 
-/// The unified MPC's control step (issue 16: goal p99 <= 1 ms), replayed from its own closed
+/// The unified MPC's control step (goal: p99 <= 1 ms), replayed from its own closed
 /// loop of `scenarios/square/unified.ron`, interleaved step by step with the cascade's default
 /// on the nominal square's recording.
 fn report_unified(unified: &Recording, cascade: &Recording) {

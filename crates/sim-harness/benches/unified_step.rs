@@ -1,4 +1,4 @@
-//! The unified MPC's time per step (issue 16: goal p99 <= 1 ms on this machine), and whether its
+//! The unified MPC's time per step (goal: p99 <= 1 ms on this machine), and whether its
 //! tail is the machine (preemption by other processes) or the controller's own work.
 //!
 //! For each case (`scenarios/square/unified.ron`, `unified_reversal.ron`,

@@ -1,4 +1,4 @@
-//! Diagnosis of the end-stop touch (issue 14, docs/faults.md "End stops"): runs an
+//! Diagnosis of the end-stop touch (docs/faults.md "End stops"): runs an
 //! out-of-reach drive (`reach`: the fault cases' base at 0.5 m/s along +x, +z, -x, -z, the
 //! first case of `driving_out_of_reach_keeps_every_cylinder_out_of_its_end_stops`; `square`:
 //! the noisy square with 4 m sides) and writes the plant's raw states (piston position and

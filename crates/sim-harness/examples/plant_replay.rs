@@ -1,5 +1,5 @@
-//! The plant's accuracy on a closed-loop run's own inputs, without the loop (issue 15,
-//! docs/hydraulics.md "What the last digits do in the closed loop"): reads the flow references
+//! The plant's accuracy on a closed-loop run's own inputs, without the loop
+//! (docs/hydraulics.md "What the last digits do in the closed loop"): reads the flow references
 //! and external forces that a run of `SCENARIO` recorded in its `trajectory.csv` (one row per
 //! control interval, held over the interval that follows), feeds them open loop into the
 //! scenario's plant, started as the harness starts it (`plant::start_plant`), and compares the plant at the

@@ -28,12 +28,12 @@
 //!   that must detect them lives in `arm-control`, which never sees a fault flag.
 //! - [`report`]: the per-fault report of `cargo xtask faults` (`scenarios/faults/`,
 //!   `docs/faults.md`).
-//! - [`robustness`]: the closed loop's robustness over the whole machine (issue 19): Morris
+//! - [`robustness`]: the closed loop's robustness over the whole machine: Morris
 //!   screening and Monte Carlo over every actuator's Table 3.1 parameters, the pump, the tool's
 //!   mass and the sensor noise, each run a closed-loop scenario, as used by
 //!   `cargo xtask robustness`.
 //! - [`stability`]: the stability and feasibility map of the unconstrained MPC + CLIK loop on
-//!   the first-order model over a grid of model errors (issue 19), its eigenvalues checked
+//!   the first-order model over a grid of model errors, its eigenvalues checked
 //!   against simulations of the same controller code, as used by `cargo xtask stability`.
 //!
 //! Main types: [`scenario::Scenario`], [`scenario::Setup`], [`plant::SimulatedMachine`],

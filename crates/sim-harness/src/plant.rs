@@ -135,7 +135,7 @@ impl SimulatedMachine {
     /// on the tool from the first interval; how the chambers share them is the scenario's
     /// [`PlantStart`]: by default the static equilibrium a closed-centre valve leaves
     /// ([`Simulator::at_equilibrium`] with [`Preload::LowSide`] at the tank pressure, the pump at
-    /// stand-by), or both chambers at the same pressure (the start before issue 13).
+    /// stand-by), or both chambers at the same pressure (the thesis's start).
     ///
     /// # Errors
     /// Plant parameters, faults or sensor settings the simulator rejects, or a load the machine

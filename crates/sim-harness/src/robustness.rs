@@ -1,4 +1,4 @@
-//! The closed loop's robustness over the whole machine (issue 19; the thesis's section 5.1.2
+//! The closed loop's robustness over the whole machine (the thesis's section 5.1.2
 //! asks for it): a Morris screening and a Monte Carlo run over the uncertain parameters of the
 //! four actuators, the pump, the fluid, the tool and the sensors, each evaluation a closed-loop
 //! run of a scenario (the noisy square by default).

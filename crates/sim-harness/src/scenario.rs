@@ -55,7 +55,7 @@ pub enum PlantStart {
     #[default]
     Equilibrium,
     /// Both chambers of a pushing load at F_ext / (A_C1 - A_C2) (hydro-model's `rest_state`):
-    /// the start of every run before issue 13, kept to reproduce the earlier figures and the
+    /// the start of the earlier runs, kept to reproduce the earlier figures and the
     /// thesis (with `hydraulics: "../hydraulics/arm_thesis.ron"`). On the boom it puts 190 bar in
     /// both chambers, which relax over the first seconds of a run.
     EqualPressures,
@@ -151,10 +151,10 @@ pub struct Scenario {
     pub supervisor: SupervisorConfig,
     /// Which controller runs the case: the CLIK-QP + MPC cascade (the default, every case
     /// without the field) or the unified task-space MPC with its settings
-    /// (`controller: Unified((task_weight: (3000.0, 3000.0, 300.0)))`, issue 16).
+    /// (`controller: Unified((task_weight: (3000.0, 3000.0, 300.0)))`).
     #[serde(default)]
     pub controller: ControllerKind,
-    // Issue 20: operator look-ahead.
+    // Operator look-ahead.
     /// The controller's shaping of the operator's command (a delay, moving averages;
     /// `arm_control::shaping`). Default: none.
     #[serde(default)]

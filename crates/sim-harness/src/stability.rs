@@ -1,4 +1,4 @@
-//! The stability and feasibility map of the cascade (issue 19): the closed-loop eigenvalues of
+//! The stability and feasibility map of the cascade: the closed-loop eigenvalues of
 //! the unconstrained MPC + CLIK loop on the first-order model (eq 3.26) over a grid of model
 //! errors, checked against simulations of the same controller code.
 //!

@@ -54,7 +54,7 @@ pub const MORRIS_VARIANT: ValveVariant = ValveVariant::FlowControlled;
 
 /// The ten parameters of Table 3.1 with their ranges (smallest to largest listed value),
 /// scales and OAT values, in SI units: dP_LS in Pa (the table's bar times 1e5), F_ext in N (the
-/// table's "Pa" is a misprint, see SPEC-NOTES). Identical to
+/// table's "Pa" is a misprint, see `docs/thesis-corrections.md`). Identical to
 /// `scenarios/morris/thesis_table_3_1.ron` (a test checks it).
 pub fn table_3_1_space() -> sensitivity::Result<ParameterSpace> {
     let listed = |name: &str, scale: Scale, values: &[f64]| {

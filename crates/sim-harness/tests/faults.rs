@@ -314,7 +314,7 @@ fn sudden_tool_load_is_carried() {
     // From the equilibrium start the boom's rod side sits near tank pressure, where entrained
     // air makes the oil soft: in the interval the 200 kg land, the tool dips 24.4 mm (14.7 mm
     // from the old start with both chambers preloaded to 190 bar), within the 30 mm that the
-    // path may be left under any fault (issue 14). From the next interval on the loop holds
+    // path may be left under any fault. From the next interval on the loop holds
     // it much closer, the payload's release at 3.7 s included.
     assert!(error_mm(&r) < 30.0, "{} mm", error_mm(&r));
     let after_landing = r

@@ -1,4 +1,4 @@
-//! The operator look-ahead (issue 20, thesis sections 5.1.3 and 6.2): a delayed or smoothed
+//! The operator look-ahead (thesis sections 5.1.3 and 6.2): a delayed or smoothed
 //! operator command whose known future the IK is solved at over the horizon. Small versions of
 //! `cargo xtask lookahead` on one corner of the square.
 

@@ -1,4 +1,4 @@
-//! Predefined paths (issue 20, thesis section 5.1.3): the controller follows waypoints with
+//! Predefined paths (thesis section 5.1.3): the controller follows waypoints with
 //! speeds instead of the joystick, knowing the future. Small versions of the shipped
 //! `predefined_square` and `drilling_pattern` cases.
 

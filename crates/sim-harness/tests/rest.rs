@@ -1,4 +1,4 @@
-//! The simulated machine starts at static equilibrium (issue 13): held at rest with its valves
+//! The simulated machine starts at static equilibrium: held at rest with its valves
 //! closed, from every shipped scenario's start pose and with a 250 kg tool, its chamber and
 //! supply pressures move less than 1 bar and its tool less than 0.1 mm over 2 s. The default
 //! machine (scenarios/hydraulics/arm.ron) has its port valves on and entrained air; the start's

@@ -1,4 +1,4 @@
-//! The whole-machine robustness study (issue 19) on the short noisy square: the point reaches
+//! The whole-machine robustness study on the short noisy square: the point reaches
 //! the plant only (the controller keeps its model), a run at the scenario's own values is the
 //! scenario's run, the outputs are bit-identical for any thread count, and shards stack to the
 //! outputs of one process.

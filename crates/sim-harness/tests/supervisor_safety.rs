@@ -1,4 +1,4 @@
-//! The supervisor's safety classes of issue 14, each over a sweep, on short closed-loop runs of
+//! The supervisor's safety classes, each over a sweep, on short closed-loop runs of
 //! the fault cases' base path (`scenarios/faults/baseline.ron`): large intermittent noise on
 //! one length sensor stops the arm within 0.2 s and keeps the tool within 30 mm of its path;
 //! perfect or nominally noisy sensors give no false stop at any speed the machine can follow; a

@@ -107,7 +107,7 @@ pub struct Summary {
     pub real_time_factor: f64,
     /// The extremes of the plant's pressures and the time spent at its physical limits.
     pub pressures: PressureSummary,
-    // Contour error (issue 20, look-ahead and predefined paths).
+    // Contour error (look-ahead and predefined paths).
     /// Largest contour error, the distance in x/z from the tool to the path the operator
     /// commanded (the geometry of the unshaped reference; [`super::contour`]) \[m\].
     pub max_contour_error_m: f64,
@@ -128,7 +128,7 @@ pub struct Summary {
     /// The machine's balance over the run (arm-kinematics' `Robot::balance` at the true
     /// lengths, chassis and tool of the robot file, no payload).
     pub tipping: TippingSummary,
-    // Control modes (issue 13, thesis section 3.5).
+    // Control modes (thesis section 3.5).
     /// The control mode the run was driven in (the scenario's `ik.mode`).
     pub control_mode: ik_qp::ControlMode,
     /// The frame the position and velocity errors above are expressed in, the one the operator
