@@ -753,7 +753,7 @@ const FUNCTION_LINES: usize = 150;
 
 /// Files over [`FILE_LINES`] and their budgets. A budget may only shrink: lower it when its
 /// file shrinks, remove the entry when the file is within the limit, never raise one.
-const FILE_BUDGETS: [(&str, usize); 8] = [
+const FILE_BUDGETS: [(&str, usize); 7] = [
     ("crates/arm-control/src/supervisor/mod.rs", 1623),
     ("crates/fmi2/src/abi.rs", 1090),
     ("crates/hydro-model/src/params.rs", 1155),
@@ -761,7 +761,6 @@ const FILE_BUDGETS: [(&str, usize); 8] = [
     ("crates/hydro-model/src/simulator.rs", 1073),
     ("crates/mpc-core/src/riccati.rs", 1284),
     ("crates/sensitivity/src/files.rs", 1057),
-    ("crates/sim-harness/src/stability.rs", 1533),
 ];
 
 /// Functions over [`FUNCTION_LINES`] (file, name) and their budgets, under the same rule.
@@ -782,7 +781,7 @@ const FUNCTION_BUDGETS: [(&str, &str, usize); 16] = [
     ("crates/mpc-core/src/sparse_qp.rs", "new", 232),
     ("crates/sim-harness/src/fault/mod.rs", "validate", 288),
     ("crates/sim-harness/src/report.rs", "new", 157),
-    ("crates/sim-harness/src/stability.rs", "map", 193),
+    ("crates/sim-harness/src/stability/map.rs", "map", 193),
     ("xtask/src/faults.rs", "plots", 194),
     ("xtask/src/square.rs", "plots", 240),
     ("xtask/src/workspace.rs", "run", 283),
