@@ -426,6 +426,44 @@ impl IkQp {
         Ok(&self.solution)
     }
 
+    /// Writes the Hessian (its cylinder block `cylinder_block`, symmetrised, and the slacks')
+    /// and the linear cost (`cylinder_cost` and the slacks') of `qp`.
+    fn write_cost<const V: usize, const R: usize>(
+        &self,
+        qp: &mut DenseQp<V, R>,
+        cylinder_block: &Matrix4<f64>,
+        cylinder_cost: &Vector4<f64>,
+    ) {
+        {
+            let hessian = qp.hessian_mut();
+            hessian.fill(0.0);
+            for r in 0..4 {
+                for c in 0..4 {
+                    // Symmetrise against rounding.
+                    hessian[(r, c)] = 0.5 * (cylinder_block[(r, c)] + cylinder_block[(c, r)]);
+                }
+            }
+            for j in 0..3 {
+                hessian[(4 + j, 4 + j)] = self.slack_quadratic;
+            }
+            if V > VARIABLES {
+                hessian[(VARIABLES, VARIABLES)] = EXTRA_SLACK_QUADRATIC;
+            }
+        }
+        {
+            let cost = qp.linear_cost_mut();
+            for i in 0..4 {
+                cost[i] = cylinder_cost[i];
+            }
+            for j in 0..3 {
+                cost[4 + j] = self.slack_linear;
+            }
+            if V > VARIABLES {
+                cost[VARIABLES] = EXTRA_SLACK_LINEAR;
+            }
+        }
+    }
+
     /// [`IkQp::solve`] in `qp`: the thesis's QP (`V = VARIABLES`, `R = ROWS`) or the one with
     /// the extra rows and their slack.
     fn solve_in<const V: usize, const R: usize>(
@@ -456,34 +494,7 @@ impl IkQp {
         let cylinder_cost = -(weighted.transpose()
             * row_weights.component_mul(&input.task_velocity))
             + projector * weights * deviation * self.null_space_gain;
-        {
-            let hessian = qp.hessian_mut();
-            hessian.fill(0.0);
-            for r in 0..4 {
-                for c in 0..4 {
-                    // Symmetrise against rounding.
-                    hessian[(r, c)] = 0.5 * (cylinder_block[(r, c)] + cylinder_block[(c, r)]);
-                }
-            }
-            for j in 0..3 {
-                hessian[(4 + j, 4 + j)] = self.slack_quadratic;
-            }
-            if V > VARIABLES {
-                hessian[(VARIABLES, VARIABLES)] = EXTRA_SLACK_QUADRATIC;
-            }
-        }
-        {
-            let cost = qp.linear_cost_mut();
-            for i in 0..4 {
-                cost[i] = cylinder_cost[i];
-            }
-            for j in 0..3 {
-                cost[4 + j] = self.slack_linear;
-            }
-            if V > VARIABLES {
-                cost[VARIABLES] = EXTRA_SLACK_LINEAR;
-            }
-        }
+        self.write_cost(qp, &cylinder_block, &cylinder_cost);
 
         // Constraint data.
         let mut cylinder_recovery = [false; 4];
@@ -527,23 +538,7 @@ impl IkQp {
             }
             // The extra rows a^T L_dot - s_e <= b; unused ones 0 <= 1.
             if R > ROWS {
-                for k in 0..EXTRA_ROWS {
-                    let row = ROWS + k;
-                    match extra.get(k) {
-                        Some(e) => {
-                            for c in 0..4 {
-                                a[(row, c)] = e.row[c];
-                            }
-                            bounds[row] = e.bound;
-                        }
-                        None => {
-                            for c in 0..4 {
-                                a[(row, c)] = 0.0;
-                            }
-                            bounds[row] = 1.0;
-                        }
-                    }
-                }
+                write_extra_rows(a, &mut bounds, extra);
             }
         }
         *qp.constraint_bound_mut() = bounds;
@@ -600,6 +595,32 @@ impl IkQp {
             iterations: qp.iterations(),
         };
         Ok(())
+    }
+}
+
+/// Writes the extra rows `a^T L_dot - s_e <= b` of `extra` into rows `ROWS..` of the constraint
+/// matrix `a` and of `bounds`; the unused ones become `0 <= 1`.
+fn write_extra_rows<const V: usize, const R: usize>(
+    a: &mut SMatrix<f64, R, V>,
+    bounds: &mut SVector<f64, R>,
+    extra: &[ExtraRow],
+) {
+    for k in 0..EXTRA_ROWS {
+        let row = ROWS + k;
+        match extra.get(k) {
+            Some(e) => {
+                for c in 0..4 {
+                    a[(row, c)] = e.row[c];
+                }
+                bounds[row] = e.bound;
+            }
+            None => {
+                for c in 0..4 {
+                    a[(row, c)] = 0.0;
+                }
+                bounds[row] = 1.0;
+            }
+        }
     }
 }
 

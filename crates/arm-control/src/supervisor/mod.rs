@@ -25,6 +25,8 @@
 
 mod config;
 pub mod events;
+mod plausibility;
+mod residual;
 
 pub use config::{Restart, SupervisorConfig};
 pub use events::{
@@ -568,109 +570,6 @@ impl Supervisor {
         self.residual_latched
     }
 
-    /// Finds the force steps of this interval in the chamber pressures and starts the noise
-    /// check's exemption of each cylinder that had one.
-    fn force_steps(&mut self, t: f64, pressures: &ChamberPressures) {
-        let sides = [pressures.cap, pressures.rod];
-        for i in 0..N {
-            let mut change = [f64::NAN; 2];
-            for (side, measured) in sides.iter().enumerate() {
-                let now = measured[i].filter(|p| p.is_finite()).unwrap_or(f64::NAN);
-                change[side] = now - self.last_pressures[side][i];
-                self.last_pressures[side][i] = now;
-            }
-            // A NaN change (no sensor, or no previous sample) is no step.
-            let step = change.iter().any(|d| d.abs() > self.config.force_step_pa);
-            // A new exemption starts no sooner than `force_step_s` after the last one ended.
-            let exempt = self.config.force_step_s;
-            let next_from = self.force_exempt_until[i] + exempt;
-            if step && exempt > 0.0 && t >= next_from - 1e-9 {
-                self.force_exempt_until[i] = t + exempt;
-                self.hold(t, EventKind::ForceStep, Some(i), || {
-                    EventDetail::ForceStep {
-                        cap_change_pa: change[0],
-                        rod_change_pa: change[1],
-                        exempt_s: exempt,
-                    }
-                });
-            }
-        }
-    }
-
-    /// The pressure transducers' plausibility at time `t` \[s\]: each fitted reading must be
-    /// finite and inside [`PRESSURE_FLOOR_PA`, 1.1 times the reliefs' setting]; it must not
-    /// repeat exactly for `pressure_stale_intervals` intervals in a row (a transducer with
-    /// noise never does; only checked where the noise is specified); and a chamber
-    /// transducer's second-difference level (time constant `noise_window_s`) must stay below
-    /// `pressure_noise_alarm_pa`, outside the force-step exemption of its cylinder. A failure
-    /// stops the arm: the valves' feed-forward reads the chamber transducers, so a failed one
-    /// makes its valve deliver another flow than it is told. A transducer counts as plausible
-    /// again once it has passed every check for `recovery_s`.
-    fn check_pressures(&mut self, t: f64, pressures: &ChamberPressures) {
-        let readings = pressures.readings();
-        if self.held_now[EventKind::ForceStep.index()]
-            .iter()
-            .any(|b| *b)
-        {
-            self.pressure_ring_until = t + self.config.pressure_ring_s;
-        }
-        let alpha = (self.h / self.config.noise_window_s).min(1.0);
-        let stale_checked = self.limits.sensors.pressure_std_pa > 0.0;
-        for (k, reading) in readings.iter().enumerate() {
-            let Some(p) = *reading else {
-                self.pressure_plausible[k] = usize::MAX;
-                continue;
-            };
-            let last = self.pressure_last[0][k];
-            let before = self.pressure_last[1][k];
-            self.pressure_last[1][k] = last;
-            self.pressure_last[0][k] = p;
-            self.pressure_repeats[k] = if p == last {
-                self.pressure_repeats[k] + 1
-            } else {
-                0
-            };
-            let cylinder = (k < 2 * N).then_some(k % N);
-            // The linkage rings on the oil for a few tenths of a second after a force step
-            // (a payload landing): its chambers' second differences are motion, not noise.
-            // A force on the tool rings every chamber, not only those whose pressure stepped.
-            let exempt = cylinder.is_some() && t < self.pressure_ring_until - 1e-9;
-            if k < 2 * N && p.is_finite() && last.is_finite() && before.is_finite() && !exempt {
-                let d2 = p - 2.0 * last + before;
-                self.pressure_ms[k] += alpha * (d2 * d2 - self.pressure_ms[k]);
-            }
-            let check = if !p.is_finite() {
-                Some(PressureCheck::NonFinite)
-            } else if p < PRESSURE_FLOOR_PA || p > 1.1 * self.limits.pressure_max {
-                Some(PressureCheck::OutsideRange)
-            } else if stale_checked
-                && self.pressure_repeats[k] >= self.config.pressure_stale_intervals
-            {
-                Some(PressureCheck::Stale)
-            } else if self.pressure_ms[k].sqrt() > self.config.pressure_noise_alarm_pa {
-                Some(PressureCheck::Noisy)
-            } else {
-                None
-            };
-            let Some(check) = check else {
-                self.pressure_plausible[k] = self.pressure_plausible[k].saturating_add(1);
-                continue;
-            };
-            self.pressure_plausible[k] = 0;
-            if !self.config.enabled {
-                continue;
-            }
-            self.hold(t, EventKind::PressureSensorFault, cylinder, || {
-                EventDetail::Pressure {
-                    sensor: k,
-                    reading_pa: p,
-                    check,
-                }
-            });
-            self.enter_stop(t, StopReason::PressureSensor { sensor: k, check });
-        }
-    }
-
     fn gate(&self, i: usize, predicted_intervals: usize) -> f64 {
         self.config.speed_margin * self.max_speed[i] * self.h * (1 + predicted_intervals) as f64
             + self.config.noise_gate_sigmas * 6f64.sqrt() * self.limits.sensors.length_std_m
@@ -930,6 +829,19 @@ impl Supervisor {
         self.motion_residual(t, &screened);
         self.guard_lengths = [screened[0], screened[1], screened[2], screened[3]];
 
+        self.restart_when_plausible(t, measured, command);
+        self.step += 1;
+        Screened {
+            lengths: screened,
+            resumed: self.resumed,
+        }
+    }
+
+    /// Restarts a stopped arm at `t` \[s\] once every check allows it: every length and
+    /// pressure sensor plausible for `recovery_s`, no motion unlike the closed valves after a
+    /// motion-residual stop, the length channels in agreement, no latch (the emergency stop, a
+    /// repeated fault stop), and, unless `restart` is automatic, the joystick neutral.
+    fn restart_when_plausible(&mut self, t: f64, measured: &Vector4<f64>, command: &Vector3<f64>) {
         let sensors_clear = [
             EventKind::SensorNoisy,
             EventKind::SensorNonFinite,
@@ -984,181 +896,6 @@ impl Supervisor {
                 stopped_s: stopped,
             });
         }
-        self.step += 1;
-        Screened {
-            lengths: screened,
-            resumed: self.resumed,
-        }
-    }
-
-    /// The motion residual at the new sample: per cylinder, the change of the screened length
-    /// since the last interval minus the displacement its valve was told to deliver over it
-    /// (the first-order valve of eq 3.26 fed with the flows sent), summed over the short and
-    /// the long window, with the valve model's path over the long window. The noise of the
-    /// sums is that of two samples, whatever the window: the sum of the changes is the change
-    /// over the window.
-    fn motion_residual(&mut self, t: f64, screened: &Vector4<f64>) {
-        let len = self.residual_ring.len();
-        let slot = self.residual_count % len;
-        // Where the valve model cannot be held to its word, the interval counts as nothing: a
-        // stop blocks the motion towards it, and a force step rings the linkage. A pump that
-        // does not hold its margin cannot give what the valves were told, and lets a load
-        // driven cylinder run ahead of its command: then only motion against the command (or
-        // without one) counts, which no starved valve gives (its meter-in check valve holds).
-        let starved = self.supply_margin.is_finite()
-            && self.supply_margin < self.config.pump_margin_fraction * self.limits.margin_pressure;
-        for i in 0..N {
-            let change = screened[i] - self.previous_screened[i];
-            let near_stop = screened[i] - self.limits.cylinder_min[i]
-                < self.config.residual_stop_zone_m
-                || self.limits.cylinder_max[i] - screened[i] < self.config.residual_stop_zone_m;
-            let exempt = t < self.force_exempt_until[i] - 1e-9;
-            let commanded = if self.replica_displacement[i].is_finite() {
-                self.replica_displacement[i]
-            } else {
-                self.last_displacement[i]
-            };
-            let counted = change.is_finite() && !near_stop && !exempt;
-            // Signed: the long window's check compares the measured with the commanded motion.
-            (self.residual_ring[slot][i], self.commanded_ring[slot][i]) = if counted && !starved {
-                (change - commanded, commanded)
-            } else if counted {
-                let against = if commanded > 0.0 {
-                    change.min(0.0)
-                } else if commanded < 0.0 {
-                    change.max(0.0)
-                } else {
-                    change
-                };
-                (against, 0.0)
-            } else {
-                (0.0, 0.0)
-            };
-            self.previous_screened[i] = screened[i];
-        }
-        self.residual_count += 1;
-        let filled = self.residual_count.min(len);
-        let short = self.residual_short_intervals.min(filled);
-        for i in 0..N {
-            let (mut long, mut path, mut near, mut signed) = (0.0, 0.0, 0.0, 0.0);
-            for back in 0..filled {
-                let k = (self.residual_count - 1 - back) % len;
-                long += self.residual_ring[k][i];
-                path += self.commanded_ring[k][i].abs();
-                signed += self.commanded_ring[k][i];
-                if back < short {
-                    near += self.residual_ring[k][i];
-                }
-            }
-            self.residual_short[i] = near;
-            self.residual_long[i] = long;
-            self.commanded_long[i] = path;
-            self.commanded_signed_long[i] = signed;
-            let recovery = self.recovery_samples.min(filled);
-            self.residual_recent[i] = (0..recovery)
-                .map(|back| self.residual_ring[(self.residual_count - 1 - back) % len][i])
-                .sum();
-        }
-        if !self.config.enabled || self.mode == Mode::SafeStop {
-            return;
-        }
-        for i in 0..N {
-            let slow = self.config.residual_slow_m
-                + self.config.residual_slow_fraction * self.commanded_long[i];
-            // The long window stops the arm only where the cylinder does not follow its valve
-            // (it stands, moves the other way, or much faster): a weak valve that moves the
-            // cylinder the right way at a fraction of its flow is the consistency check's
-            // warning, and the loop makes up for it.
-            let commanded = self.commanded_signed_long[i];
-            let ratio = (commanded + self.residual_long[i]) / commanded;
-            let follows = commanded != 0.0
-                && ratio.is_finite()
-                && ratio >= self.config.not_following_ratio
-                && ratio <= 1.0 / self.config.not_following_ratio;
-            let (residual, window, threshold) =
-                if self.residual_short[i].abs() > self.config.residual_fast_m {
-                    (
-                        self.residual_short[i],
-                        self.config.residual_short_s,
-                        self.config.residual_fast_m,
-                    )
-                } else if self.residual_long[i].abs() > slow && !follows {
-                    (self.residual_long[i], self.config.residual_long_s, slow)
-                } else {
-                    continue;
-                };
-            self.hold(t, EventKind::MotionResidual, Some(i), || {
-                EventDetail::Residual {
-                    residual_m: residual,
-                    window_s: window,
-                    threshold_m: threshold,
-                }
-            });
-            self.enter_stop(
-                t,
-                StopReason::MotionResidual {
-                    cylinder: i,
-                    residual_m: residual,
-                    window_s: window,
-                },
-            );
-            self.residual_stopped = true;
-            if t - self.residual_restarted_at < self.config.residual_latch_s {
-                self.residual_latched = true;
-            }
-        }
-    }
-
-    /// Advances the valve replica of the motion residual over the interval with the flow
-    /// references `applied` \[m^3/s\]: each valve's flow-controlled feed-forward (eq 3.9: the
-    /// spool reference for the reference flow over the root of the measured meter-in drop,
-    /// limited to x_v,max), its spool lagging that reference with tau_v (eq 3.5), and the
-    /// meter-in flow of the mean opening over the measured drop (eqs 3.6-3.8), over the piston
-    /// area: the displacement the valve gives. Unlike the first-order valve of eq 3.26, which
-    /// lags the flow, it lags the spool, so it knows that a valve dithered between extending
-    /// and retracting passes another mean flow than its mean reference, that a fully open
-    /// valve saturates at a low drop, and that a starved supply passes nothing. Without the
-    /// pressures (or its gain) a cylinder has no replica (NaN): the first-order model counts.
-    fn advance_replica(&mut self, applied: &[f64; N]) {
-        let (cap, rod, supply) = self.replica_pressures;
-        for i in 0..N {
-            let gain = self.limits.valve_gains[i];
-            let m = &self.limits.models[i];
-            let ar = m.area_ratio;
-            if !(gain > 0.0 && supply.is_finite() && cap[i].is_finite() && rod[i].is_finite()) {
-                self.replica_displacement[i] = f64::NAN;
-                continue;
-            }
-            let u = applied[i];
-            let (drop, g) = if u >= 0.0 {
-                (supply - cap[i], gain)
-            } else {
-                (supply - rod[i], ar * gain)
-            };
-            let max = self.limits.max_openings[i];
-            let reference = (u / (g * drop.max(1e-6).sqrt())).clamp(-max, max);
-            let x0 = self.replica_spool[i];
-            let x1 = x0 + self.valve_decay[i] * (reference - x0);
-            self.replica_spool[i] = x1;
-            let x = 0.5 * (x0 + x1);
-            self.replica_displacement[i] = if x >= 0.0 {
-                gain * x * (supply - cap[i]).max(0.0).sqrt() * self.h / m.cap_area
-            } else {
-                -ar * gain * (-x) * (supply - rod[i]).max(0.0).sqrt() * self.h / (m.cap_area * ar)
-            };
-        }
-    }
-
-    /// Forgets the motion residual's history (a restart).
-    fn reset_residual(&mut self) {
-        self.residual_ring.iter_mut().for_each(|r| *r = [0.0; N]);
-        self.commanded_ring.iter_mut().for_each(|r| *r = [0.0; N]);
-        self.residual_count = 0;
-        self.previous_screened = [f64::NAN; N];
-        self.residual_short = [0.0; N];
-        self.residual_long = [0.0; N];
-        self.commanded_long = [0.0; N];
-        self.residual_recent = [0.0; N];
     }
 
     /// The valve-consistency check at the new sample: measured over commanded displacement of
@@ -1225,55 +962,6 @@ impl Supervisor {
                 window_s: window,
                 ratio,
             });
-        }
-    }
-
-    /// The two channels of the length measurement at `t` \[s\], where the machine has the
-    /// second (`redundant`; after [`Supervisor::screen_with_pressures`] in the same interval):
-    /// a cylinder whose channels disagree by more than `length_mismatch_m` in two intervals in
-    /// a row ([`EventKind::SensorMismatch`]) stops the arm, and the arm restarts only once
-    /// every cylinder's channels agree. A non-finite channel is the finite check's.
-    pub fn screen_length_channels(
-        &mut self,
-        t: f64,
-        measured: &Vector4<f64>,
-        redundant: Option<&[f64; 4]>,
-    ) {
-        let Some(second) = redundant.filter(|_| self.config.enabled) else {
-            self.mismatch_run = [0; N];
-            self.channels_agree_run = usize::MAX;
-            return;
-        };
-        if self.channels_agree_run == usize::MAX {
-            // The second channel appears: it has agreed as long as the arm has run.
-            self.channels_agree_run = self.recovery_samples;
-        }
-        self.channels_agree_run = self.channels_agree_run.saturating_add(1);
-        for i in 0..N {
-            let (a, b) = (measured[i], second[i]);
-            let differ =
-                a.is_finite() && b.is_finite() && (a - b).abs() > self.config.length_mismatch_m;
-            if !differ {
-                self.mismatch_run[i] = 0;
-                continue;
-            }
-            self.channels_agree_run = 0;
-            self.mismatch_run[i] += 1;
-            if self.mismatch_run[i] >= 2 {
-                self.hold(t, EventKind::SensorMismatch, Some(i), || {
-                    EventDetail::Channels {
-                        first_m: a,
-                        second_m: b,
-                    }
-                });
-                self.enter_stop(
-                    t,
-                    StopReason::LengthMismatch {
-                        cylinder: i,
-                        difference_m: a - b,
-                    },
-                );
-            }
         }
     }
 
