@@ -657,18 +657,8 @@ fn relative(path: &Path) -> String {
         .to_string()
 }
 
-/// Files that still name an issue number: the work in progress elsewhere (the MPC core, the
-/// controller's supervisor, IK and unified files). This list may only shrink.
-const ISSUE_NUMBERS_LEFT: [&str; 8] = [
-    "crates/arm-control/src/config.rs",
-    "crates/arm-control/src/lib.rs",
-    "crates/arm-control/src/supervisor/config.rs",
-    "crates/arm-control/src/unified/config.rs",
-    "crates/arm-control/tests/unified.rs",
-    "crates/ik-qp/benches/ik_solve.rs",
-    "crates/mpc-core/README.md",
-    "crates/mpc-core/benches/factorisations.rs",
-];
+/// Files that still name an issue number. This list may only shrink.
+const ISSUE_NUMBERS_LEFT: [&str; 0] = [];
 
 /// History lives in the commit messages: no source, doc or scenario names an issue number
 /// ("issue 14", "Issue-14"), since none of those issues is in the repository.

@@ -118,7 +118,7 @@ pub struct ControllerConfig {
     /// The sensors' nominal noise. Default: none (exact sensors).
     #[serde(default)]
     pub sensors: SensorSpec,
-    // Issue 20: operator look-ahead and predefined paths.
+    // The operator look-ahead and predefined paths.
     /// A shaping of the operator's command (a delay, moving averages; [`crate::shaping`]) whose
     /// known future the IK is solved at over the whole horizon (ignored on a predefined path,
     /// which is followed as it is). Default: none.

@@ -17,7 +17,7 @@
 //! - the **MPC** (`mpc-core`, eqs 3.57-3.77) on the first-order model of eq 3.26 (area scheduled
 //!   on the flow direction, eq 3.24; discretised by eq 2.65), with the stroke projection of the
 //!   start state and the fallback ([`mpc_setup`]);
-//! - the **unified task-space MPC** ([`unified`], issue 16): the IK and the MPC replaced by one
+//! - the **unified task-space MPC** ([`unified`]): the IK and the MPC replaced by one
 //!   QP per step over the cylinder states of eq 3.26 whose cost is the tool's tracking error,
 //!   the forward kinematics (eq 3.48) linearised stage by stage by real-time iteration, with a
 //!   flow-disturbance model as its integral action, behind the same supervisor and flow guard

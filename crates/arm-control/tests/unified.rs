@@ -1,4 +1,4 @@
-//! The unified task-space MPC (issue 16) against independent truth: its stage matrices against
+//! The unified task-space MPC against independent truth: its stage matrices against
 //! finite differences of the forward kinematics, its input against a hand-built finite-horizon
 //! LQR when no constraint is active and the kinematics is linear, and its closed loop against a
 //! constant flow bias (no steady error).

@@ -2,7 +2,7 @@
 //! built once and only its data updated per step; and one full controller step (FK + Jacobian of
 //! the default machine, CLIK, QP, horizon of 10).
 //!
-//! Target (issue 6): one IK solve under 30 us.
+//! Target: one IK solve under 30 us.
 
 use arm_kinematics::Robot;
 use criterion::{Criterion, criterion_group, criterion_main};

@@ -109,7 +109,7 @@ pub struct SupervisorConfig {
     pub command_plausible_factor: f64,
     /// Whether the end-stop guard takes the valve's meter-out gain into account (the measured
     /// pressures, a starved supply; `docs/faults.md`, "End stops"). Off, it trusts the
-    /// first-order valve model alone, as before issue 14's last fix. Default true.
+    /// first-order valve model alone. Default true.
     pub end_stop_meter_out: bool,
     /// Longest time the operator link's telegram counter may stand still before the link
     /// counts as lost or frozen \[s\]: the arm is then held (neutral) until the counter moves

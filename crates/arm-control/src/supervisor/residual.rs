@@ -19,7 +19,7 @@ impl Supervisor {
         // Where the valve model cannot be held to its word, the interval counts as nothing: a
         // stop blocks the motion towards it, and a force step rings the linkage. A pump that
         // does not hold its margin cannot give what the valves were told, and lets a load
-        // driven cylinder run ahead of its command: then only motion against the command (or
+        // driven cylinder run ahead of its command: then only a fast motion against the command (or
         // without one) counts, which no starved valve gives (its meter-in check valve holds).
         let starved = self.supply_margin.is_finite()
             && self.supply_margin < self.config.pump_margin_fraction * self.limits.margin_pressure;
@@ -46,7 +46,10 @@ impl Supervisor {
                 } else {
                     change
                 };
-                (against, 0.0)
+                // Only a runaway (faster than the short window's threshold over that window):
+                // a starved cylinder under a heavy load sags slowly against its command.
+                let fast = self.config.residual_fast_m / self.residual_short_intervals as f64;
+                (if against.abs() > fast { against } else { 0.0 }, 0.0)
             } else {
                 (0.0, 0.0)
             };

@@ -52,7 +52,7 @@ pub struct UnifiedSettings {
     pub disturbance_gain: f64,
     /// Largest estimated flow offset, as a fraction of each valve's flow limit \[-\]. Default 0.3.
     pub disturbance_limit: f64,
-    // Issue 16, the open-loop comparison.
+    // The open-loop comparison.
     /// The unified counterpart of the cascade's open-loop IK (`ik.clik.enabled: false`, thesis
     /// section 4.2.2): every QP starts from the lengths the controller's own model predicted
     /// for this step (from the last start state and the command sent) instead of the measured
