@@ -23,7 +23,7 @@ pub struct PressureSensorOffsets {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Inputs {
     /// One command per valve: spool reference x_v,ref \[m\] for
-    /// [`ValveControl::SpoolPosition`], flow reference Q_v,ref [m^3/s] for [`ValveControl::Flow`].
+    /// [`crate::params::ValveControl::SpoolPosition`], flow reference Q_v,ref [m^3/s] for [`crate::params::ValveControl::Flow`].
     pub valve_commands: Vec<f64>,
     /// External force F_ext on each piston rod \[N\]; positive opposes extension (eq 3.2).
     pub external_forces: Vec<f64>,
@@ -54,7 +54,7 @@ impl Inputs {
 
     /// Checks lengths and finiteness of every input and the symmetry of the load matrix;
     /// errors name the entry. Positive definiteness of `diag(m_p) + M_load` needs the piston
-    /// masses: [`HydraulicModel::validate_inputs`] checks everything.
+    /// masses: [`super::HydraulicModel::validate_inputs`] checks everything.
     pub fn validate(&self, n: usize) -> Result<()> {
         validate_inputs(&self.valve_commands, &self.external_forces, n)?;
         validate_pressure_offsets(&self.pressure_offsets, n)?;
