@@ -436,14 +436,16 @@ pub fn run(args: Args) -> Result<()> {
     let dirs = cases::prepare(&out, &cases, &CASE_FILES)?;
     let earlier = cases::earlier_note(&cases::earlier_folders(&out, &cases, &CASE_FILES)?);
     let mut rows = Vec::new();
-    let mut summaries = Vec::new();
+    let mut failed = Vec::new();
     let mut pressure_rows = Vec::new();
     let mut energy_rows = Vec::new();
     let mut mode_rows = Vec::new();
     let mut report = String::new();
     for (case, dir) in cases.iter().zip(&dirs) {
         let (result, files) = run_case(case, dir)?;
-        summaries.push(result.summary.clone());
+        if result.summary.integration_failed {
+            failed.push(result.summary.case.clone());
+        }
         rows.push(table_row(&result.summary));
         pressure_rows.push(sim_harness::report::pressure_table_row(
             &result.summary.case,
@@ -476,11 +478,6 @@ pub fn run(args: Args) -> Result<()> {
     if args.all && !earlier.is_empty() {
         println!("\n{}", earlier.trim_end());
     }
-    let failed: Vec<&str> = summaries
-        .iter()
-        .filter(|s| s.integration_failed)
-        .map(|s| s.case.as_str())
-        .collect();
     println!("\n{TABLE_HEAD}");
     for row in &rows {
         println!("{row}");

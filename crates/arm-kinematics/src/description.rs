@@ -308,24 +308,13 @@ pub struct ToolLinkage {
     pub length_max: f64,
 }
 
-/// A number as a person reads it: very large and very small magnitudes in exponent form
-/// (`1e300`, not 301 digits).
-fn number(value: f64) -> String {
-    let a = value.abs();
-    if a.is_finite() && a != 0.0 && !(1e-4..1e6).contains(&a) {
-        format!("{value:e}")
-    } else {
-        value.to_string()
-    }
-}
-
 fn finite(field: &str, value: f64) -> Result<(), Error> {
     if value.is_finite() {
         Ok(())
     } else {
         Err(Error::invalid(
             field,
-            number(value),
+            config_io::readable_number(value),
             "must be a finite number",
         ))
     }
@@ -336,7 +325,11 @@ fn positive(field: &str, value: f64) -> Result<(), Error> {
     if value > 0.0 {
         Ok(())
     } else {
-        Err(Error::invalid(field, number(value), "must be > 0"))
+        Err(Error::invalid(
+            field,
+            config_io::readable_number(value),
+            "must be > 0",
+        ))
     }
 }
 
@@ -345,7 +338,11 @@ fn non_negative(field: &str, value: f64) -> Result<(), Error> {
     if value >= 0.0 {
         Ok(())
     } else {
-        Err(Error::invalid(field, number(value), "must be >= 0"))
+        Err(Error::invalid(
+            field,
+            config_io::readable_number(value),
+            "must be >= 0",
+        ))
     }
 }
 
@@ -357,7 +354,7 @@ fn at_most(field: &str, value: f64, max: f64, unit: &str) -> Result<(), Error> {
     } else {
         Err(Error::invalid(
             field,
-            number(value),
+            config_io::readable_number(value),
             format!("must be within {max} {unit} in magnitude (a physical machine)"),
         ))
     }

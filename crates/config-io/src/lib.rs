@@ -272,6 +272,17 @@ fn parse_error(
     }
 }
 
+/// A number as a person reads it in an error message: very large and very small magnitudes in
+/// exponent form (`1e300`, not 301 digits; `1e-12`), the rest as Rust prints them.
+pub fn readable_number(value: f64) -> String {
+    let a = value.abs();
+    if a.is_finite() && a != 0.0 && !(1e-4..1e6).contains(&a) {
+        format!("{value:e}")
+    } else {
+        value.to_string()
+    }
+}
+
 /// `text` on one line: line breaks and other control characters shown escaped.
 pub fn one_line(text: &str) -> String {
     let mut out = String::with_capacity(text.len());

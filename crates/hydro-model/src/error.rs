@@ -5,7 +5,7 @@
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum Error {
     /// A parameter has an impossible value.
-    #[error("invalid hydraulic parameter `{field}` = {}: {reason}", number(*value))]
+    #[error("invalid hydraulic parameter `{field}` = {}: {reason}", config_io::readable_number(*value))]
     InvalidParameter {
         /// Path of the field, for example `actuators[0].cylinder.rod_side_area`.
         field: String,
@@ -115,16 +115,5 @@ pub(crate) fn finite(field: &str, value: f64) -> Result<()> {
             value,
             reason: "must be finite",
         })
-    }
-}
-
-/// A number as a person reads it in a message: very large and very small magnitudes in
-/// exponent form (`1e12`, `1e-12`), the rest as Rust prints them.
-pub(crate) fn number(value: f64) -> String {
-    let a = value.abs();
-    if a.is_finite() && a != 0.0 && !(1e-4..1e6).contains(&a) {
-        format!("{value:e}")
-    } else {
-        value.to_string()
     }
 }
