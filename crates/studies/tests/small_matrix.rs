@@ -35,8 +35,10 @@ const OPEN_GAPS: &[(&str, &str, &str)] = &[
     ("unified", "valve", "reversed polarity"),
     ("unified", "valve", "internal leak"),
     ("unified", "cylinder", "piston seal leak"),
-    // A slow valve: its lag carries the cascade's tool a little past the neutral-motion limit.
+    // A slow valve (ten times the lag): its spool carries the tool on after the stop, a little
+    // past the neutral-motion limit for the cascade, 27 mm for the unified MPC.
     ("cascade", "valve", "slow spool"),
+    ("unified", "valve", "slow spool"),
     // A pump that lost its displacement: stopped by the motion residual once a cylinder is
     // far behind its valve, 27-36 mm off.
     ("cascade", "pump", "displacement loss"),
@@ -107,6 +109,74 @@ fn the_small_matrix_meets_its_figures_outside_the_documented_gaps() {
                 row.id(),
                 if gap {
                     "an open gap that now holds: remove it from OPEN_GAPS and docs/safety.md"
+                } else {
+                    "fails a figure of the matrix"
+                }
+            ));
+        }
+    }
+    assert!(unexpected.is_empty(), "{unexpected:#?}");
+}
+
+/// The operating points whose fault-free run does not yet meet every figure of the matrix, per
+/// controller, and why (`docs/safety.md`, "Open gaps").
+const FAULT_FREE_GAPS: &[(&str, &str, &str)] = &[
+    // Released at 0.3 m/s with no lag behind the reference, the cascade's tool brakes through
+    // the valves' 0.125 s lag and stops 15 mm past the point it was released at.
+    (
+        "cascade",
+        "fast",
+        "neutral motion 15 mm after a release at 0.3 m/s",
+    ),
+    // Reversals at 0.3 m/s every 0.4 s: the cascade's tool leaves the commanded line by 34 mm.
+    ("cascade", "reversals", "34 mm off the commanded line"),
+];
+
+#[test]
+fn every_fault_free_operating_point_meets_the_figures_outside_the_documented_gaps() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/safety/matrix.ron");
+    let mut matrix = SafetyMatrix::load(&path).expect("matrix");
+    // The fault-free row of every operating point (the start parked on the end stops, the
+    // landing tool, the reversals and a heavy tool at reach among them), both controllers.
+    matrix.failure_modes.clear();
+    let settings = Settings {
+        one_per_mode: true,
+        ..Settings::default()
+    };
+    let report = safety::run(
+        &matrix,
+        path.parent().expect("folder"),
+        &settings,
+        &|_, _| {},
+    )
+    .expect("run");
+    assert_eq!(
+        report.rows.len(),
+        matrix.controllers.len() * matrix.operating_points.len()
+    );
+    assert_eq!(report.summary.false_stops, 0);
+    assert_eq!(report.summary.completed_without_path, 0);
+    let mut unexpected = Vec::new();
+    for row in &report.rows {
+        assert!(row.fault_free());
+        let gap = FAULT_FREE_GAPS
+            .iter()
+            .any(|(c, point, _)| *c == row.controller && *point == row.operating_point);
+        let holds = row.holds(&matrix.limits);
+        eprintln!(
+            "{:28} deviation {:6.2} mm, neutral {:5.2} mm, end stop {:.2} um, completed {}",
+            row.id(),
+            row.max_deviation_m * 1e3,
+            row.neutral_motion_m * 1e3,
+            row.end_stop_entry_m * 1e6,
+            row.completed
+        );
+        if holds == gap {
+            unexpected.push(format!(
+                "{}: {}",
+                row.id(),
+                if gap {
+                    "an open gap that now holds: remove it from FAULT_FREE_GAPS and docs/safety.md"
                 } else {
                     "fails a figure of the matrix"
                 }

@@ -332,22 +332,33 @@ impl<K: CylinderKinematics> UnifiedPlanner<K> {
     /// commands sent carries them without the noise of a differentiated length, and the
     /// disturbance w takes up what it misses), a flow into an end stop set to zero there.
     ///
+    /// A length inside the stroke margin (between an end stop and the box the plan keeps to,
+    /// `limits.stroke_margin`) starts the plan on the box's edge, as the cascade's IK bounds a
+    /// cylinder there by its own length: no plan further towards the stop, and no push out of
+    /// the band either, so a cylinder resting on its stop (a parked machine) stays there with
+    /// the sticks neutral instead of being driven a margin off it through the task error.
+    /// The third value is the pose of the lengths as they are: the planner moves the task
+    /// reference by the difference, so the plan holds the tool where it is.
+    ///
     /// Open loop ([`UnifiedSettings::open_loop`]): the lengths are the model's prediction for
     /// this step, while there is one (the measured lengths at the start and after a stop).
-    fn start_state(&self, estimate: &Estimate) -> (Vector4<f64>, Vector4<f64>) {
+    fn start_state(&self, estimate: &Estimate) -> (Vector4<f64>, Vector4<f64>, Vector4<f64>) {
         let mut flows = self.valve_flows;
         let mut lengths = match (self.settings.open_loop, self.predicted) {
             (true, Some(predicted)) => predicted,
             _ => estimate.lengths,
         };
+        let margin = self.config.ik.limits.stroke_margin;
+        let mut band = lengths;
         for i in 0..N {
             let (min, max) = (self.machine.stroke_min[i], self.machine.stroke_max[i]);
             lengths[i] = lengths[i].clamp(min, max);
             if (lengths[i] <= min && flows[i] < 0.0) || (lengths[i] >= max && flows[i] > 0.0) {
                 flows[i] = 0.0;
             }
+            band[i] = lengths[i].clamp(min + margin, max - margin);
         }
-        (lengths, flows)
+        (band, flows, lengths)
     }
 
     /// The integral action: the flow offset moves by a fraction of the one-step prediction
@@ -405,13 +416,16 @@ impl<K: CylinderKinematics> UnifiedPlanner<K> {
         }
     }
 
-    /// Models, references and start state of one QP. Returns the pattern of the first stage.
+    /// Models, references and start state of one QP, every stage's task reference moved by
+    /// `offset` (the plan's start pose less the true one, see [`Self::start_state`]). Returns the
+    /// pattern of the first stage.
     fn set_data(
         &mut self,
         start: &Linearisation,
         flows: &Vector4<f64>,
         position: &Vector3<f64>,
         velocity: &Vector3<f64>,
+        offset: &Vector3<f64>,
     ) -> Result<usize, mpc_core::Error> {
         let horizon = self.config.mpc.horizon;
         let h = self.config.control_interval_s;
@@ -445,7 +459,7 @@ impl<K: CylinderKinematics> UnifiedPlanner<K> {
             row[..N].copy_from_slice(self.desired.as_slice());
             row[N..POSE].fill(0.0);
             for j in 0..3 {
-                let target = self.future[k][j];
+                let target = self.future[k][j] + offset[j];
                 row[POSE + j] = target.clamp(limits.cartesian_min[j], limits.cartesian_max[j]);
             }
             if pitch_free {
@@ -553,29 +567,39 @@ impl<K: CylinderKinematics> Planner for UnifiedPlanner<K> {
         let mut accepted = input.accepted;
         // The task reference and the linearisation along the shifted prediction.
         let lin_start = Instant::now();
-        let (lengths, _) = self.start_state(input.estimate);
+        let (lengths, _, _) = self.start_state(input.estimate);
         if stopped {
             self.predicted = None;
             self.plan_valid = false;
         } else {
             self.update_disturbance(&lengths);
         }
-        let (lengths, start_flows) = self.start_state(input.estimate);
+        let (lengths, start_flows, true_lengths) = self.start_state(input.estimate);
         let start = Linearisation::at(&self.kinematics, &lengths);
+        // The pose of the plan's start (a length in the stroke margin on the box's edge) less
+        // the pose of the lengths as they are: the task references move by it.
+        let offset = match &start {
+            Ok(start) if true_lengths != lengths => self
+                .kinematics
+                .pose_and_jacobian(&true_lengths)
+                .map_or(Vector3::zeros(), |(pose, _)| start.pose - pose),
+            _ => Vector3::zeros(),
+        };
         let limits = &self.config.ik.limits;
         let leash = &self.config.ik.reference.leash;
         let mut position = self.reference;
         let mut velocity = Vector3::zeros();
         if let Ok(start) = &start {
+            let pose = start.pose - offset;
             if self.config.ik.mode == ControlMode::LinearPitchFree {
-                position[2] = start.pose[2];
+                position[2] = pose[2];
             }
             for j in 0..3 {
                 if self.config.ik.reference.clamp_to_box {
                     position[j] =
                         position[j].clamp(limits.cartesian_min[j], limits.cartesian_max[j]);
                 }
-                position[j] = position[j].clamp(start.pose[j] - leash[j], start.pose[j] + leash[j]);
+                position[j] = position[j].clamp(pose[j] - leash[j], pose[j] + leash[j]);
             }
             velocity = self.config.ik.mode.command_to_base(&accepted, position[2]);
         }
@@ -603,7 +627,7 @@ impl<K: CylinderKinematics> Planner for UnifiedPlanner<K> {
             (_, true) => (true, 0.0),
             (Ok(start), false) => {
                 self.linearisation_trajectory(&start.lengths, &start_flows);
-                match self.set_data(start, &start_flows, &position, &velocity) {
+                match self.set_data(start, &start_flows, &position, &velocity, &offset) {
                     Ok(pattern) => {
                         first_pattern = pattern;
                         let info = self.mpc.solve_into(&self.x0, flows, &mut self.next_input);
