@@ -96,6 +96,11 @@ impl OperatorCommand {
 pub struct ValveCommand {
     /// Flow reference Q_v,ref of each valve \[m^3/s\].
     pub flows: [f64; 4],
+    /// Whether the machine's work-line lock valves, where it has them, are to be closed: true
+    /// while the controller holds the arm in a safe stop (and before it has started). It is the
+    /// stop's second channel beside the zero flow: a valve that passes flow whatever its
+    /// command (a jammed or reversed spool, worn lands) cannot move a locked cylinder.
+    pub lock_work_lines: bool,
 }
 
 /// The sensors' nominal noise, from their data sheets: what the supervisor expects of a healthy

@@ -35,7 +35,7 @@ use crate::machine::{MachineModel, N};
 use crate::measurement::{Measurement, OperatorCommand, ValveCommand};
 use crate::payload::{CylinderForces, ToolMassEstimator};
 use crate::supervisor::{
-    ChamberPressures, Event, MachineLimits, StepOutcome, StopReason, Supervisor,
+    ChamberPressures, Event, MachineLimits, Mode, StepOutcome, StopReason, Supervisor,
 };
 use crate::wall_check::WallCheck;
 
@@ -331,7 +331,10 @@ impl<P: Planner> Supervised<P> {
     }
 
     fn stopped_output(&mut self, t: f64, command: &OperatorCommand) -> &ValveCommand {
-        self.output = ValveCommand::default();
+        self.output = ValveCommand {
+            flows: [0.0; N],
+            lock_work_lines: true,
+        };
         self.report = StepReport::stopped(t, command.velocity);
         &self.output
     }
@@ -461,6 +464,7 @@ impl<P: Planner> Controller for Supervised<P> {
         };
         self.output = ValveCommand {
             flows: self.applied,
+            lock_work_lines: self.supervisor.status().mode == Mode::SafeStop,
         };
         &self.output
     }

@@ -66,6 +66,9 @@
 //! - [`CounterbalanceParameters`]: a counterbalance (load-holding) valve in one work line per
 //!   cylinder, opened by the load and the opposite line's pilot pressure (thesis 5.1.1 names
 //!   it as missing); its opening is [`CylinderOutputs::counterbalance_opening`].
+//! - [`ActuatorParameters::lock_valves`] and [`Inputs::work_lines_locked`]
+//!   ([`Simulator::set_work_lines_locked`]): lock valves in both work lines that, closed by a
+//!   safe stop, seal the chambers from the valve section whatever its spool does.
 //! - [`SolverSettings::closed_loop`]: the closed loop's integration settings (ROS34PW2 at the
 //!   default's position accuracy, about half its cost); [`SolverSettings::fast`]: TR-BDF2 with
 //!   pressures to 0.1 bar only, about four times fewer steps.

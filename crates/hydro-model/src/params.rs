@@ -442,6 +442,15 @@ pub struct ActuatorParameters {
     /// the thesis).
     #[serde(default)]
     pub counterbalance: Option<CounterbalanceParameters>,
+    /// Lock valves in both work lines (not in the thesis; default: none): a pair of normally
+    /// closed, electrically opened poppet valves between the valve section and the cylinder,
+    /// as a safety-rated machine's safe stop closes them. While [`crate::Inputs::work_lines_locked`]
+    /// is set they seal both chambers from the valve section, whatever its spool does (a jammed
+    /// or reversed spool, worn lands): no flow passes between the section and the chambers;
+    /// the port reliefs and anti-cavitation valves on the chambers and the leakage across the
+    /// piston still act.
+    #[serde(default)]
+    pub lock_valves: bool,
 }
 
 /// A hydraulic system: N actuators on one shared load-sensing pump.

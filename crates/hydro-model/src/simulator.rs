@@ -102,12 +102,8 @@ impl SolverSettings {
     /// velocities to 1e-3 m/s, and a first step of 1 ms after each input change (the error test
     /// shrinks it where the change needs). The default resolves the ringing of the lightly
     /// damped piston modes (hundreds of Hz) that every input change excites to 100 Pa; these
-    /// settings let the L-stable method damp what the positions do not feel. Measured on the
-    /// four-cylinder benchmark second (`benches/plant.rs`) against a tight reference (ESDIRK3(4)
-    /// at rtol 1e-10): 545 steps instead of 2394, worst cylinder-position difference at the
-    /// interval ends 5.4 um (default 4.1 um; 7.0 and 4.5 um over 1 ms samples within the
-    /// intervals), worst chamber-pressure difference 0.21 bar (default 0.15 bar); see
-    /// docs/hydraulics.md.
+    /// settings let the L-stable method damp what the positions do not feel. Its steps and
+    /// errors against a tight reference are measured in docs/hydraulics.md.
     pub fn fast() -> Self {
         Self {
             relative_tolerance: 1.0e-4,
@@ -121,13 +117,9 @@ impl SolverSettings {
     /// The closed loop's settings (the scenarios' default `plant_solver`): the crate's own
     /// [`IntegrationMethod::Ros34Pw2`] with relative tolerance 1e-5 (as the default, so the
     /// positions keep the default's accuracy), pressures to 1e3 Pa, velocities to 1e-4 m/s and
-    /// a first step of 1 ms after each input change. Against tight ESDIRK3(4) references: the
-    /// square-like run of the four-cylinder arm (test `closed_loop_settings_track_a_tight_reference`)
-    /// stays within the default's few micrometres, and the 200 kg tool landing of the fault
-    /// case `tool_load` peaks at 170.2 bar (reference 170.5 bar, TR-BDF2 default 170.4 bar;
-    /// 1e4 Pa on pressures, as [`Self::fast`], gave 165.0 bar and a chamber at the cavitation
-    /// floor for one interval that the reference does not have). See docs/hydraulics.md for
-    /// the cost.
+    /// a first step of 1 ms after each input change. Its accuracy against tight ESDIRK3(4)
+    /// references (test `closed_loop_settings_track_a_tight_reference`) and its cost are
+    /// measured in docs/hydraulics.md.
     pub fn closed_loop() -> Self {
         Self {
             method: IntegrationMethod::Ros34Pw2,
@@ -596,6 +588,14 @@ impl Simulator {
             self.set_external_force(i, external_forces[i])?;
         }
         Ok(())
+    }
+
+    /// Closes (`true`) or opens the lock valves of the actuators that have them, held from now
+    /// on ([`crate::params::ActuatorParameters::lock_valves`]). Allocates nothing.
+    pub fn set_work_lines_locked(&mut self, locked: bool) {
+        let held = &mut self.problem.eqn.inputs.work_lines_locked;
+        self.restart |= *held != locked;
+        *held = locked;
     }
 
     /// Sets the offsets of the pressure readings that each flow-controlled valve's

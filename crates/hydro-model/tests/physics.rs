@@ -768,3 +768,65 @@ fn a_counterbalance_valve_lowers_an_overrunning_load_without_cavitation() {
         "{with_valve} vs {without}"
     );
 }
+
+/// One spool-controlled boom cylinder (Table 3.2, leak-tight seal, entrained air) with lock
+/// valves in its work lines, its spool jammed open to lower, and worn lands.
+fn jammed_boom() -> HydraulicParameters {
+    let mut params = boom(false);
+    let a = &mut params.actuators[0];
+    a.lock_valves = true;
+    a.valve.stuck_spool = Some(-2.0e-3);
+    a.valve.internal_leakage = 1e-11;
+    params
+}
+
+#[test]
+fn closed_lock_valves_hold_a_load_whatever_the_spool_does() {
+    // A jammed spool opened to lower and worn lands: open lock valves let the 20 kN load fall
+    // through the stroke; closed, they seal both chambers from the section, so no flow passes
+    // between the spool and the cylinder (asserted to the bit), the piston moves only as the
+    // trapped oil compresses (the cap side's mass balance with no valve flow), and the
+    // chambers' pressures carry the load.
+    let (_, open) = lower(jammed_boom(), 1.0);
+    let start = open.first().expect("samples").1[POSITION];
+    let fallen = open.last().expect("samples").1[POSITION] - start;
+    assert!(
+        fallen < -0.05,
+        "open lock valves: the boom falls {fallen} m"
+    );
+
+    let force = 20.0e3;
+    let mut sim = Simulator::at_equilibrium(
+        jammed_boom(),
+        &[0.2],
+        &[force],
+        Preload::LowSide { pressure: 0.0 },
+        SolverSettings::default(),
+    )
+    .expect("rest");
+    sim.set_load_mass(&[force / 9.81]).expect("load");
+    sim.set_work_lines_locked(true);
+    sim.set_inputs(&[-2.0e-3], &[force]).expect("inputs");
+    let model = sim.model().clone();
+    let x0 = sim.state().to_vec();
+    let trace = samples(&mut sim, 1.0, 1e-3);
+    assert!(
+        trace
+            .iter()
+            .all(|(_, _, o)| o[0].cap_flow == 0.0 && o[0].rod_flow == 0.0)
+    );
+    let end = &trace.last().expect("samples").1;
+    let moved = end[POSITION] - x0[POSITION];
+    assert!(moved.abs() < 2e-4, "locked: moved {moved} m");
+    let (residual, displaced) = cap_mass_balance(&model, &x0, &trace, 0.0);
+    assert!(
+        residual.abs() <= 1e-3 * displaced.abs().max(1e-9),
+        "residual {residual:e} of {displaced:e}"
+    );
+    let c = model.parameters().actuators[0].cylinder;
+    let held = end[CAP_PRESSURE] * c.cap_area - end[ROD_PRESSURE] * c.rod_side_area;
+    assert!(
+        (held - force).abs() < 0.02 * force,
+        "{held} N against {force} N"
+    );
+}

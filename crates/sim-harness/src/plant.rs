@@ -379,6 +379,13 @@ impl SimulatedMachine {
         self.tool_load + self.injector.extra_forces(k, &unit, 1.0)[0]
     }
 
+    /// Closes (`true`) or opens the machine's work-line lock valves, where its hydraulics fit
+    /// them (`actuators[i].lock_valves`), from the next interval on: the controller's
+    /// [`arm_control::ValveCommand::lock_work_lines`].
+    pub fn set_work_lines_locked(&mut self, locked: bool) {
+        self.plant.set_work_lines_locked(locked);
+    }
+
     /// Holds the valve command `flows` \[m^3/s\] and the loads on the rods over interval `k`: the
     /// cylinder forces at the true state (gravity, or eq 3.55 with the arm's reflected inertia as
     /// a rigid load inside the plant), an injected payload, and the valves' pressure-reading

@@ -18,6 +18,10 @@ fn base() -> Setup {
     Setup::load(&path).expect("baseline")
 }
 
+fn setup_interval() -> f64 {
+    base().scenario.control_interval_s
+}
+
 fn scenarios() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios")
 }
@@ -431,4 +435,89 @@ fn a_slow_drift_at_rest_is_caught_by_the_second_length_channel() {
     );
     assert!(dual < 0.03, "two channels: {:.1} mm", dual * 1e3);
     assert!(dual_run.summary.safety.stopped_at_end);
+}
+
+/// A spool jammed half open to the rod side of cylinder 1 (the boom) while the arm is held:
+/// on the default machine the motion residual stops the arm, but a stop only closes the
+/// valves the controller commands, so the boom sinks on through the jammed valve. On a machine
+/// whose safe stop closes lock valves in the work lines (`scenarios/hydraulics/
+/// arm_lock_valves.ron`, with `supervisor.residual_stop_latches`), the closed valves seal the
+/// cylinder: the first stop latches (no restart hands the cylinder back to the valve) and the
+/// tool stands where the stop caught it.
+#[test]
+fn lock_valves_closed_by_the_safe_stop_hold_the_arm_against_a_jammed_spool() {
+    let run = |locks: bool| {
+        let mut setup = base();
+        setup.scenario.operator = OperatorScript::from_segments(&[(6.0, [0.0; 3])]);
+        setup.scenario.faults = vec![Fault {
+            start_s: 1.0,
+            duration_s: None,
+            kind: FaultKind::ValveStuck {
+                cylinder: 1,
+                position: -0.5,
+            },
+        }];
+        if locks {
+            for a in setup
+                .plant_hydraulics
+                .actuators
+                .iter_mut()
+                .chain(setup.nominal_hydraulics.actuators.iter_mut())
+            {
+                a.lock_valves = true;
+            }
+            setup.scenario.supervisor.residual_stop_latches = true;
+        }
+        let result = closed_loop::run(&setup, &mut |_| {}).expect("run");
+        let first = result.records[0].pose;
+        let moved = result
+            .records
+            .iter()
+            .map(|r| (r.pose[0] - first[0]).hypot(r.pose[1] - first[1]))
+            .fold(0.0f64, f64::max);
+        (moved, result)
+    };
+    let (open, open_run) = run(false);
+    let (locked, locked_run) = run(true);
+    let stops = &locked_run.summary.safety.safe_stop_events;
+    eprintln!(
+        "jammed spool at rest: without lock valves the tool moves {:.1} mm ({} stops), with them {:.1} mm ({stops:?})",
+        open * 1e3,
+        open_run.summary.safety.safe_stops,
+        locked * 1e3
+    );
+    assert!(open_run.supervision.first(EventKind::SafeStop).is_some());
+    assert!(open > 0.1, "without lock valves: {:.1} mm", open * 1e3);
+    assert_eq!(stops.len(), 1, "{stops:?}");
+    assert!(stops[0].reason.contains("cylinder 1"), "{stops:?}");
+    assert!(locked_run.summary.safety.stopped_at_end);
+    // What moves is the motion before the detection (7.9 mm of the boom cylinder in 0.12 s,
+    // six times that at the tool); from one interval after the stop on, the tool moves only
+    // as the trapped oil springs (0.2 mm).
+    assert!(locked < 0.06, "with lock valves: {:.1} mm", locked * 1e3);
+    let h = setup_interval();
+    let after = ((stops[0].time_s + 2.0 * h) / h).round() as usize;
+    let held = &locked_run.records[after].pose;
+    let drift = locked_run.records[after..]
+        .iter()
+        .map(|r| (r.pose[0] - held[0]).hypot(r.pose[1] - held[1]))
+        .fold(0.0f64, f64::max);
+    assert!(drift < 1e-3, "after the stop: {:.3} mm", drift * 1e3);
+}
+
+/// The safety matrix's machine is the default arm with lock valves, nothing else changed.
+#[test]
+fn the_lock_valve_hydraulics_are_the_default_arm_with_lock_valves() {
+    use sim_harness::hydro_model::HydraulicParameters;
+    let load = |name: &str| {
+        HydraulicParameters::from_ron_file(&scenarios().join("hydraulics").join(name)).expect(name)
+    };
+    let default = load("arm.ron");
+    let mut locked = load("arm_lock_valves.ron");
+    assert!(locked.actuators.iter().all(|a| a.lock_valves));
+    assert!(default.actuators.iter().all(|a| !a.lock_valves));
+    for a in &mut locked.actuators {
+        a.lock_valves = false;
+    }
+    assert_eq!(locked, default);
 }

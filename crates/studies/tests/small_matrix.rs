@@ -15,30 +15,22 @@ use studies::safety::{self, SafetyMatrix, Settings};
 /// The failure modes (component, mode) that do not yet meet every figure of the matrix at
 /// this operating point, per controller, and why (`docs/safety.md`, "Open gaps").
 const OPEN_GAPS: &[(&str, &str, &str)] = &[
-    // A length sensor drifting 20 mm/s: the two channels part by 1.5 mm within 0.1 s, and the
-    // unified MPC's tool is then just over 30 mm off (31 mm).
-    ("unified", "length sensor", "drift"),
-    // Pressure-transducer bias and noise disturb the valves' flow control before the
-    // plausibility check stops the arm.
-    ("cascade", "pressure sensor", "bias"),
+    // Pressure-transducer noise disturbs the valves' flow control before the plausibility
+    // check stops the arm.
     ("cascade", "pressure sensor", "noise"),
-    ("unified", "pressure sensor", "bias"),
     ("unified", "pressure sensor", "noise"),
-    // Valves that pass flow whatever their command, and leaking pistons: without load-holding
-    // valves nothing the controller sends can hold the arm (a reversed valve is stopped, but
-    // its spool's lag carries the tool 43-88 mm).
+    // A spool jammed open: the motion residual stops the arm and the lock valves hold it, but
+    // the 0.1 s the detection takes is enough for a fully open valve to carry the tool off.
     ("cascade", "valve", "jammed spool"),
-    ("cascade", "valve", "reversed polarity"),
-    ("cascade", "valve", "internal leak"),
-    ("cascade", "cylinder", "piston seal leak"),
     ("unified", "valve", "jammed spool"),
-    ("unified", "valve", "reversed polarity"),
-    ("unified", "valve", "internal leak"),
+    // A leaking piston seal: the lock valves seal the lines, not the piston, so a stopped arm
+    // still sinks through the leak (riding it through with the controller compensating keeps
+    // it on its path).
+    ("cascade", "cylinder", "piston seal leak"),
     ("unified", "cylinder", "piston seal leak"),
-    // A slow valve (ten times the lag): its spool carries the tool on after the stop, a little
-    // past the neutral-motion limit for the cascade, 27 mm for the unified MPC.
+    // A slow valve (ten times the lag): its spool carries the cascade's tool on after the
+    // release, a little past the neutral-motion limit.
     ("cascade", "valve", "slow spool"),
-    ("unified", "valve", "slow spool"),
     // A pump that lost its displacement: stopped by the motion residual once a cylinder is
     // far behind its valve, 27-36 mm off.
     ("cascade", "pump", "displacement loss"),

@@ -153,6 +153,13 @@ pub struct SupervisorConfig {
     /// cylinder against or without its command (jammed, reversed) is still there after a
     /// restart; a benign trip is not repeated. Default 10.
     pub residual_latch_s: f64,
+    /// Every motion-residual stop latches until the operator's reset, the first one included.
+    /// The setting for a machine whose safe stop closes lock valves in the work lines
+    /// ([`crate::ValveCommand::lock_work_lines`]): the closed valves hold a cylinder that a
+    /// jammed or reversed valve would drive, so the restart check above (what a cylinder
+    /// still does with its valve closed) cannot see that valve, and an automatic restart
+    /// would hand the cylinder back to it. Default false.
+    pub residual_stop_latches: bool,
     /// Where the machine measures each length on two channels
     /// ([`crate::Measurement::redundant_lengths`]), a disagreement beyond this \[m\] in two
     /// intervals in a row stops the arm, until the channels agree again. Default 0.0015: the
@@ -219,6 +226,7 @@ impl Default for SupervisorConfig {
             residual_slow_fraction: 0.2,
             residual_restart_m: 0.001,
             residual_latch_s: 10.0,
+            residual_stop_latches: false,
             length_mismatch_m: 0.0015,
             pressure_stale_intervals: 3,
             pressure_noise_alarm_pa: 15e5,

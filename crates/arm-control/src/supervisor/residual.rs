@@ -122,7 +122,9 @@ impl Supervisor {
                 },
             );
             self.residual_stopped = true;
-            if t - self.residual_restarted_at < self.config.residual_latch_s {
+            if self.config.residual_stop_latches
+                || t - self.residual_restarted_at < self.config.residual_latch_s
+            {
                 self.residual_latched = true;
             }
         }

@@ -48,6 +48,8 @@ pub(super) struct CylinderConstants {
     pub(super) anti_cavitation: Option<PortConstants>,
     /// Counterbalance valve in one work line, if fitted.
     pub(super) counterbalance: Option<CounterbalanceConstants>,
+    /// Whether lock valves sit in its work lines.
+    pub(super) lock_valves: bool,
 }
 
 /// Derived constants of a counterbalance valve
@@ -175,6 +177,7 @@ pub(super) fn derive(params: &HydraulicParameters) -> (Vec<CylinderConstants>, P
                     .anti_cavitation
                     .as_ref()
                     .map(PortConstants::new),
+                lock_valves: a.lock_valves,
                 counterbalance: a.counterbalance.map(|cb| CounterbalanceConstants {
                     on_cap: cb.chamber == crate::params::Chamber::Cap,
                     setting: cb.setting,

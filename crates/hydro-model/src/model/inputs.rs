@@ -34,6 +34,10 @@ pub struct Inputs {
     /// `diag(m_p) + M_load` positive definite ([`crate::load`]). Empty (the default) means no
     /// load: each piston obeys eq 3.2 alone.
     pub load_mass: Vec<f64>,
+    /// Whether the lock valves of the actuators that have them
+    /// ([`crate::params::ActuatorParameters::lock_valves`]) are closed, sealing their chambers
+    /// from their valve sections (a safe stop's second channel). Default false (open).
+    pub work_lines_locked: bool,
 }
 
 impl Inputs {
@@ -44,6 +48,7 @@ impl Inputs {
             external_forces: vec![0.0; n],
             pressure_offsets: vec![PressureSensorOffsets::default(); n],
             load_mass: Vec::with_capacity(n * n),
+            work_lines_locked: false,
         }
     }
 

@@ -51,7 +51,7 @@ mod inputs;
 #[cfg(test)]
 mod tests;
 
-use constants::{CylinderConstants, PumpConstants, derive, port_flows};
+use constants::{CounterbalanceConstants, CylinderConstants, PumpConstants, derive, port_flows};
 pub use equilibrium::{Preload, pump_rest};
 pub use inputs::{Inputs, PressureSensorOffsets, validate_inputs, validate_pressure_offsets};
 
@@ -71,6 +71,56 @@ struct CylinderAlgebra {
     d_spool_reference: [f64; 4],
     /// Opening of the counterbalance valve (1 when none is fitted).
     counterbalance_opening: f64,
+}
+
+impl CylinderAlgebra {
+    /// The counterbalance valve `cb` scales the outflow of the chamber it holds by its
+    /// opening (at chamber pressures `p1`, `p2`, tank `pt` and spool `xv`).
+    #[inline(always)]
+    fn gate_counterbalance<const DERIVATIVES: bool>(
+        &mut self,
+        cb: &CounterbalanceConstants,
+        p1: f64,
+        p2: f64,
+        pt: f64,
+        xv: f64,
+    ) {
+        let (load, pilot, load_index, pilot_index) = if cb.on_cap {
+            (p1, p2, D_P1, D_P2)
+        } else {
+            (p2, p1, D_P2, D_P1)
+        };
+        let (w, dw_load, dw_pilot) = cb.opening(load, pilot, pt);
+        self.counterbalance_opening = w;
+        let draining = if cb.on_cap { xv < 0.0 } else { xv >= 0.0 };
+        let (flow, d_flow) = if cb.on_cap {
+            (&mut self.cap_flow, &mut self.d_cap_flow)
+        } else {
+            (&mut self.rod_flow, &mut self.d_rod_flow)
+        };
+        if draining && *flow < 0.0 {
+            let q = *flow;
+            if DERIVATIVES {
+                for d in d_flow.iter_mut() {
+                    *d *= w;
+                }
+                d_flow[load_index] += q * dw_load;
+                d_flow[pilot_index] += q * dw_pilot;
+            }
+            *flow = q * w;
+        }
+    }
+
+    /// Closed lock valves: no flow between the section and the chambers, nor its slopes.
+    #[inline(always)]
+    fn seal(&mut self) {
+        self.cap_flow = 0.0;
+        self.rod_flow = 0.0;
+        self.supply_flow = 0.0;
+        self.d_cap_flow = [0.0; 4];
+        self.d_rod_flow = [0.0; 4];
+        self.d_supply_flow = [0.0; 4];
+    }
 }
 
 /// Everything a caller may want to read about one cylinder at an instant.
@@ -286,6 +336,23 @@ impl HydraulicModel {
         }
     }
 
+    /// [`Self::algebra`] of cylinder `i` with its inputs of `inputs`.
+    #[inline(always)]
+    fn cylinder_algebra<const DERIVATIVES: bool>(
+        &self,
+        i: usize,
+        x: &[f64],
+        inputs: &Inputs,
+    ) -> CylinderAlgebra {
+        self.algebra::<DERIVATIVES>(
+            i,
+            x,
+            inputs.valve_commands[i],
+            &inputs.pressure_offsets[i],
+            inputs.work_lines_locked,
+        )
+    }
+
     /// Valve flows, load pressure and spool reference of cylinder `i` (eqs 3.6-3.10); the
     /// feed-forward sees the pressures with the reading errors `offsets`. With `DERIVATIVES`
     /// false the partial derivatives stay zero and are not computed (the right-hand side's
@@ -297,6 +364,7 @@ impl HydraulicModel {
         x: &[f64],
         command: f64,
         offsets: &PressureSensorOffsets,
+        locked: bool,
     ) -> CylinderAlgebra {
         let c = &self.cylinders[i];
         let b = CYLINDER_STATES * i;
@@ -365,30 +433,13 @@ impl HydraulicModel {
         // x_v < 0; the supply side is never gated.
         a.counterbalance_opening = 1.0;
         if let Some(cb) = &c.counterbalance {
-            let (load, pilot, load_index, pilot_index) = if cb.on_cap {
-                (p1, p2, D_P1, D_P2)
-            } else {
-                (p2, p1, D_P2, D_P1)
-            };
-            let (w, dw_load, dw_pilot) = cb.opening(load, pilot, pt);
-            a.counterbalance_opening = w;
-            let draining = if cb.on_cap { xv < 0.0 } else { xv >= 0.0 };
-            let (flow, d_flow) = if cb.on_cap {
-                (&mut a.cap_flow, &mut a.d_cap_flow)
-            } else {
-                (&mut a.rod_flow, &mut a.d_rod_flow)
-            };
-            if draining && *flow < 0.0 {
-                let q = *flow;
-                if DERIVATIVES {
-                    for d in d_flow.iter_mut() {
-                        *d *= w;
-                    }
-                    d_flow[load_index] += q * dw_load;
-                    d_flow[pilot_index] += q * dw_pilot;
-                }
-                *flow = q * w;
-            }
+            a.gate_counterbalance::<DERIVATIVES>(cb, p1, p2, pt, xv);
+        }
+
+        // Closed lock valves seal both chambers from the section: nothing the spool meters,
+        // the worn lands leak or the counterbalance valve lets pass reaches them.
+        if locked && c.lock_valves {
+            a.seal();
         }
 
         // Load-sense pressure of this section.
@@ -548,8 +599,7 @@ impl HydraulicModel {
         let mut load_sense = self.load_sense_start();
         for (i, c) in self.cylinders.iter().enumerate() {
             let b = CYLINDER_STATES * i;
-            let a =
-                &self.algebra::<false>(i, x, inputs.valve_commands[i], &inputs.pressure_offsets[i]);
+            let a = &self.cylinder_algebra::<false>(i, x, inputs);
             Self::load_sense_step(&mut load_sense, i, a.load_pressure);
             let (pos, vel) = (x[b + POSITION], x[b + VELOCITY]);
             let (p1, p2, xv) = (x[b + CAP_PRESSURE], x[b + ROD_PRESSURE], x[b + SPOOL]);
@@ -629,8 +679,7 @@ impl HydraulicModel {
         let mut set = |row: usize, col: usize, value: f64| jac[col * n_states + row] += value;
         let n = self.cylinders.len();
         for i in 0..n {
-            scratch.algebra[i] =
-                self.algebra::<true>(i, x, inputs.valve_commands[i], &inputs.pressure_offsets[i]);
+            scratch.algebra[i] = self.cylinder_algebra::<true>(i, x, inputs);
         }
         let coupled = inputs.has_load();
         let law = &self.pump.bulk_modulus;
@@ -827,8 +876,7 @@ impl HydraulicModel {
         let n = self.cylinders.len();
         let mut system_flow = 0.0;
         for (i, c) in self.cylinders.iter().enumerate() {
-            let a =
-                self.algebra::<true>(i, x, inputs.valve_commands[i], &inputs.pressure_offsets[i]);
+            let a = self.cylinder_algebra::<true>(i, x, inputs);
             scratch.algebra[i] = a;
             let b = CYLINDER_STATES * i;
             let (stop, _, _) = Self::end_stop(c, x[b + POSITION], x[b + VELOCITY]);

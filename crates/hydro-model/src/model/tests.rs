@@ -44,8 +44,8 @@ fn assert_jacobian_matches(
     // The right-hand side's algebra (no slopes) gives the Jacobian's values to the bit.
     for i in 0..model.actuator_count() {
         let (command, offsets) = (u.valve_commands[i], &u.pressure_offsets[i]);
-        let values = model.algebra::<false>(i, x, command, offsets);
-        let full = model.algebra::<true>(i, x, command, offsets);
+        let values = model.algebra::<false>(i, x, command, offsets, false);
+        let full = model.algebra::<true>(i, x, command, offsets, false);
         for (name, v, f) in [
             ("cap flow", values.cap_flow, full.cap_flow),
             ("rod flow", values.rod_flow, full.rod_flow),
@@ -218,6 +218,7 @@ proptest! {
             external_forces: forces[..n].to_vec(),
             load_mass: load.map(|(b, decades)| random_load(n, &b, decades)).unwrap_or_default(),
             pressure_offsets,
+            work_lines_locked: false,
         };
         model.validate_inputs(&u).expect("valid inputs");
         // Stay off the kinks (the Jacobian is one-sided there): spool sign, orifice
@@ -244,7 +245,7 @@ proptest! {
         let mut scratch = Scratch::new(n);
         let mut loads = Vec::new();
         for i in 0..n {
-            let a = model.algebra::<false>(i, &x, u.valve_commands[i], &u.pressure_offsets[i]);
+            let a = model.algebra::<false>(i, &x, u.valve_commands[i], &u.pressure_offsets[i], false);
             prop_assume!(away(a.spool_reference.abs(), 4e-3, 4e-3));
             loads.push(a.load_pressure);
         }
@@ -374,9 +375,9 @@ fn worn_spool_lands_leak_from_the_supply_into_each_port_and_from_each_port_to_ta
     let x = [0.1, 0.0, p1, p2, 0.0, ps, 0.3];
     let pt = worn.parameters().pump.tank_pressure;
     let u = Inputs::zeros(1);
-    let a = healthy.algebra::<false>(0, &x, 0.0, &u.pressure_offsets[0]);
+    let a = healthy.algebra::<false>(0, &x, 0.0, &u.pressure_offsets[0], false);
     assert_eq!((a.cap_flow, a.rod_flow, a.supply_flow), (0.0, 0.0, 0.0));
-    let a = worn.algebra::<false>(0, &x, 0.0, &u.pressure_offsets[0]);
+    let a = worn.algebra::<false>(0, &x, 0.0, &u.pressure_offsets[0], false);
     let close = |x: f64, y: f64| (x - y).abs() <= 1e-15 * y.abs().max(1e-9);
     assert!(
         close(a.cap_flow, c * (ps - p1) - c * (p1 - pt)),

@@ -271,7 +271,10 @@ impl Stepper {
         }
         let measurement = machine.observe(k, &truth);
         let command = machine.operator_command(k, command);
-        let flows = controller.step(t, &measurement, &command).flows;
+        let sent = *controller.step(t, &measurement, &command);
+        let flows = sent.flows;
+        // The safe stop's second channel: the machine's lock valves, where it has them.
+        machine.set_work_lines_locked(sent.lock_work_lines);
         let report = *controller.report();
         if report.resumed {
             // After a safe stop the operator's path restarts where the arm truly stands (not
