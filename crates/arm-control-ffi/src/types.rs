@@ -75,6 +75,7 @@ impl HacMeasurement {
                 .then_some(self.load_sense_pressure),
             // The C measurement carries one length channel (docs/integration.md).
             redundant_lengths: None,
+            spool_positions: None,
         }
     }
 }

@@ -26,6 +26,11 @@ pub struct Measurement {
     /// two channels disagree (a drifting, biased, scaled or stuck channel). `None`: single
     /// channel, the check is off.
     pub redundant_lengths: Option<[f64; 4]>,
+    /// Each valve's spool position x_v from its position feedback (the LVDT of an
+    /// electro-hydraulic actuator; positive towards the cap side) \[m\], where fitted: the
+    /// supervisor stops the arm where a spool leaves the position its reference drives it to
+    /// (a jammed, reversed or failed valve). `None`: not fitted, the check is off.
+    pub spool_positions: Option<[f64; 4]>,
 }
 
 impl Measurement {
@@ -38,6 +43,7 @@ impl Measurement {
             supply_pressure: None,
             load_sense_pressure: None,
             redundant_lengths: None,
+            spool_positions: None,
         }
     }
 }

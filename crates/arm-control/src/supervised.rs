@@ -372,6 +372,8 @@ impl<P: Planner> Controller for Supervised<P> {
             &measured,
             measurement.redundant_lengths.as_ref(),
         );
+        self.supervisor
+            .screen_spools(t, measurement.spool_positions.as_ref());
         let mut resumed = screened.resumed;
         if resumed {
             // Restart after a safe stop: estimator and planner at the measured state.

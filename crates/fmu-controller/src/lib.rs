@@ -142,6 +142,7 @@ impl ControllerFmu {
             load_sense_pressure: p(v[LOAD_SENSE_PRESSURE as usize]),
             // The FMU's measurement carries one length channel (docs/integration.md).
             redundant_lengths: None,
+            spool_positions: None,
         }
     }
 

@@ -42,6 +42,8 @@ pub struct Truth {
     pub velocities: Vector4<f64>,
     /// Valve flows (positive into the cap side) \[m^3/s\].
     pub valve_flows: Vector4<f64>,
+    /// Spool positions x_v \[m\].
+    pub spool_positions: Vector4<f64>,
     /// Cap-side chamber pressures P_C1 \[Pa\].
     pub cap_pressures: Vector4<f64>,
     /// Rod-side chamber pressures P_C2 \[Pa\].
@@ -119,6 +121,8 @@ pub struct SimulatedMachine {
     controller_pressure_sensors: Sensors,
     /// The second channel of the length measurement, where fitted.
     second_length_channel: Option<Sensors>,
+    /// The valves' spool-position feedback, where fitted (its noise generator).
+    spool_feedback: Option<Sensors>,
     pressure_offsets: [PressureSensorOffsets; N],
     injector: FaultInjector,
     /// Whether a fault of the run touches a pressure transducer.
@@ -178,6 +182,17 @@ impl SimulatedMachine {
         } else {
             None
         };
+        let spool_feedback = if scenario.sensors.spool_positions {
+            Some(Sensors::new(&SensorNoise {
+                length_std_m: crate::sensors::SPOOL_FEEDBACK_STD_M,
+                pressure_std_pa: 0.0,
+                seed: scenario.sensors.seed ^ 0x5900_1FEE_DBAC_0003,
+                redundant_lengths: false,
+                spool_positions: false,
+            })?)
+        } else {
+            None
+        };
         let meter = EnergyMeter::new(&plant);
         Ok(Self {
             plant,
@@ -188,6 +203,7 @@ impl SimulatedMachine {
             sensors,
             controller_pressure_sensors,
             second_length_channel,
+            spool_feedback,
             pressure_offsets: [PressureSensorOffsets::default(); N],
             pressure_faults: injector.has_pressure_faults(),
             injector,
@@ -270,6 +286,7 @@ impl SimulatedMachine {
             lengths: self.lengths,
             velocities,
             valve_flows: Vector4::from_fn(|i, _| cylinders[i].valve_flow),
+            spool_positions: Vector4::from_fn(|i, _| cylinders[i].spool_position),
             cap_pressures: Vector4::from_fn(|i, _| cylinders[i].cap_pressure),
             rod_pressures: Vector4::from_fn(|i, _| cylinders[i].rod_pressure),
             supply_pressure: pump.supply_pressure,
@@ -354,6 +371,10 @@ impl SimulatedMachine {
             supply_pressure: Some(read.supply),
             load_sense_pressure: Some(read.load_sense),
             redundant_lengths,
+            spool_positions: self
+                .spool_feedback
+                .as_mut()
+                .map(|feedback| feedback.measure_lengths(&truth.spool_positions).into()),
         }
     }
 

@@ -26,7 +26,16 @@ pub struct SensorNoise {
     /// only. Default false (one channel, as in the thesis).
     #[serde(default)]
     pub redundant_lengths: bool,
+    /// Whether each valve reports its spool position (the position feedback of an
+    /// electro-hydraulic actuator), with [`SPOOL_FEEDBACK_STD_M`] of noise, as
+    /// `Measurement::spool_positions`. Default false (not fitted, as in the thesis).
+    #[serde(default)]
+    pub spool_positions: bool,
 }
+
+/// Standard deviation of a valve's spool-position feedback \[m\]: 0.5 % of the 4 mm largest
+/// opening (Table 3.2), a spool LVDT's class.
+pub const SPOOL_FEEDBACK_STD_M: f64 = 2e-5;
 
 impl Default for SensorNoise {
     /// No noise.
@@ -36,6 +45,7 @@ impl Default for SensorNoise {
             pressure_std_pa: 0.0,
             seed: 0,
             redundant_lengths: false,
+            spool_positions: false,
         }
     }
 }
@@ -48,6 +58,7 @@ impl SensorNoise {
             pressure_std_pa: 0.5e5,
             seed,
             redundant_lengths: false,
+            spool_positions: false,
         }
     }
 

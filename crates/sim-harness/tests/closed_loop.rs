@@ -215,6 +215,7 @@ fn pressure_sensor_noise_reaches_the_valves_only_through_the_feed_forward() {
         pressure_std_pa: 0.5e5,
         seed: 3,
         redundant_lengths: false,
+        spool_positions: false,
     };
     let noisy = run(scenario);
     assert!(noisy.summary.completed);

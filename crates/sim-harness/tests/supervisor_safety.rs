@@ -521,3 +521,61 @@ fn the_lock_valve_hydraulics_are_the_default_arm_with_lock_valves() {
     }
     assert_eq!(locked, default);
 }
+
+/// A boom valve whose spool jams fully open to the rod side while the arm is held: the
+/// motion residual needs 6 mm of the boom cylinder's motion (0.1 s) before it stops the arm;
+/// with the valves' spool-position feedback (`sensors.spool_positions`) the spool is seen
+/// leaving the position its reference drives it to within two intervals, and the stop (lock
+/// valves closed, latched) comes first. The fault-free runs of every operating point with the
+/// feedback stop nothing (`crates/studies/tests/small_matrix.rs`).
+#[test]
+fn spool_feedback_stops_a_jammed_valve_before_the_motion_residual_does() {
+    let run = |feedback: bool| {
+        let mut setup = base();
+        setup.scenario.operator = OperatorScript::from_segments(&[(3.0, [0.0; 3])]);
+        setup.scenario.sensors.spool_positions = feedback;
+        setup.scenario.faults = vec![Fault {
+            start_s: 1.0,
+            duration_s: None,
+            kind: FaultKind::ValveStuck {
+                cylinder: 1,
+                position: -1.0,
+            },
+        }];
+        for a in setup
+            .plant_hydraulics
+            .actuators
+            .iter_mut()
+            .chain(setup.nominal_hydraulics.actuators.iter_mut())
+        {
+            a.lock_valves = true;
+        }
+        setup.scenario.supervisor.residual_stop_latches = true;
+        let result = closed_loop::run(&setup, &mut |_| {}).expect("run");
+        let first = result.records[0].pose;
+        let moved = result
+            .records
+            .iter()
+            .map(|r| (r.pose[0] - first[0]).hypot(r.pose[1] - first[1]))
+            .fold(0.0f64, f64::max);
+        let stop = result
+            .supervision
+            .first(EventKind::SafeStop)
+            .expect("a stop")
+            .time_s;
+        (moved, stop, result)
+    };
+    let (residual_only, residual_stop, _) = run(false);
+    let (with_feedback, feedback_stop, result) = run(true);
+    eprintln!(
+        "spool jammed fully open at 1 s: the residual stops at {residual_stop:.2} s, the tool {:.1} mm off; the spool feedback at {feedback_stop:.2} s, {:.1} mm",
+        residual_only * 1e3,
+        with_feedback * 1e3
+    );
+    assert!(result.supervision.first(EventKind::SpoolMismatch).is_some());
+    assert!(feedback_stop <= 1.06 + 1e-9, "{feedback_stop}");
+    assert!(feedback_stop < residual_stop);
+    assert!(with_feedback < 0.5 * residual_only);
+    assert!(with_feedback < 0.03, "{:.1} mm", with_feedback * 1e3);
+    assert!(result.summary.safety.stopped_at_end);
+}

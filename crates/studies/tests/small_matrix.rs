@@ -19,10 +19,6 @@ const OPEN_GAPS: &[(&str, &str, &str)] = &[
     // check stops the arm.
     ("cascade", "pressure sensor", "noise"),
     ("unified", "pressure sensor", "noise"),
-    // A spool jammed open: the motion residual stops the arm and the lock valves hold it, but
-    // the 0.1 s the detection takes is enough for a fully open valve to carry the tool off.
-    ("cascade", "valve", "jammed spool"),
-    ("unified", "valve", "jammed spool"),
     // A leaking piston seal: the lock valves seal the lines, not the piston, so a stopped arm
     // still sinks through the leak (riding it through with the controller compensating keeps
     // it on its path).

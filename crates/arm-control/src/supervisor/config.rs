@@ -160,6 +160,14 @@ pub struct SupervisorConfig {
     /// still does with its valve closed) cannot see that valve, and an automatic restart
     /// would hand the cylinder back to it. Default false.
     pub residual_stop_latches: bool,
+    /// Where the valves report their spool positions ([`crate::Measurement::spool_positions`]),
+    /// a spool further than this fraction of its largest opening from where its reference
+    /// drives it (the valve replica of the motion residual) in two intervals in a row stops
+    /// the arm, latched until the operator's reset. Default 0.15: the replica follows a
+    /// healthy spool within a few per cent (the feedback's 0.5 % noise, the pressures that
+    /// change within an interval); a jammed or reversed spool leaves it within one or two
+    /// intervals of its valve's lag.
+    pub spool_mismatch_fraction: f64,
     /// Where the machine measures each length on two channels
     /// ([`crate::Measurement::redundant_lengths`]), a disagreement beyond this \[m\] in two
     /// intervals in a row stops the arm, until the channels agree again. Default 0.0015: the
@@ -227,6 +235,7 @@ impl Default for SupervisorConfig {
             residual_restart_m: 0.001,
             residual_latch_s: 10.0,
             residual_stop_latches: false,
+            spool_mismatch_fraction: 0.15,
             length_mismatch_m: 0.0015,
             pressure_stale_intervals: 3,
             pressure_noise_alarm_pa: 15e5,
@@ -268,6 +277,7 @@ impl SupervisorConfig {
             ("residual_slow_m", self.residual_slow_m),
             ("residual_restart_m", self.residual_restart_m),
             ("residual_latch_s", self.residual_latch_s),
+            ("spool_mismatch_fraction", self.spool_mismatch_fraction),
             ("length_mismatch_m", self.length_mismatch_m),
             ("pressure_noise_alarm_pa", self.pressure_noise_alarm_pa),
         ] {

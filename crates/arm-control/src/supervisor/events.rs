@@ -72,11 +72,14 @@ pub enum EventKind {
     /// The operator pressed the emergency stop: a safe stop latched until the operator
     /// releases it (ISO 13850).
     EmergencyStop,
+    /// A valve's spool position feedback left the position its reference drives the spool to
+    /// (a jammed, reversed or failed valve).
+    SpoolMismatch,
 }
 
 impl EventKind {
     /// Every kind, in order.
-    pub const ALL: [EventKind; 25] = [
+    pub const ALL: [EventKind; 26] = [
         Self::SensorNonFinite,
         Self::SensorOutsideStroke,
         Self::SensorJump,
@@ -102,6 +105,7 @@ impl EventKind {
         Self::CartesianLimit,
         Self::StrokeLimit,
         Self::EmergencyStop,
+        Self::SpoolMismatch,
     ];
 
     /// Whether the kind is a detection of something wrong (not an action or an active limit).
@@ -278,6 +282,15 @@ pub enum StopReason {
         /// Why.
         check: PressureCheck,
     },
+    /// A valve's spool is not where its reference drives it (spool position feedback).
+    SpoolMismatch {
+        /// Cylinder, 0-based.
+        cylinder: usize,
+        /// The spool position measured \[m\].
+        measured_m: f64,
+        /// Where the valve's reference drives it \[m\].
+        expected_m: f64,
+    },
     /// A cylinder moved unlike what its valve was told, beyond the motion residual's
     /// threshold.
     MotionResidual {
@@ -319,6 +332,17 @@ impl std::fmt::Display for StopReason {
                 f,
                 "cylinder {}: length noise {ratio:.1} times its nominal level",
                 cylinder + 1
+            ),
+            Self::SpoolMismatch {
+                cylinder,
+                measured_m,
+                expected_m,
+            } => write!(
+                f,
+                "cylinder {}: its valve's spool at {:+.2} mm, driven to {:+.2} mm",
+                cylinder + 1,
+                measured_m * 1e3,
+                expected_m * 1e3
             ),
             Self::LengthMismatch {
                 cylinder,

@@ -272,6 +272,8 @@ pub struct Supervisor {
     residual_latched: bool,
     /// Intervals in a row each cylinder's two length channels disagreed.
     mismatch_run: [usize; N],
+    /// Intervals in a row each valve's spool feedback left the replica's spool.
+    spool_mismatch_run: [usize; N],
     /// Intervals in a row every cylinder's channels agreed (`usize::MAX` with one channel).
     channels_agree_run: usize,
     /// The valve's signed displacement over the long window \[m\].
@@ -416,6 +418,7 @@ impl Supervisor {
             residual_restarted_at: f64::NEG_INFINITY,
             residual_latched: false,
             mismatch_run: [0; N],
+            spool_mismatch_run: [0; N],
             channels_agree_run: usize::MAX,
             commanded_signed_long: [0.0; N],
             command_sign: [0.0; 3],

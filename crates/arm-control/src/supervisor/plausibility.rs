@@ -161,4 +161,47 @@ impl Supervisor {
             }
         }
     }
+
+    /// The valves' spool positions at `t` \[s\], where they report them (`spools`; after
+    /// [`Supervisor::screen_with_pressures`] in the same interval), against the valve replica
+    /// of the motion residual (where each spool's reference has driven it): a spool further
+    /// than `spool_mismatch_fraction` of its largest opening from it in two intervals in a row
+    /// ([`EventKind::SpoolMismatch`]) stops the arm, latched until the operator's reset (a
+    /// valve that does not follow its reference is broken). A cylinder without a replica (no
+    /// pressures) or a non-finite reading is not judged.
+    pub fn screen_spools(&mut self, t: f64, spools: Option<&[f64; 4]>) {
+        let Some(spools) = spools.filter(|_| self.config.enabled) else {
+            self.spool_mismatch_run = [0; N];
+            return;
+        };
+        for i in 0..N {
+            let (measured, expected) = (spools[i], self.replica_spool[i]);
+            let limit = self.config.spool_mismatch_fraction * self.limits.max_openings[i];
+            let judged = measured.is_finite()
+                && self.replica_displacement[i].is_finite()
+                && limit.is_finite();
+            if !(judged && (measured - expected).abs() > limit) {
+                self.spool_mismatch_run[i] = 0;
+                continue;
+            }
+            self.spool_mismatch_run[i] += 1;
+            if self.spool_mismatch_run[i] >= 2 {
+                self.hold(t, EventKind::SpoolMismatch, Some(i), || {
+                    EventDetail::Channels {
+                        first_m: measured,
+                        second_m: expected,
+                    }
+                });
+                self.enter_stop(
+                    t,
+                    StopReason::SpoolMismatch {
+                        cylinder: i,
+                        measured_m: measured,
+                        expected_m: expected,
+                    },
+                );
+                self.residual_latched = true;
+            }
+        }
+    }
 }

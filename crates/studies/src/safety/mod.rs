@@ -413,6 +413,7 @@ fn stop_label(reason: &StopReason) -> &'static str {
         StopReason::WallCrossed { .. } => "wall crossed",
         StopReason::PressureSensor { .. } => "pressure sensor",
         StopReason::MotionResidual { .. } => "motion residual",
+        StopReason::SpoolMismatch { .. } => "spool feedback",
     }
 }
 
