@@ -10,7 +10,8 @@
 //! processes hits all alike) and prints per backend and case the wall-clock p50 and p99 of a
 //! step (model and reference update plus solve), the iterations, the share of steps whose
 //! model changed, and the ratios of the medians: to N = 10 of the same backend and to the
-//! condensed active set at the same size. It writes `target/mpc-core-bench/scaling.csv`.
+//! condensed active set at the same size, and to the condensed active set at N = 10 (what
+//! `Backend::Auto` runs at the thesis's size). It writes `target/mpc-core-bench/scaling.csv`.
 //! Criterion then times the whole recorded sequence per backend and case
 //! (`scaling/{backend}/{cylinders}x{N}`).
 //!
@@ -26,22 +27,37 @@ use std::time::Instant;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use hydraulic::StepRecord;
-use mpc_core::{Backend, Mpc, SolverSettings};
+use mpc_core::{ActiveSetSettings, Backend, Mpc, SolverSettings, WorkingSetShift};
 
 const HORIZONS: [usize; 5] = [10, 20, 40, 80, 160];
 const CYLINDERS: [usize; 2] = [4, 8];
 const STEPS: usize = 150;
 const REPEATS: usize = 3;
 
-const BACKENDS: [(&str, Backend); 3] = [
-    ("active-set", Backend::ActiveSet),
-    ("riccati-active-set", Backend::RiccatiActiveSet),
-    ("riccati", Backend::Riccati),
+/// The stage-wise active set twice: as configured by default (the warm start's move with the
+/// horizon detected) and with its working set held by stage (what it did before).
+const BACKENDS: [(&str, Backend, WorkingSetShift); 4] = [
+    ("active-set", Backend::ActiveSet, WorkingSetShift::Hold),
+    (
+        "riccati-active-set",
+        Backend::RiccatiActiveSet,
+        WorkingSetShift::Detect,
+    ),
+    (
+        "riccati-as-held",
+        Backend::RiccatiActiveSet,
+        WorkingSetShift::Hold,
+    ),
+    ("riccati", Backend::Riccati, WorkingSetShift::Hold),
 ];
 
-fn settings(backend: Backend) -> SolverSettings {
+fn settings(backend: Backend, shift: WorkingSetShift) -> SolverSettings {
     SolverSettings {
         backend,
+        active_set: ActiveSetSettings {
+            shift,
+            ..ActiveSetSettings::default()
+        },
         // The condensed active set's working set grows with N^2: measure it all the same.
         memory_limit: None,
         work_limit: None,
@@ -56,7 +72,7 @@ fn included(backend: Backend, cylinders: usize, horizon: usize) -> bool {
 fn record(cylinders: usize, horizon: usize) -> Vec<StepRecord> {
     let mut recorder = Mpc::new(
         hydraulic::config(cylinders, horizon),
-        settings(Backend::RiccatiActiveSet),
+        settings(Backend::RiccatiActiveSet, WorkingSetShift::Hold),
     )
     .expect("valid configuration");
     hydraulic::record_closed_loop(&mut recorder, STEPS)
@@ -90,10 +106,13 @@ fn report() {
                 / (records.len() - 1) as f64;
             let mut controllers: Vec<_> = BACKENDS
                 .iter()
-                .filter(|(_, backend)| included(*backend, cylinders, horizon))
-                .map(|(name, backend)| {
-                    let mpc = Mpc::new(hydraulic::config(cylinders, horizon), settings(*backend))
-                        .expect("valid configuration");
+                .filter(|(_, backend, _)| included(*backend, cylinders, horizon))
+                .map(|(name, backend, shift)| {
+                    let mpc = Mpc::new(
+                        hydraulic::config(cylinders, horizon),
+                        settings(*backend, *shift),
+                    )
+                    .expect("valid configuration");
                     (*name, mpc, Vec::new(), 0u64)
                 })
                 .collect();
@@ -139,7 +158,7 @@ fn report() {
         "scaling report: {STEPS} recorded steps x {REPEATS}, backends interleaved step by step"
     );
     println!(
-        "{:<19} {:>4} {:>4} {:>10} {:>10} {:>10} {:>6} {:>8} {:>9} {:>11}",
+        "{:<19} {:>4} {:>4} {:>10} {:>10} {:>10} {:>6} {:>8} {:>9} {:>11} {:>13}",
         "backend",
         "cyl",
         "N",
@@ -149,7 +168,8 @@ fn report() {
         "iter",
         "changes",
         "p50/N=10",
-        "p50/active"
+        "p50/active",
+        "p50/active10"
     );
     for row in &rows {
         let first = rows
@@ -168,8 +188,16 @@ fn report() {
                     && other.horizon == row.horizon
             })
             .map_or(f64::NAN, |other| row.p50 / other.p50);
+        let condensed_first = rows
+            .iter()
+            .find(|other| {
+                other.backend == "active-set"
+                    && other.cylinders == row.cylinders
+                    && other.horizon == 10
+            })
+            .map_or(f64::NAN, |other| row.p50 / other.p50);
         println!(
-            "{:<19} {:>4} {:>4} {:>10.1} {:>10.1} {:>10.1} {:>6.1} {:>7.0}% {:>9.2} {:>11.3}",
+            "{:<19} {:>4} {:>4} {:>10.1} {:>10.1} {:>10.1} {:>6.1} {:>7.0}% {:>9.2} {:>11.3} {:>13.2}",
             row.backend,
             row.cylinders,
             row.horizon,
@@ -179,7 +207,8 @@ fn report() {
             row.mean_iterations,
             100.0 * row.model_changes,
             first,
-            condensed
+            condensed,
+            condensed_first
         );
     }
     let directory =
@@ -196,12 +225,15 @@ fn bench(c: &mut Criterion) {
     for cylinders in CYLINDERS {
         for horizon in HORIZONS {
             let records = record(cylinders, horizon);
-            for (name, backend) in BACKENDS {
+            for (name, backend, shift) in BACKENDS {
                 if !included(backend, cylinders, horizon) {
                     continue;
                 }
-                let mut mpc = Mpc::new(hydraulic::config(cylinders, horizon), settings(backend))
-                    .expect("valid configuration");
+                let mut mpc = Mpc::new(
+                    hydraulic::config(cylinders, horizon),
+                    settings(backend, shift),
+                )
+                .expect("valid configuration");
                 let mut u = vec![0.0; cylinders];
                 group.bench_function(format!("{name}/{cylinders}x{horizon}"), |b| {
                     b.iter(|| {

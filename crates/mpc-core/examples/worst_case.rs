@@ -17,7 +17,8 @@
 //! instructions (a count load does not move).
 //!
 //! `cargo run --release -p mpc-core --example worst_case -- [--steps 100000] [--horizon 10]
-//! [--backend active-set|riccati-active-set|riccati] [--measure-step K] [--max-iterations I]`
+//! [--backend active-set|riccati-active-set|riccati] [--shift detect|hold|shift]
+//! [--measure-step K] [--max-iterations I]`
 
 #[path = "../tests/common/hydraulic.rs"]
 mod hydraulic;
@@ -26,7 +27,7 @@ use std::time::Instant;
 
 use hydraulic::{AREA_EXTEND, AREA_RETRACT, INTERVAL, LENGTH_MAX, LENGTH_MIN, VALVE_FLOW_MAX};
 use mpc_core::nalgebra::{DMatrix, DVector};
-use mpc_core::{Backend, Mpc, SolveInfo, SolverSettings};
+use mpc_core::{Backend, Mpc, SolveInfo, SolverSettings, WorkingSetShift};
 
 /// A small deterministic generator (SplitMix64), so the sessions are the same on every run.
 struct Random(u64);
@@ -212,9 +213,16 @@ fn main() {
         backend,
         ..SolverSettings::default()
     };
+    settings.active_set.shift = match argument("--shift").as_deref() {
+        None | Some("detect") => WorkingSetShift::Detect,
+        Some("hold") => WorkingSetShift::Hold,
+        Some("shift") => WorkingSetShift::Shift,
+        Some(other) => panic!("unknown working-set start {other}"),
+    };
     if let Some(limit) = argument("--max-iterations") {
         settings.active_set.max_iterations = limit.parse().expect("--max-iterations I");
     }
+    let settings_shift = settings.active_set.shift;
     let config = hydraulic::config(CYLINDERS, horizon);
     let mut mpc = Mpc::new(config, settings).expect("valid configuration");
     let mut session = Session::new(0x5eed);
@@ -251,7 +259,10 @@ fn main() {
     let mut order: Vec<usize> = (0..times.len()).collect();
     order.sort_by(|&a, &b| times[a].total_cmp(&times[b]));
     let at = |fraction: f64| order[((order.len() - 1) as f64 * fraction).round() as usize];
-    println!("{steps} steps, N = {horizon}, {backend:?}");
+    println!(
+        "{steps} steps, N = {horizon}, {backend:?}, working set {:?}",
+        settings_shift
+    );
     for (label, fraction) in [
         ("p50", 0.5),
         ("p99", 0.99),

@@ -497,7 +497,8 @@ pub enum Backend {
     /// recursion over the horizon instead of being formed and factorised densely. A model
     /// change costs one recursion (linear in `N`) plus re-transforming the working set's rows
     /// (each linear in its stage); a row's transform and the dual Hessian's products stop at
-    /// the row's stage. Each step starts from the previous working set. The same
+    /// the row's stage. Each step starts from the previous working set, by stage or moved one
+    /// stage earlier with the horizon ([`ActiveSetSettings::shift`]). The same
     /// requirements and settings as [`Backend::ActiveSet`]
     /// ([`ActiveSetSettings`]); allocation-free per step.
     RiccatiActiveSet,
@@ -559,14 +560,40 @@ pub struct ActiveSetSettings {
     /// the interior-point backends). A live controller's limit can be changed with
     /// [`Mpc::set_max_iterations`](crate::Mpc::set_max_iterations). Default: 1000.
     pub max_iterations: u32,
+    /// Where `Backend::RiccatiActiveSet` starts a step from: the previous step's working set
+    /// by stage, or moved one stage earlier with the horizon. Default:
+    /// [`WorkingSetShift::Detect`]. `Backend::ActiveSet` always keeps it by stage.
+    pub shift: WorkingSetShift,
 }
 
 impl Default for ActiveSetSettings {
     fn default() -> Self {
         Self {
             max_iterations: 1000,
+            shift: WorkingSetShift::Detect,
         }
     }
+}
+
+/// How the stage-wise active set ([`ActiveSetSettings::shift`]) warm-starts a step from the
+/// previous step's working set. Either start is exact (the iteration ends at the optimum);
+/// they differ in the iterations they need. References that hold the operator's command
+/// relative to now keep the active rows at the same stages from step to step; references in
+/// absolute time (a path, a recorded trajectory) move them one stage earlier every step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub enum WorkingSetShift {
+    /// After every solve, compare the new working set with the previous one as it was and
+    /// moved one stage earlier, and start the next step from the start that would have been
+    /// closer (fewer rows to add and drop). Moving the set re-enters all its rows, as a model
+    /// change does anyway; without a model change the move must save more than half the
+    /// set's size. Ties keep it by stage.
+    #[default]
+    Detect,
+    /// Always by stage, as it was.
+    Hold,
+    /// Always moved one stage earlier (the first stage's rows dropped).
+    Shift,
 }
 
 /// Settings of `Backend::Osqp` only (the other backends ignore them). The struct exists

@@ -177,7 +177,7 @@ fn active_set_bytes(s: &Sizes) -> f64 {
     let catalogue = words(8.0, n + m) + totals;
     let dual = words(1.0, capacity * capacity / 2.0)
         + words(10.0, capacity)
-        + capacity * 64.0
+        + capacity * 104.0
         + words(1.0, capacity * variables)
         + 2.0 * (4.0 * row_count + ALLOCATION_OVERHEAD)
         + words(3.0, variables)
@@ -217,7 +217,7 @@ fn stagewise_bytes(s: &Sizes) -> f64 {
     let catalogue = words(8.0, n + m) + totals;
     let dual = words(1.0, capacity * capacity / 2.0)
         + words(10.0, capacity)
-        + capacity * 80.0
+        + capacity * 120.0
         + words(1.0, capacity * variables)
         + 2.0 * (4.0 * row_count + ALLOCATION_OVERHEAD)
         + words(3.0, variables)

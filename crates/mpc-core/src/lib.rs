@@ -147,7 +147,9 @@
 //! being formed and factorised densely, a row's transform is the recursion's backward pass
 //! from the row's stage, and the dual Hessian's products stop at the earlier of two rows'
 //! stages, so a model change costs time linear in `N` (plus the working set's rows), where the
-//! condensed factor costs `N^3`.
+//! condensed factor costs `N^3`. Its warm start is the previous working set by stage or
+//! moved one stage earlier with the horizon, as detected from the last steps
+//! ([`WorkingSetShift`]).
 //! `Backend::Clarabel` (feature `clarabel`, on by default) solves the sparse uncondensed QP with
 //! Clarabel, set up once (presolve off) and updated in place each step (`update_A` when the
 //! model changed, `update_q`, `update_b`). `Backend::Osqp` (feature `osqp`) gives the same
@@ -208,7 +210,7 @@ pub use condensed_qp::{CondensedQp, RowKind};
 pub use config::{
     ActiveSetSettings, Backend, ClarabelSettings, DEFAULT_MEMORY_LIMIT, DEFAULT_WORK_LIMIT,
     Fallback, INFINITE_BOUND, Limits, ModelPattern, MpcConfig, OsqpSettings, RiccatiSettings,
-    SlackPenalty, SolverSettings, Weight,
+    SlackPenalty, SolverSettings, Weight, WorkingSetShift,
 };
 pub use controller::Mpc;
 pub use discretize::{Discretizer, discretize_zoh};

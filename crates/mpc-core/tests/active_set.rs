@@ -9,7 +9,7 @@ mod hydraulic;
 use mpc_core::nalgebra::{DMatrix, DVector};
 use mpc_core::{
     ActiveSetSettings, Backend, Limits, Mpc, MpcConfig, SlackPenalty, SolveStatus, SolverSettings,
-    Weight,
+    Weight, WorkingSetShift,
 };
 use proptest::prelude::*;
 
@@ -97,18 +97,53 @@ fn auto_solves_as_the_backend_it_chose() {
 
 #[test]
 fn thesis_steps_match_the_certified_optimum() {
-    // 300 steps at the thesis's horizon; at N = 40 (160 variables, where the certified
-    // reference itself is slow) the first 40.
-    for (backend, horizon, steps) in [
-        (Backend::ActiveSet, 10, 300),
-        (Backend::RiccatiActiveSet, 10, 300),
-        (Backend::RiccatiActiveSet, 40, 40),
-    ] {
-        thesis_steps_match(backend, horizon, steps);
+    // 300 steps at the thesis's horizon, both backends on the same certified optima; at
+    // N = 40 (160 variables, where the certified reference itself is slow) the first 40.
+    thesis_steps_match(
+        &[exact(Backend::ActiveSet), exact(Backend::RiccatiActiveSet)],
+        10,
+        300,
+    );
+    thesis_steps_match(&[exact(Backend::RiccatiActiveSet)], 40, 40);
+}
+
+/// The stage-wise active set with its working set held by stage, moved one stage earlier
+/// every step, and either as detected: each exact on the recorded steps (references in
+/// absolute time, so the active rows move one stage earlier every step, except near the
+/// first stages, where the move suppression holds the plan to the previous input). Detecting
+/// the move needs fewer iterations than holding the set, at N = 40 and at the thesis's N = 10
+/// (where moving it every step needs more).
+#[test]
+fn shifted_warm_starts_match_the_certified_optimum() {
+    let settings: Vec<SolverSettings> = [
+        WorkingSetShift::Hold,
+        WorkingSetShift::Shift,
+        WorkingSetShift::Detect,
+    ]
+    .into_iter()
+    .map(|shift| SolverSettings {
+        active_set: ActiveSetSettings {
+            shift,
+            ..ActiveSetSettings::default()
+        },
+        ..exact(Backend::RiccatiActiveSet)
+    })
+    .collect();
+    for (horizon, steps) in [(10, 150), (40, 30)] {
+        let totals = thesis_steps_match(&settings, horizon, steps);
+        println!("N {horizon}: iterations held / moved / detected {totals:?}");
+        assert!(
+            totals[2] < totals[0],
+            "N {horizon}: detected {} against held {}",
+            totals[2],
+            totals[0]
+        );
     }
 }
 
-fn thesis_steps_match(backend: Backend, horizon: usize, steps: usize) {
+/// Every step of the recorded closed loop, solved by a controller with each of `settings`,
+/// against its certified optimum; returns each controller's iterations over all steps.
+fn thesis_steps_match(settings: &[SolverSettings], horizon: usize, steps: usize) -> Vec<u32> {
     let config = MpcConfig {
         horizon,
         ..hydraulic::thesis_config()
@@ -116,12 +151,19 @@ fn thesis_steps_match(backend: Backend, horizon: usize, steps: usize) {
     let mut recorder =
         Mpc::new(config.clone(), SolverSettings::default()).expect("valid test data");
     let records = hydraulic::record_closed_loop(&mut recorder, steps);
-    let mut mpc = Mpc::new(config, exact(backend)).expect("valid test data");
-    let mut worst: f64 = 0.0;
-    let mut iterations = Vec::new();
+    let mut controllers: Vec<Mpc> = settings
+        .iter()
+        .map(|settings| Mpc::new(config.clone(), settings.clone()).expect("valid test data"))
+        .collect();
+    let label = |settings: &SolverSettings| match settings.backend {
+        Backend::RiccatiActiveSet => format!("RiccatiActiveSet ({:?})", settings.active_set.shift),
+        backend => format!("{backend:?}"),
+    };
+    let mut worst = vec![0.0f64; settings.len()];
+    let mut iterations = vec![Vec::new(); settings.len()];
     for (step, record) in records.iter().enumerate() {
-        hydraulic::load(&mut mpc, record);
-        let qp = mpc
+        hydraulic::load(&mut controllers[0], record);
+        let qp = controllers[0]
             .export_qp(&record.x0, &record.u_prev)
             .expect("valid test data");
         let exact = qp.certified_solution().expect("valid test data");
@@ -131,26 +173,41 @@ fn thesis_steps_match(backend: Backend, horizon: usize, steps: usize) {
             exact.certificate
         );
         let expected = qp.first_input(exact.z.as_slice());
-        let solution = mpc
-            .solve(&record.x0, &record.u_prev)
-            .unwrap_or_else(|failure| {
-                panic!("{backend:?} N {horizon} step {step}: {}", failure.error)
-            });
-        iterations.push(solution.iterations());
-        for (a, b) in solution.first_input().iter().zip(&expected) {
-            worst = worst.max((a - b).abs() / hydraulic::VALVE_FLOW_MAX);
+        for (index, mpc) in controllers.iter_mut().enumerate() {
+            hydraulic::load(mpc, record);
+            let solution = mpc
+                .solve(&record.x0, &record.u_prev)
+                .unwrap_or_else(|failure| {
+                    panic!(
+                        "{} N {horizon} step {step}: {}",
+                        label(&settings[index]),
+                        failure.error
+                    )
+                });
+            iterations[index].push(solution.iterations());
+            for (a, b) in solution.first_input().iter().zip(&expected) {
+                worst[index] = worst[index].max((a - b).abs() / hydraulic::VALVE_FLOW_MAX);
+            }
         }
     }
-    iterations.sort_unstable();
-    println!(
-        "{backend:?} N {horizon}: worst {worst:e}, iterations median {} max {}",
-        iterations[steps / 2],
-        iterations[steps - 1]
-    );
-    assert!(
-        worst <= 1e-9,
-        "{backend:?} N {horizon}: first input off by {worst:e} of the valve limit"
-    );
+    let mut totals = Vec::new();
+    for (index, iterations) in iterations.iter_mut().enumerate() {
+        totals.push(iterations.iter().sum());
+        iterations.sort_unstable();
+        let name = label(&settings[index]);
+        println!(
+            "{name} N {horizon}: worst {:e}, iterations median {} max {}",
+            worst[index],
+            iterations[steps / 2],
+            iterations[steps - 1]
+        );
+        assert!(
+            worst[index] <= 1e-9,
+            "{name} N {horizon}: first input off by {:e} of the valve limit",
+            worst[index]
+        );
+    }
+    totals
 }
 
 /// A random controller (after the generator of `constraints.rs`, with soft inputs in some
@@ -224,17 +281,30 @@ fn controller(case: &RandomCase, settings: SolverSettings) -> Mpc {
 
 /// `case`'s controller in closed loop for eight steps (the model changing at steps 0, 3 and
 /// 6): every plan within 1e-9 of the input limit of the certified optimum.
+/// The stage-wise backend also with its working set moved one stage every step (here the
+/// references stand still, so that start is the wrong one: exact all the same).
 fn check_closed_loop(case: &RandomCase) -> Result<(), TestCaseError> {
     for backend in EXACT {
-        check_closed_loop_with(case, backend)?;
+        check_closed_loop_with(case, exact(backend))?;
     }
-    Ok(())
+    let moved = SolverSettings {
+        active_set: ActiveSetSettings {
+            shift: WorkingSetShift::Shift,
+            ..ActiveSetSettings::default()
+        },
+        ..exact(Backend::RiccatiActiveSet)
+    };
+    check_closed_loop_with(case, moved)
 }
 
-fn check_closed_loop_with(case: &RandomCase, backend: Backend) -> Result<(), TestCaseError> {
+fn check_closed_loop_with(
+    case: &RandomCase,
+    settings: SolverSettings,
+) -> Result<(), TestCaseError> {
     let (n, m) = (case.n, case.m);
     let at = |k: usize| case.values[k % case.values.len()];
-    let mut mpc = controller(case, exact(backend));
+    let backend = settings.backend;
+    let mut mpc = controller(case, settings);
     let input_scale = mpc
         .config()
         .input_limits
@@ -329,7 +399,10 @@ fn failures_return_the_fallback_and_the_next_step_recovers() {
     let mut limited = Mpc::new(
         hydraulic::thesis_config(),
         SolverSettings {
-            active_set: ActiveSetSettings { max_iterations: 2 },
+            active_set: ActiveSetSettings {
+                max_iterations: 2,
+                ..ActiveSetSettings::default()
+            },
             ..active_set()
         },
     )

@@ -217,7 +217,10 @@ fn settings_errors_name_field() {
         ),
         (
             SolverSettings {
-                active_set: ActiveSetSettings { max_iterations: 0 },
+                active_set: ActiveSetSettings {
+                    max_iterations: 0,
+                    ..ActiveSetSettings::default()
+                },
                 ..SolverSettings::default()
             },
             "active_set.max_iterations",
@@ -381,7 +384,10 @@ fn solver_limits_fail_with_fallback() {
         let mut mpc = ready(SolverSettings {
             backend,
             max_iterations: 1,
-            active_set: ActiveSetSettings { max_iterations: 1 },
+            active_set: ActiveSetSettings {
+                max_iterations: 1,
+                ..ActiveSetSettings::default()
+            },
             ..SolverSettings::default()
         });
         let failure = mpc

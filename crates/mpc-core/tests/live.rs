@@ -162,7 +162,10 @@ fn changing_limits_and_forgetting_equals_rebuilding() {
                         max_iterations,
                         // The live controller's `set_max_iterations` sets the active-set
                         // backend's own limit too.
-                        active_set: mpc_core::ActiveSetSettings { max_iterations },
+                        active_set: mpc_core::ActiveSetSettings {
+                            max_iterations,
+                            ..Default::default()
+                        },
                         ..base.clone()
                     },
                 )

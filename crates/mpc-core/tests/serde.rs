@@ -43,7 +43,10 @@ fn config_and_settings_round_trip() {
         osqp: OsqpSettings {
             max_iterations: 100,
         },
-        active_set: ActiveSetSettings { max_iterations: 50 },
+        active_set: ActiveSetSettings {
+            max_iterations: 50,
+            ..ActiveSetSettings::default()
+        },
         ..SolverSettings::default()
     };
     let text = serde_json::to_string(&settings).expect("serialisable");

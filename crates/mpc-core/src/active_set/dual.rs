@@ -89,6 +89,8 @@ pub(crate) struct DualActiveSet {
     direction: Vec<f64>,
     candidate: Vec<f64>,
     saved: Vec<(Slot, f64)>,
+    /// The working set at the end of the last solve (see [`DualActiveSet::remember`]).
+    previous: Vec<Slot>,
     pub v: Vec<f64>,
     pub u: Vec<f64>,
     pub states: Vec<DVector<f64>>,
@@ -122,6 +124,7 @@ impl DualActiveSet {
             direction: vec![0.0; capacity],
             candidate: vec![0.0; variables],
             saved: Vec::with_capacity(capacity),
+            previous: Vec::with_capacity(capacity),
             v: vec![0.0; variables],
             u: vec![0.0; variables],
             states: vec![DVector::zeros(n); horizon],
@@ -274,6 +277,62 @@ impl DualActiveSet {
             self.saved.push((*slot, *lambda));
         }
         self.reenter(factor, catalogue);
+    }
+
+    /// Re-enters the working set moved one stage earlier (the horizon moved one interval on
+    /// references in absolute time): every row's stage less one, with its multiplier; the
+    /// rows of the first stage (and their bound rows) are dropped, the factor is rebuilt as in
+    /// [`DualActiveSet::refactor`].
+    pub(crate) fn shift<F: Factor>(&mut self, factor: &mut F, catalogue: &RowCatalogue) {
+        self.saved.clear();
+        for (slot, lambda) in self.slots.iter().zip(&self.lambda) {
+            if let Some(row) = slot.row.earlier() {
+                self.saved.push((
+                    Slot {
+                        row,
+                        bound: slot.bound,
+                    },
+                    *lambda,
+                ));
+            }
+        }
+        self.reenter(factor, catalogue);
+    }
+
+    /// Remembers the working set (at the end of a solve) for [`DualActiveSet::changes_since`].
+    pub(crate) fn remember(&mut self) {
+        self.previous.clear();
+        self.previous.extend_from_slice(&self.slots);
+    }
+
+    /// How many rows the working set differs by from the remembered one, as it was (`.0`) and
+    /// moved one stage earlier (`.1`): the size of the symmetric differences.
+    pub(crate) fn changes_since(&self, catalogue: &RowCatalogue) -> (usize, usize) {
+        let member = |slot: Slot| {
+            let id = catalogue.id(slot.row);
+            let table = if slot.bound {
+                &self.bound_slot_of
+            } else {
+                &self.slot_of
+            };
+            table[id] != NOT_IN_SET
+        };
+        let (mut held, mut moved, mut movable) = (0, 0, 0);
+        for &slot in &self.previous {
+            held += usize::from(member(slot));
+            if let Some(row) = slot.row.earlier() {
+                movable += 1;
+                moved += usize::from(member(Slot {
+                    row,
+                    bound: slot.bound,
+                }));
+            }
+        }
+        let size = self.slots.len();
+        (
+            size + self.previous.len() - 2 * held,
+            size + movable - 2 * moved,
+        )
     }
 
     /// Empties the set and appends the rows of `saved` again, in order.

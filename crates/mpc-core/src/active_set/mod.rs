@@ -17,9 +17,13 @@
 //! of order one there): the answer is the exact optimum up to rounding, not to a tolerance,
 //! and [`SolverSettings::tolerance`] does not apply. An iteration is one change of the working
 //! set; [`ActiveSetSettings::max_iterations`](crate::ActiveSetSettings::max_iterations) limits
-//! them. Both keep the working set from step to step by stage (not moved one stage with the
-//! horizon: on references that hold the operator's command over the horizon the unmoved set
-//! needs one iteration at the median, the moved one twenty).
+//! them. The condensed backend keeps the working set from step to step by stage. The
+//! stage-wise one chooses per step ([`WorkingSetShift`], default `Detect`): by stage, or
+//! moved one stage earlier with the horizon, whichever would have changed the last step's set
+//! less (counting that moving it re-enters every row, which a model change does anyway). On
+//! references that hold the operator's command relative to now the rows stay at their stages;
+//! on references in absolute time (a path) they move one stage earlier every step, and a set
+//! kept by stage then needs iterations in proportion to the horizon.
 
 pub(crate) mod condense;
 mod dual;
@@ -31,7 +35,7 @@ mod stagewise;
 use std::time::Instant;
 
 use crate::Error;
-use crate::config::SolverSettings;
+use crate::config::{SolverSettings, WorkingSetShift};
 use crate::problem::{ProblemData, ScaledSolution, StepData};
 use crate::solution::SolveStatus;
 
@@ -53,6 +57,11 @@ pub(crate) struct DualBackend<F> {
     /// Give a warm start half the iteration limit before the cold start takes the rest (the
     /// stage-wise backend; the condensed one gives it all, as it always has).
     split_limit: bool,
+    /// Where a warm start starts (the stage-wise backend; the condensed one always holds).
+    shift: WorkingSetShift,
+    /// After the last solve: how many rows its working set differed by from the one before,
+    /// as that was and moved one stage earlier, and its size.
+    shift_gain: (usize, usize, usize),
 }
 
 /// `Backend::ActiveSet`.
@@ -138,6 +147,8 @@ impl ActiveSetBackend {
             dual,
             has_model: false,
             split_limit: false,
+            shift: WorkingSetShift::Hold,
+            shift_gain: (0, 0, 0),
         })
     }
 }
@@ -172,6 +183,8 @@ impl RiccatiActiveSetBackend {
             dual,
             has_model: false,
             split_limit: true,
+            shift: settings.active_set.shift,
+            shift_gain: (0, 0, 0),
         })
     }
 }
@@ -184,6 +197,36 @@ impl<F: Factor> DualBackend<F> {
     /// The next solve starts from an empty working set.
     pub(crate) fn forget(&mut self) {
         self.dual.clear(&self.catalogue);
+        self.dual.remember();
+        self.shift_gain = (0, 0, 0);
+    }
+
+    /// After a solve: what the next warm start would save by moving the working set.
+    fn compare_starts(&mut self) {
+        if self.shift == WorkingSetShift::Detect {
+            let (held, moved) = self.dual.changes_since(&self.catalogue);
+            self.shift_gain = (held, moved, self.dual.len());
+            self.dual.remember();
+        }
+    }
+
+    /// Whether this step's warm start moves the working set one stage earlier.
+    fn shifts(&self, model_changed: bool) -> bool {
+        if self.dual.len() == 0 {
+            return false;
+        }
+        match self.shift {
+            WorkingSetShift::Hold => false,
+            WorkingSetShift::Shift => true,
+            WorkingSetShift::Detect => {
+                // The last step's changes to the set, held and moved, stand for this one's.
+                // Moving re-enters every row (about half an iteration's work per row); a
+                // model change makes holding do the same.
+                let (held, moved, size) = self.shift_gain;
+                let reentry = if model_changed { 0 } else { size / 2 };
+                moved + reentry < held
+            }
+        }
     }
 
     pub(crate) fn solve(
@@ -193,13 +236,20 @@ impl<F: Factor> DualBackend<F> {
         deadline: Option<Instant>,
         out: &mut ScaledSolution,
     ) -> (SolveStatus, u32) {
+        let shift = self.shifts(data.model_changed || !self.has_model);
         if data.model_changed || !self.has_model {
             self.has_model = self.factor.factorise(problem, data);
             if !self.has_model {
                 self.dual.clear(&self.catalogue);
+                self.dual.remember();
                 return (SolveStatus::NumericalError, 0);
             }
-            self.dual.refactor(&mut self.factor, &self.catalogue);
+            if !shift {
+                self.dual.refactor(&mut self.factor, &self.catalogue);
+            }
+        }
+        if shift {
+            self.dual.shift(&mut self.factor, &self.catalogue);
         }
         self.factor.load_step(problem, data);
         let warm = self.dual.len() > 0;
@@ -232,8 +282,10 @@ impl<F: Factor> DualBackend<F> {
         }
         if status != SolveStatus::Solved {
             self.dual.clear(&self.catalogue);
+            self.dual.remember();
             return (status, iterations);
         }
+        self.compare_starts();
         self.extract(problem, out);
         (status, iterations)
     }

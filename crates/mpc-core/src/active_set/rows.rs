@@ -26,6 +26,36 @@ pub(crate) enum Row {
     },
 }
 
+impl Row {
+    /// The same row one stage earlier (the horizon moved by one interval), `None` for a row
+    /// of the first stage.
+    pub(crate) fn earlier(self) -> Option<Self> {
+        match self {
+            Row::Input {
+                stage,
+                index,
+                upper,
+            } => stage.checked_sub(1).map(|stage| Row::Input {
+                stage,
+                index,
+                upper,
+            }),
+            Row::Total { stage, signs } => stage
+                .checked_sub(1)
+                .map(|stage| Row::Total { stage, signs }),
+            Row::State {
+                stage,
+                index,
+                upper,
+            } => (stage > 1).then(|| Row::State {
+                stage: stage - 1,
+                index,
+                upper,
+            }),
+        }
+    }
+}
+
 /// The static description of the rows: bounds, penalties, and the numbering used for the
 /// membership table of the working set.
 pub(crate) struct RowCatalogue {
