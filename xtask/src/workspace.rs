@@ -8,23 +8,20 @@
 //! - `workspace.csv`: every sample (cylinder lengths, joint angles, tool pose; SI units).
 //! - `square.csv`: the square traced from the home pose (pose, cylinder lengths and gravity-holding
 //!   cylinder forces per point).
-//! - `workspace.json`: a summary (reach, joint ranges, linkage margins, gravity-holding forces over
-//!   the box, home pose, square margins).
+//! - `workspace.json`: the summary of `studies::workspace` (reach, joint ranges, linkage margins,
+//!   gravity-holding forces and their pressures over the box, home pose, square margins; SI).
 //!
-//! All sampling, inverse kinematics and dynamics live in the library crates; this module only
-//! wires, converts units for people (degrees, mm, kN, bar) and draws.
+//! The study is `studies::workspace`; this module only wires, draws and prints (in degrees, mm,
+//! kN and bar).
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
-use serde_json::json;
-use sim_harness::arm_dynamics::Dynamics;
-use sim_harness::arm_kinematics::nalgebra::{Vector2, Vector4};
-use sim_harness::arm_kinematics::workspace::{
-    SolveOptions, WorkspaceSample, sample_box, trace_square,
-};
+use anyhow::Result;
+use sim_harness::arm_kinematics::nalgebra::Vector2;
+use sim_harness::arm_kinematics::workspace::WorkspaceSample;
 use sim_harness::arm_kinematics::{Robot, Skeleton};
+use studies::workspace::{self, SQUARE_POINTS_PER_SIDE, Settings, Workspace};
 
 use crate::limits::{OutputLimit, check_count};
 use crate::output::{self, AtomicFile, OutputDir};
@@ -68,16 +65,6 @@ const FILES: [&str; 4] = [
     "square.csv",
     "workspace.json",
 ];
-
-/// Points per side of the traced square (`square.csv` has 4 times as many rows, plus one).
-const SQUARE_POINTS_PER_SIDE: usize = 50;
-
-/// The null-space weights of the thesis's square (cylinders 1 and 2 penalised, section 4.2).
-const SQUARE_WEIGHTS: [f64; 4] = [100.0, 100.0, 1.0, 1.0];
-
-fn degrees(range: (f64, f64)) -> [f64; 2] {
-    [range.0.to_degrees(), range.1.to_degrees()]
-}
 
 fn xz(point: &Vector2<f64>) -> (f64, f64) {
     (point.x, point.y)
@@ -149,44 +136,37 @@ pub fn run(args: Args) -> Result<()> {
         Some(path) => Robot::load(path)?,
         None => Robot::default_machine(),
     };
-    let samples = sample_box(&robot, args.per_axis)?;
-    let margins = robot.linkage_margins()?;
-    let home = robot.home_lengths();
-    let home_state = robot.evaluate(&home)?;
-    let options = SolveOptions {
-        weights: Vector4::from_column_slice(&SQUARE_WEIGHTS),
-        ..SolveOptions::default()
+    let settings = Settings {
+        per_axis: args.per_axis,
+        square_side_m: args.square_side,
+        cap_area_m2: args.cap_area,
+        rod_area_m2: args.rod_area,
     };
-    let square = trace_square(
-        &robot,
-        &home,
-        args.square_side,
-        SQUARE_POINTS_PER_SIDE,
-        &options,
-    )
-    .with_context(|| {
-        format!(
-            "tracing the {} m square from the home pose",
-            args.square_side
-        )
-    })?;
-    let dynamics = Dynamics::new(&robot);
-    let envelope = dynamics.gravity_envelope(args.per_axis.min(9))?;
+    let study = workspace::run(&robot, &settings)?;
+    let png = out.path("workspace.png");
+    let mut panels = reach_panels(&robot, &study, args.pitch_band)?;
+    panels.extend(square_panels(&robot, &study));
+    save_png(&png, &panels, 2, (1000, 800))?;
+    let csv = out.path("workspace.csv");
+    write_samples(&csv, &study.samples)?;
+    let square_csv = out.path("square.csv");
+    write_square(&square_csv, &study)?;
+    let json_path = out.path("workspace.json");
+    output::write_atomically(
+        &json_path,
+        serde_json::to_string_pretty(&serde_json::to_value(study.report(&robot))?)?,
+    )?;
+    print_summary(&study, &args);
+    for path in [&png, &csv, &square_csv, &json_path] {
+        println!("  wrote {}", path.display());
+    }
+    Ok(())
+}
 
-    // Poses to draw: home and three extremes of the sampled set.
-    let pick = |key: &dyn Fn(&WorkspaceSample) -> f64| {
-        samples
-            .iter()
-            .max_by(|a, b| key(a).total_cmp(&key(b)))
-            .map(|s| s.joints)
-            .unwrap_or(home_state.joints)
-    };
-    let poses = [
-        ("home", home_state.joints),
-        ("farthest forward", pick(&|s| s.pose.x)),
-        ("highest", pick(&|s| s.pose.y)),
-        ("lowest", pick(&|s| -s.pose.y)),
-    ];
+/// The reachable tool positions with the arm in its drawn poses, and those reachable within
+/// `pitch_band` degrees of the home pitch with the square.
+fn reach_panels(robot: &Robot, study: &Workspace, pitch_band: f64) -> Result<Vec<Panel>> {
+    let samples = &study.samples;
     let mut all = Panel::new(
         format!("{}: reachable tool positions (all pitches)", robot.name()),
         "x [m]",
@@ -194,28 +174,22 @@ pub fn run(args: Args) -> Result<()> {
     )
     .with(Series::points("", samples.iter().map(|s| (s.pose.x, s.pose.y)).collect()).with_color(7));
     all.equal_aspect = true;
-    let mut drawn = Vec::new();
-    for (i, (label, joints)) in poses.iter().enumerate() {
-        let skeleton = robot.skeleton(joints)?;
-        all.series.extend(arm_series(&robot, &skeleton, label, i));
-        drawn.push(json!({
-            "label": label,
-            "joints_deg": joints.iter().map(|q| q.to_degrees()).collect::<Vec<_>>(),
-            "tool_pose": { "x_m": skeleton.tool_point.x, "z_m": skeleton.tool_point.y },
-        }));
+    for (i, pose) in study.poses.iter().enumerate() {
+        all.series
+            .extend(arm_series(robot, &pose.skeleton, pose.label, i));
     }
     all.series
         .push(Series::line("ground", vec![(-0.5, 0.0), (5.5, 0.0)]).with_color(5));
 
-    let pitch = home_state.pose.z;
-    let band = args.pitch_band.to_radians();
-    let square_xz: Vec<(f64, f64)> = square.poses.iter().map(|p| (p.x, p.y)).collect();
+    let pitch = study.home_pose[2];
+    let band = pitch_band.to_radians();
+    let square_xz: Vec<(f64, f64)> = study.square.poses.iter().map(|p| (p.x, p.y)).collect();
     let mut slice = Panel::new(
         format!(
             "reachable at pitch {:.0} ± {:.0} deg, {} m square",
             pitch.to_degrees(),
-            args.pitch_band,
-            args.square_side
+            pitch_band,
+            study.settings.square_side_m
         ),
         "x [m]",
         "z [m]",
@@ -234,18 +208,17 @@ pub fn run(args: Args) -> Result<()> {
     .with(Series::line("square", square_xz).with_color(1));
     slice.equal_aspect = true;
     slice.series.extend(arm_series(
-        &robot,
-        &robot.skeleton(&home_state.joints)?,
+        robot,
+        &robot.skeleton(&study.home_joints)?,
         "home",
         0,
     ));
+    Ok(vec![all, slice])
+}
 
-    // Strokes along the square.
-    let mut distance = vec![0.0];
-    for w in square.poses.windows(2) {
-        let last = distance.last().copied().unwrap_or(0.0);
-        distance.push(last + ((w[1].x - w[0].x).powi(2) + (w[1].y - w[0].y).powi(2)).sqrt());
-    }
+/// The cylinder strokes and the gravity-holding cylinder forces along the square.
+fn square_panels(robot: &Robot, study: &Workspace) -> [Panel; 2] {
+    let distance = &study.square_distance_m;
     let (low, high) = (robot.cylinder_min(), robot.cylinder_max());
     let mut strokes = Panel::new(
         "cylinder strokes along the square (W = diag(100, 100, 1, 1))",
@@ -256,7 +229,7 @@ pub fn run(args: Args) -> Result<()> {
     for i in 0..4 {
         let points = distance
             .iter()
-            .zip(&square.lengths)
+            .zip(&study.square.lengths)
             .map(|(s, l)| (*s, 1e3 * (l[i] - low[i])))
             .collect();
         strokes
@@ -282,109 +255,53 @@ pub fn run(args: Args) -> Result<()> {
         "distance along the square [m]",
         "F = xi^T g(q) [kN]",
     );
-    let mut square_forces = Vec::with_capacity(square.lengths.len());
-    for lengths in &square.lengths {
-        square_forces.push(dynamics.gravity_cylinder_forces(lengths)?);
-    }
     for i in 0..4 {
         let points = distance
             .iter()
-            .zip(&square_forces)
+            .zip(&study.square_forces_n)
             .map(|(s, f)| (*s, f[i] / 1e3))
             .collect();
         loads
             .series
             .push(Series::line(format!("cylinder {}", i + 1), points).with_color(i));
     }
+    [strokes, loads]
+}
 
-    let png = out.path("workspace.png");
-    save_png(&png, &[all, slice, strokes, loads], 2, (1000, 800))?;
-    let csv = out.path("workspace.csv");
-    write_samples(&csv, &samples)?;
-    let square_csv = out.path("square.csv");
+fn write_square(path: &Path, study: &Workspace) -> Result<()> {
+    let mut file = AtomicFile::create(path)?;
+    writeln!(file, "distance_m,x_m,z_m,pitch_rad,L1_m,L2_m,L3_m,L4_m")?;
+    let square = &study.square;
+    for ((s, p), l) in study
+        .square_distance_m
+        .iter()
+        .zip(&square.poses)
+        .zip(&square.lengths)
     {
-        let mut file = AtomicFile::create(&square_csv)?;
-        writeln!(file, "distance_m,x_m,z_m,pitch_rad,L1_m,L2_m,L3_m,L4_m")?;
-        for ((s, p), l) in distance.iter().zip(&square.poses).zip(&square.lengths) {
-            writeln!(
-                file,
-                "{s},{},{},{},{},{},{},{}",
-                p.x, p.y, p.z, l[0], l[1], l[2], l[3]
-            )?;
-        }
-        file.commit()?;
+        writeln!(
+            file,
+            "{s},{},{},{},{},{},{},{}",
+            p.x, p.y, p.z, l[0], l[1], l[2], l[3]
+        )?;
     }
+    file.commit()
+}
 
-    let reach_x = samples
-        .iter()
-        .map(|s| s.pose.x)
-        .fold(f64::NEG_INFINITY, f64::max);
-    let (z_min, z_max) = samples
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), s| {
-            (a.min(s.pose.y), b.max(s.pose.y))
-        });
-    let forces: Vec<_> = (0..4)
-        .map(|i| {
-            let (push, push_at) = envelope.max_compression[i];
-            let (pull, pull_at) = envelope.max_tension[i];
-            json!({
-                "cylinder": i + 1,
-                "max_push_kN": push / 1e3,
-                "max_push_at_lengths_m": if push > 0.0 { json!(push_at.as_slice()) } else { json!(null) },
-                "cap_side_pressure_bar": push / args.cap_area / 1e5,
-                "max_pull_kN": pull / 1e3,
-                "max_pull_at_lengths_m": if pull > 0.0 { json!(pull_at.as_slice()) } else { json!(null) },
-                "rod_side_pressure_bar": pull / args.rod_area / 1e5,
-            })
-        })
-        .collect();
-    let summary = json!({
-        "machine": robot.name(),
-        "samples": samples.len(),
-        "reach_forward_m": reach_x,
-        "tool_height_range_m": [z_min, z_max],
-        "cylinder_min_m": robot.cylinder_min().as_slice(),
-        "cylinder_max_m": robot.cylinder_max().as_slice(),
-        "joint_range_deg": margins.joint_range.iter().map(|r| degrees(*r)).collect::<Vec<_>>(),
-        "smallest_linkage_angle_deg": margins.min_angle.iter().map(|a| a.to_degrees()).collect::<Vec<_>>(),
-        "tool_linkage_margins_deg": {
-            "cylinder_triangle": margins.tool.cylinder.to_degrees(),
-            "theta1": margins.tool.theta1.to_degrees(),
-            "beta1": margins.tool.beta1.to_degrees(),
-            "beta2": margins.tool.beta2.to_degrees(),
-            "rocker_transmission": margins.tool.rocker_transmission.to_degrees(),
-            "tool_transmission": margins.tool.tool_transmission.to_degrees(),
-        },
-        "gravity_holding_forces": forces,
-        "gravity_envelope_samples": envelope.samples,
-        "pressure_areas_m2": { "cap": args.cap_area, "rod": args.rod_area },
-        "home": {
-            "lengths_m": home.as_slice(),
-            "joints_deg": home_state.joints.iter().map(|q| q.to_degrees()).collect::<Vec<_>>(),
-            "pose": { "x_m": home_state.pose.x, "z_m": home_state.pose.y, "pitch_deg": pitch.to_degrees() },
-        },
-        "square": {
-            "side_m": args.square_side,
-            "start": "home pose, lower-left corner, counter-clockwise",
-            "null_space_weights": SQUARE_WEIGHTS,
-            "min_stroke_margin_mm": square.min_margin.iter().map(|m| m * 1e3).collect::<Vec<_>>(),
-        },
-        "poses_drawn": drawn,
-    });
-    let json_path = out.path("workspace.json");
-    output::write_atomically(&json_path, serde_json::to_string_pretty(&summary)?)?;
-
+/// The printed summary: reach, per cylinder its joint range, linkage margin, gravity-holding
+/// forces (kN, and bar over the piston areas) and square margin (mm), the home pose.
+fn print_summary(study: &Workspace, args: &Args) {
+    let [z_min, z_max] = study.tool_height_range_m();
     println!(
         "{}: reach {:.2} m forward, tool height {:.2} .. {:.2} m",
-        robot.name(),
-        reach_x,
+        study.machine,
+        study.reach_forward_m(),
         z_min,
         z_max
     );
+    let margins = &study.margins;
     for i in 0..4 {
-        let (push, _) = envelope.max_compression[i];
-        let (pull, _) = envelope.max_tension[i];
+        let (push, _) = study.envelope.max_compression[i];
+        let (pull, _) = study.envelope.max_tension[i];
         println!(
             "  cylinder {}: joint {:6.1} .. {:6.1} deg, smallest linkage angle {:5.1} deg, gravity push {:5.1} kN ({:4.0} bar cap side), pull {:5.1} kN ({:4.0} bar rod side), square margin {:4.0} mm",
             i + 1,
@@ -395,20 +312,15 @@ pub fn run(args: Args) -> Result<()> {
             push / args.cap_area / 1e5,
             pull / 1e3,
             pull / args.rod_area / 1e5,
-            square.min_margin[i] * 1e3,
+            study.square.min_margin[i] * 1e3,
         );
     }
+    let [x, z, pitch] = study.home_pose;
     println!(
-        "  home: x {:.3} m, z {:.3} m, pitch {:.1} deg; square {} m from there",
-        home_state.pose.x,
-        home_state.pose.y,
+        "  home: x {x:.3} m, z {z:.3} m, pitch {:.1} deg; square {} m from there",
         pitch.to_degrees(),
         args.square_side
     );
-    for path in [&png, &csv, &square_csv, &json_path] {
-        println!("  wrote {}", path.display());
-    }
-    Ok(())
 }
 
 #[cfg(test)]
@@ -440,7 +352,7 @@ mod tests {
             serde_json::from_str(&std::fs::read_to_string(out.join("workspace.json"))?)?;
         assert_eq!(summary["samples"], 81);
         assert!(
-            summary["square"]["min_stroke_margin_mm"][0]
+            summary["square"]["min_stroke_margin_m"][0]
                 .as_f64()
                 .is_some_and(|m| m > 0.0)
         );

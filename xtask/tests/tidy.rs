@@ -101,6 +101,8 @@ const LAYERS: &[(&str, &[&str])] = &[
         "studies",
         &[
             "arm-control",
+            "arm-dynamics",
+            "arm-kinematics",
             "config-io",
             "ik-qp",
             "sensitivity",
@@ -754,7 +756,7 @@ const FILE_BUDGETS: [(&str, usize); 7] = [
 ];
 
 /// Functions over [`FUNCTION_LINES`] (file, name) and their budgets, under the same rule.
-const FUNCTION_BUDGETS: [(&str, &str, usize); 16] = [
+const FUNCTION_BUDGETS: [(&str, &str, usize); 15] = [
     (
         "crates/arm-control/src/supervisor/mod.rs",
         "screen_with_pressures",
@@ -774,7 +776,6 @@ const FUNCTION_BUDGETS: [(&str, &str, usize); 16] = [
     ("crates/sim-harness/src/stability/map.rs", "map", 193),
     ("xtask/src/faults.rs", "plots", 194),
     ("xtask/src/square.rs", "plots", 240),
-    ("xtask/src/workspace.rs", "run", 283),
 ];
 
 /// The functions of a rustfmt-formatted source and their lengths in lines (from the `fn` line

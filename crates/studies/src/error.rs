@@ -35,6 +35,21 @@ pub enum Error {
     /// A design, a table or an analysis of the sensitivity studies failed.
     #[error(transparent)]
     Sensitivity(#[from] sensitivity::Error),
+    /// The square of the workspace study left the reachable set.
+    #[error("tracing the {side_m} m square from the home pose")]
+    Square {
+        /// The square's side \[m\].
+        side_m: f64,
+        /// Why the pose solver failed.
+        #[source]
+        source: arm_kinematics::Error,
+    },
+    /// The robot's kinematics failed (a bad description, a pose outside the linkage's domain).
+    #[error(transparent)]
+    Kinematics(#[from] arm_kinematics::Error),
+    /// The robot's dynamics failed.
+    #[error(transparent)]
+    Dynamics(#[from] arm_dynamics::Error),
     /// A scenario, the simulated machine or the controller failed.
     #[error(transparent)]
     Simulation(#[from] sim_harness::Error),

@@ -28,6 +28,10 @@
 //! - [`robustness`]: the whole machine's Morris screening and Monte Carlo run of the closed
 //!   loop, whole or by shard; [`robustness::plan`], [`robustness::evaluate`] and
 //!   [`robustness::report`] ([`robustness::RobustnessReport`], [`robustness::ShardReport`]).
+//! - [`workspace`]: the machine at a glance: the cylinder box sampled, the linkage margins, the
+//!   gravity-holding cylinder forces (eqs 3.49-3.56) and a square traced from the home pose;
+//!   [`workspace::run`] returns a [`workspace::Workspace`], its summary
+//!   [`workspace::Workspace::report`].
 //! - [`Error`]: every failure names its field or file.
 //!
 //! rand and rand_chacha draw the walls' approaches from seeded streams; rayon runs the rows in parallel (results written back by index, identical for any thread
@@ -42,5 +46,6 @@ pub mod robustness;
 pub mod safety;
 pub mod tipping;
 pub mod walls;
+pub mod workspace;
 
 pub use error::{Error, Result};
