@@ -16,11 +16,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
-use serde::Serialize;
 use sim_harness::arm_control::supervisor::{EventKind, Mode};
 use sim_harness::closed_loop::{self, Record, RunResult, SupervisionRecord};
-use sim_harness::report::{FaultReport, Violations};
 use sim_harness::scenario::Setup;
+use studies::faults::{self, CaseReport, Settings, Supervision};
 
 use crate::plot::{Panel, Series, save_png};
 use crate::{output, progress};
@@ -59,34 +58,6 @@ const CASE_FILES: [&str; 5] = [
 const MM: f64 = 1e3;
 const BAR: f64 = 1e-5;
 const L_MIN: f64 = 6e4; // m^3/s -> L/min
-
-/// The figures of the run without the supervisor (sensor checks and safe stop off; the
-/// command and flow-reference guards stay on).
-#[derive(Debug, Clone, Serialize)]
-struct Unsupervised {
-    completed: bool,
-    stop_reason: Option<String>,
-    max_position_error_m: [f64; 3],
-    worst_violation: Violations,
-}
-
-/// One case of `report.json`.
-#[derive(Debug, Clone, Serialize)]
-struct CaseReport {
-    #[serde(flatten)]
-    supervised: FaultReport,
-    without_supervisor: Option<Unsupervised>,
-}
-
-fn run_setup(setup: &Setup, label: &str) -> Result<RunResult> {
-    let bar = progress::bar(1000, label);
-    let result = closed_loop::run(setup, &mut |fraction| {
-        bar.set_position((fraction * 1000.0) as u64);
-    })
-    .with_context(|| format!("running fault case {}", setup.scenario.name))?;
-    bar.finish_and_clear();
-    Ok(result)
-}
 
 fn time_series(
     result: &RunResult,
@@ -150,12 +121,28 @@ fn cylinder_of(setup: &Setup, result: &RunResult) -> usize {
     }
 }
 
+/// Draws `signals.png` and `xz_path.png` of a case into `dir`; returns their names.
 fn plots(
     setup: &Setup,
     result: &RunResult,
     unsupervised: Option<&RunResult>,
     dir: &Path,
 ) -> Result<Vec<String>> {
+    let mut panels = tracking_panels(setup, result, unsupervised).to_vec();
+    panels.extend(hydraulic_panels(setup, result));
+    save_png(&dir.join("signals.png"), &panels, 2, (760, 380))?;
+    let xz = xz_panel(&setup.scenario.name, result, unsupervised);
+    save_png(&dir.join("xz_path.png"), &[xz], 1, (800, 700))?;
+    Ok(vec!["signals.png".into(), "xz_path.png".into()])
+}
+
+/// The error against the controller's reference (with the fault window and the safe stop),
+/// the same with and without the supervisor, and the length of the cylinder the case is about.
+fn tracking_panels(
+    setup: &Setup,
+    result: &RunResult,
+    unsupervised: Option<&RunResult>,
+) -> [Panel; 3] {
     let name = &setup.scenario.name;
     let c = cylinder_of(setup, result);
     let error =
@@ -230,6 +217,12 @@ fn plots(
         let pad = (0.3 * (hi - lo)).max(60.0);
         length_panel.y_range = Some((lo - pad, hi + pad));
     }
+    [error_panel, comparison, length_panel]
+}
+
+/// The valve flow references, their sum against the pump, the load-sensing margin and the
+/// operator's command.
+fn hydraulic_panels(setup: &Setup, result: &RunResult) -> [Panel; 4] {
     let mut flows = Panel::new("valve flow references (MPC)", "time [s]", "flow [L/min]");
     for i in 0..4 {
         flows = flows.with(time_series(
@@ -302,21 +295,11 @@ fn plots(
     .with(time_series(result, "accepted pitch", |_, s| {
         s.accepted_command[2]
     }));
-    save_png(
-        &dir.join("signals.png"),
-        &[
-            error_panel,
-            comparison,
-            length_panel,
-            flows,
-            pump,
-            margin,
-            command,
-        ],
-        2,
-        (760, 380),
-    )?;
+    [flows, pump, margin, command]
+}
 
+/// The tool's path in XZ against the controller's reference, and without the supervisor.
+fn xz_panel(name: &str, result: &RunResult, unsupervised: Option<&RunResult>) -> Panel {
     let path_of = |r: &RunResult, label: &str| {
         Series::line(
             label,
@@ -341,18 +324,7 @@ fn plots(
         xz = xz.with(path_of(u, "tool without supervisor").with_color(5));
     }
     xz.equal_aspect = true;
-    save_png(&dir.join("xz_path.png"), &[xz], 1, (800, 700))?;
-    Ok(vec!["signals.png".into(), "xz_path.png".into()])
-}
-
-fn unsupervised_figures(setup: &Setup, result: &RunResult, recovered: f64) -> Unsupervised {
-    let report = FaultReport::new(setup, result, recovered);
-    Unsupervised {
-        completed: report.completed,
-        stop_reason: report.stop_reason,
-        max_position_error_m: report.max_position_error_m,
-        worst_violation: report.worst_violation,
-    }
+    xz
 }
 
 /// Runs one case (loaded and checked, its folder `dir` emptied of its files) and writes its
@@ -363,15 +335,22 @@ fn run_case(
     args: &Args,
 ) -> Result<(CaseReport, Vec<String>)> {
     let setup = &case.setup;
-    let recovered = args.recovered_error_mm / MM;
-    let result = run_setup(setup, &crate::text::name(&setup.scenario.name))?;
-    let unsupervised = if args.no_comparison {
-        None
-    } else {
-        let mut bare = setup.clone();
-        bare.scenario.supervisor.enabled = false;
-        Some(run_setup(&bare, "unsupervised")?)
+    let settings = Settings {
+        recovered_error_m: args.recovered_error_mm / MM,
+        comparison: !args.no_comparison,
     };
+    let mut bar = progress::bar(1000, &crate::text::name(&setup.scenario.name));
+    let mut supervised = true;
+    let run = faults::run(setup, &settings, &mut |which, fraction| {
+        if supervised && which == Supervision::Off {
+            bar.finish_and_clear();
+            bar = progress::bar(1000, "unsupervised");
+            supervised = false;
+        }
+        bar.set_position((fraction * 1000.0) as u64);
+    })?;
+    bar.finish_and_clear();
+    let (result, unsupervised) = (&run.supervised, &run.unsupervised);
     output::with_partial(&dir.join("trajectory.csv"), |partial| {
         Ok(closed_loop::write_csv(&result.records, partial)?)
     })?;
@@ -381,13 +360,8 @@ fn run_case(
             partial,
         )?)
     })?;
-    let files = plots(setup, &result, unsupervised.as_ref(), dir)?;
-    let report = CaseReport {
-        supervised: FaultReport::new(setup, &result, recovered),
-        without_supervisor: unsupervised
-            .as_ref()
-            .map(|u| unsupervised_figures(setup, u, recovered)),
-    };
+    let files = plots(setup, result, unsupervised.as_ref(), dir)?;
+    let report = run.report;
     output::write_atomically(
         &dir.join("report.json"),
         &serde_json::to_string_pretty(&report)?,

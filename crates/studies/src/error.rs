@@ -35,6 +35,15 @@ pub enum Error {
     /// A design, a table or an analysis of the sensitivity studies failed.
     #[error(transparent)]
     Sensitivity(#[from] sensitivity::Error),
+    /// A fault case's closed-loop run failed.
+    #[error("running fault case {case}")]
+    Case {
+        /// The case's name.
+        case: String,
+        /// Why the run failed.
+        #[source]
+        source: Box<sim_harness::Error>,
+    },
     /// The square of the workspace study left the reachable set.
     #[error("tracing the {side_m} m square from the home pose")]
     Square {

@@ -15,6 +15,8 @@
 //!   (random pose, direction, speed, payload, sensor noise, both controllers);
 //!   [`walls::run`] returns a [`walls::WallsReport`] (penetration, stopping distance, slide,
 //!   chatter per approach).
+//! - [`faults`]: the fault cases through the closed loop with and without the supervisor;
+//!   [`faults::run`] returns both runs and their [`faults::CaseReport`].
 //! - [`lookahead`]: the operator look-ahead's trade-off; [`lookahead::run`] sweeps the added
 //!   delay of three shaping families ([`lookahead::Family`]) and returns one [`lookahead::Row`]
 //!   per run (contour and time-indexed errors).
@@ -41,6 +43,7 @@
 pub mod end_stop;
 pub mod error;
 pub mod estimators;
+pub mod faults;
 pub mod lookahead;
 pub mod robustness;
 pub mod safety;

@@ -208,3 +208,53 @@ fn the_meter_out_gain_keeps_cylinder_3_out_of_its_lower_end() {
         .fold(f64::INFINITY, f64::min);
     assert!(closest < 5e-3, "{closest}");
 }
+
+/// A NaN on one length sensor from 1.2 s: with the supervisor the NaN is caught at once and the
+/// arm held in a safe stop; the unsupervised run is the same scenario with the supervisor off (its figures those of a
+/// plain closed-loop run of it), and the progress reports cover both runs in order.
+#[test]
+fn a_fault_case_runs_with_and_without_the_supervisor() {
+    use arm_control::supervisor::EventKind;
+    use studies::faults::{self, Supervision};
+    let setup = Setup::load(&root().join("scenarios/faults/sensor_nan.ron")).expect("the case");
+    let settings = faults::Settings {
+        recovered_error_m: 0.01,
+        comparison: true,
+    };
+    let mut seen = Vec::new();
+    let case = faults::run(&setup, &settings, &mut |which, _| {
+        if seen.last() != Some(&which) {
+            seen.push(which);
+        }
+    })
+    .expect("the case");
+    assert_eq!(seen, [Supervision::On, Supervision::Off]);
+    let report = &case.report;
+    let start = setup.scenario.faults[0].start_s;
+    let first = report.supervised.first_detection_s.expect("a detection");
+    assert!((first - start).abs() < 1e-9, "{first} {start}");
+    assert!(report.supervised.safe_stop_intervals > 0);
+    assert!(
+        report
+            .supervised
+            .detected
+            .contains(&EventKind::SensorNonFinite),
+        "{:?}",
+        report.supervised.detected
+    );
+    let mut bare = setup.clone();
+    bare.scenario.supervisor.enabled = false;
+    let plain = closed_loop::run(&bare, &mut |_| {}).expect("the bare run");
+    let without = report.without_supervisor.as_ref().expect("the comparison");
+    assert_eq!(without.completed, plain.summary.completed);
+    let unsupervised = case.unsupervised.as_ref().expect("its run");
+    assert_eq!(unsupervised.records.len(), plain.records.len());
+    let bad = faults::Settings {
+        recovered_error_m: -1.0,
+        comparison: false,
+    };
+    let e = faults::run(&setup, &bad, &mut |_, _| {})
+        .expect_err("a negative bound")
+        .to_string();
+    assert!(e.contains("recovered_error_m") && e.contains("-1"), "{e}");
+}
