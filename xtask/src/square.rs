@@ -94,17 +94,43 @@ fn per_cylinder(
         .collect()
 }
 
-/// Draws the figures of one case into `dir`.
+/// The figures of one case as they are written: the folder and the files so far.
+struct Figures<'a> {
+    dir: &'a Path,
+    written: Vec<String>,
+}
+
+impl Figures<'_> {
+    fn save(
+        &mut self,
+        file: &str,
+        panels: &[Panel],
+        columns: usize,
+        size: (u32, u32),
+    ) -> Result<()> {
+        save_png(&self.dir.join(file), panels, columns, size)?;
+        self.written.push(file.to_owned());
+        Ok(())
+    }
+}
+
+/// Draws the figures of one case into `dir`; returns the files written.
 fn plots(result: &RunResult, dir: &Path) -> Result<Vec<String>> {
+    let mut figures = Figures {
+        dir,
+        written: Vec::new(),
+    };
+    path_figures(result, &mut figures)?;
+    error_figures(result, &mut figures)?;
+    motion_figures(result, &mut figures)?;
+    hydraulic_figures(result, &mut figures)?;
+    Ok(figures.written)
+}
+
+/// Fig 4.10, the path in XZ, and its corners magnified.
+fn path_figures(result: &RunResult, figures: &mut Figures<'_>) -> Result<()> {
     let r = &result.records;
     let name = &result.summary.case;
-    let mut written = Vec::new();
-    let mut save = |file: &str, panels: &[Panel], columns: usize, size: (u32, u32)| -> Result<()> {
-        save_png(&dir.join(file), panels, columns, size)?;
-        written.push(file.to_owned());
-        Ok(())
-    };
-
     // Fig 4.10: the path in XZ.
     let xz = |p: &Record| (p.pose[0], p.pose[1]);
     let xz_ref = |p: &Record| (p.reference[0], p.reference[1]);
@@ -112,7 +138,7 @@ fn plots(result: &RunResult, dir: &Path) -> Result<Vec<String>> {
         .with(Series::line("simulated", r.iter().map(xz).collect()))
         .with(Series::dashed("reference", r.iter().map(xz_ref).collect()).with_color(1));
     path.equal_aspect = true;
-    save("xz_path.png", &[path], 1, (900, 800))?;
+    figures.save("xz_path.png", &[path], 1, (900, 800))?;
 
     // The corners, where the error is made, magnified: +-20 mm around each point where the
     // operator's command turns.
@@ -152,9 +178,15 @@ fn plots(result: &RunResult, dir: &Path) -> Result<Vec<String>> {
         })
         .collect();
     if !corners.is_empty() {
-        save("xz_corners.png", &corners, 2, (520, 500))?;
+        figures.save("xz_corners.png", &corners, 2, (520, 500))?;
     }
 
+    Ok(())
+}
+
+/// Fig 4.11-4.12: position and velocity tracking errors.
+fn error_figures(result: &RunResult, figures: &mut Figures<'_>) -> Result<()> {
+    let r = &result.records;
     // Fig 4.11-4.12: position and velocity tracking errors, in the frame the operator commands
     // (the base frame but in tool-frame mode).
     let s = &result.summary;
@@ -166,7 +198,7 @@ fn plots(result: &RunResult, dir: &Path) -> Result<Vec<String>> {
     } else {
         format!(" ({} frame)", s.error_frame)
     };
-    save(
+    figures.save(
         "position_error.png",
         &[
             Panel::new(
@@ -189,7 +221,7 @@ fn plots(result: &RunResult, dir: &Path) -> Result<Vec<String>> {
         1,
         (1100, 380),
     )?;
-    save(
+    figures.save(
         "velocity_error.png",
         &[Panel::new(
             format!(
@@ -205,8 +237,14 @@ fn plots(result: &RunResult, dir: &Path) -> Result<Vec<String>> {
         (1100, 420),
     )?;
 
+    Ok(())
+}
+
+/// Fig 4.13-4.16: cylinder and cartesian positions and velocities.
+fn motion_figures(result: &RunResult, figures: &mut Figures<'_>) -> Result<()> {
+    let r = &result.records;
     // Fig 4.13-4.14: cylinder positions and velocities.
-    save(
+    figures.save(
         "cylinder_positions.png",
         &per_cylinder(
             r,
@@ -219,7 +257,7 @@ fn plots(result: &RunResult, dir: &Path) -> Result<Vec<String>> {
         2,
         (700, 360),
     )?;
-    save(
+    figures.save(
         "cylinder_velocities.png",
         &per_cylinder(
             r,
@@ -239,7 +277,7 @@ fn plots(result: &RunResult, dir: &Path) -> Result<Vec<String>> {
             .with(series(r, "tool", move |p| p.pose[j] * scale))
             .with(dashed(r, "reference", move |p| p.reference[j] * scale).with_color(1))
     };
-    save(
+    figures.save(
         "cartesian_position.png",
         &[
             coord(0, "x", "x [m]", 1.0),
@@ -254,13 +292,21 @@ fn plots(result: &RunResult, dir: &Path) -> Result<Vec<String>> {
             .with(series(r, "tool", move |p| p.task_velocity[j]))
             .with(dashed(r, "command", move |p| p.command[j]).with_color(1))
     };
-    save(
+    figures.save(
         "cartesian_velocity.png",
         &[vel(0, "x velocity"), vel(1, "z velocity")],
         1,
         (1100, 340),
     )?;
 
+    Ok(())
+}
+
+/// Fig 4.17-4.21: valve flows, their sum against the pump, pressures, and the deviation from
+/// the desired lengths.
+fn hydraulic_figures(result: &RunResult, figures: &mut Figures<'_>) -> Result<()> {
+    let r = &result.records;
+    let s = &result.summary;
     // Fig 4.17: valve flows against their references.
     let flows: Vec<Panel> = (0..4)
         .map(|i| {
@@ -280,11 +326,11 @@ fn plots(result: &RunResult, dir: &Path) -> Result<Vec<String>> {
             .with(series(r, "valve flow (plant)", move |p| p.valve_flows[i] * L_MIN).with_color(0))
         })
         .collect();
-    save("valve_flows.png", &flows, 2, (700, 360))?;
+    figures.save("valve_flows.png", &flows, 2, (700, 360))?;
 
     // Fig 4.18: the sum of flows against the pump limit.
     let limit = s.pump_flow_limit_m3_s * L_MIN;
-    save(
+    figures.save(
         "flow_sum.png",
         &[Panel::new(
             format!("sum of |valve flows|, pump limit {limit:.1} L/min"),
@@ -318,7 +364,7 @@ fn plots(result: &RunResult, dir: &Path) -> Result<Vec<String>> {
             .with(dashed(r, "P_s (supply)", |p| p.supply_pressure * BAR).with_color(2))
         })
         .collect();
-    save("pressures.png", &pressures, 2, (700, 360))?;
+    figures.save("pressures.png", &pressures, 2, (700, 360))?;
 
     // Fig 4.20-4.21: deviation from the desired lengths of the null-space objective.
     let desired = result.desired_lengths;
@@ -332,8 +378,8 @@ fn plots(result: &RunResult, dir: &Path) -> Result<Vec<String>> {
             (p.lengths[i] - desired[i]) * MM
         }));
     }
-    save("length_deviation.png", &[deviation], 1, (1100, 420))?;
-    Ok(written)
+    figures.save("length_deviation.png", &[deviation], 1, (1100, 420))?;
+    Ok(())
 }
 
 /// Runs one case with a progress bar and writes its files into `dir` (emptied of its files

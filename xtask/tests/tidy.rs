@@ -756,7 +756,7 @@ const FILE_BUDGETS: [(&str, usize); 7] = [
 ];
 
 /// Functions over [`FUNCTION_LINES`] (file, name) and their budgets, under the same rule.
-const FUNCTION_BUDGETS: [(&str, &str, usize); 14] = [
+const FUNCTION_BUDGETS: [(&str, &str, usize); 13] = [
     (
         "crates/arm-control/src/supervisor/mod.rs",
         "screen_with_pressures",
@@ -774,7 +774,6 @@ const FUNCTION_BUDGETS: [(&str, &str, usize); 14] = [
     ("crates/sim-harness/src/fault/mod.rs", "validate", 288),
     ("crates/sim-harness/src/report.rs", "new", 157),
     ("crates/sim-harness/src/stability/map.rs", "map", 193),
-    ("xtask/src/square.rs", "plots", 240),
 ];
 
 /// The functions of a rustfmt-formatted source and their lengths in lines (from the `fn` line
