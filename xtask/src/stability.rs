@@ -14,12 +14,11 @@
 
 use crate::workspace_root;
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::path::PathBuf;
 
-use anyhow::{Context, Result};
-use serde_json::json;
-use sim_harness::stability::{Analysis, MapSettings, StabilityMap, map, square_points};
+use anyhow::Result;
+use sim_harness::stability::{MapSettings, StabilityMap};
+use studies::stability::{self, Along, Report, boundary};
 
 use crate::args;
 use crate::output::{OutputDir, write_atomically};
@@ -48,7 +47,6 @@ pub struct Args {
 
 /// Runs `cargo xtask stability ...`.
 pub fn run(args: Args) -> Result<()> {
-    let started = Instant::now();
     let scenario = args
         .scenario
         .clone()
@@ -62,70 +60,21 @@ pub fn run(args: Args) -> Result<()> {
             .clone()
             .unwrap_or_else(|| workspace_root().join("target/stability")),
     )?;
-    let analysis = Analysis::load(&scenario)?;
-    let points = square_points(&analysis).context("the operating points")?;
     let settings = MapSettings {
         grid: args.grid,
         tau_range: (args.tau_range[0], args.tau_range[1]),
         area_range: (args.area_range[0], args.area_range[1]),
         ..MapSettings::default()
     };
-    let result = map(&analysis, &points, &settings)?;
-    let wall = started.elapsed().as_secs_f64();
-    write(&out, &scenario, &result, wall)?;
-    print_summary(&result, wall);
+    let report = stability::run(&scenario, &settings)?;
+    write(&out, &report)?;
+    print_summary(&report);
     println!("wrote {}", out.dir().display());
     Ok(())
 }
 
-/// Which ratio varies along a line of the grid (the other is held).
-#[derive(Debug, Clone, Copy)]
-enum Along {
-    /// Lines of constant tau ratio, the area ratio varying.
-    Area,
-    /// Lines of constant area ratio, the tau ratio varying.
-    Tau,
-}
-
-/// The `(tau ratio, area ratio)` points between grid neighbours along `along` where rho
-/// crosses 1 (interpolated in log rho over the log of the varying ratio), for one point and
-/// leakage 0.
-fn boundary(result: &StabilityMap, point: usize, along: Along) -> Vec<(f64, f64)> {
-    let leak0 = result.settings.leakages[0];
-    let lines = match along {
-        Along::Area => &result.tau_ratios,
-        Along::Tau => &result.area_ratios,
-    };
-    let mut out = Vec::new();
-    for &held in lines {
-        let row: Vec<(f64, f64)> = result
-            .grid
-            .iter()
-            .filter(|g| g.point == point && g.error.leakage == leak0)
-            .filter_map(|g| {
-                let (held_value, varying) = match along {
-                    Along::Area => (g.error.tau_ratio, g.error.area_ratio),
-                    Along::Tau => (g.error.area_ratio, g.error.tau_ratio),
-                };
-                (held_value == held).then_some((varying, g.spectrum.radius))
-            })
-            .collect();
-        for w in row.windows(2) {
-            let ((v0, r0), (v1, r1)) = (w[0], w[1]);
-            if (r0 - 1.0) * (r1 - 1.0) < 0.0 {
-                let f = (r0.ln()) / (r0.ln() - r1.ln());
-                let crossing = (v0.ln() + f * (v1.ln() - v0.ln())).exp();
-                out.push(match along {
-                    Along::Area => (held, crossing),
-                    Along::Tau => (crossing, held),
-                });
-            }
-        }
-    }
-    out
-}
-
-fn write(out: &OutputDir, scenario: &Path, result: &StabilityMap, wall: f64) -> Result<()> {
+fn write(out: &OutputDir, report: &Report) -> Result<()> {
+    let result = &report.map;
     let mut csv = String::from(
         "point,tau_ratio,area_ratio,leakage_m3_per_pa_s,spectral_radius,argument_rad,stable,feasible_error_m\n",
     );
@@ -188,32 +137,9 @@ fn write(out: &OutputDir, scenario: &Path, result: &StabilityMap, wall: f64) -> 
         )?;
     }
     write_atomically(&out.path("growth_checks.csv"), growth)?;
-    let boundaries: Vec<_> = (0..result.points.len())
-        .map(|p| {
-            json!({
-                "point": result.points[p].name,
-                "along_area": boundary(result, p, Along::Area),
-                "along_tau": boundary(result, p, Along::Tau),
-            })
-        })
-        .collect();
-    let json = json!({
-        "scenario": scenario.display().to_string(),
-        "settings": result.settings,
-        "points": result.points,
-        "gain_checks": result.gain_checks,
-        "tau_ratios": result.tau_ratios,
-        "area_ratios": result.area_ratios,
-        "boundary_rho_1": boundaries,
-        "leakage_radius_change": result.leakage_radius_change,
-        "decay_checks": result.decay_checks,
-        "growth_checks": result.growth_checks,
-        "grid": result.grid,
-        "timing": { "wall_time_s": wall },
-    });
     write_atomically(
         &out.path("stability.json"),
-        serde_json::to_string_pretty(&json)?,
+        serde_json::to_string_pretty(&serde_json::to_value(report)?)?,
     )?;
     plot(out, result)
 }
@@ -381,7 +307,8 @@ fn plot(out: &OutputDir, result: &StabilityMap) -> Result<()> {
     save_png(&out.path("stability_map.png"), &panels, 3, (640, 480))
 }
 
-fn print_summary(result: &StabilityMap, wall: f64) {
+fn print_summary(report: &Report) {
+    let (result, wall) = (&report.map, report.wall_time_s);
     for (p, point) in result.points.iter().enumerate() {
         let check = &result.gain_checks[p];
         let edge = boundary(result, p, Along::Tau);
@@ -442,81 +369,4 @@ fn print_summary(result: &StabilityMap, wall: f64) {
         "leakage changes rho by at most {:.1e}; {:.1} s",
         result.leakage_radius_change, wall
     );
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// A 2 x 2 map of the nominal square in seconds: the MPC gain equals the solver's answer,
-    /// the nominal loop is stable, leakage leaves the eigenvalues alone, and every simulation
-    /// check's measured factor matches its spectral radius.
-    #[test]
-    fn small_map_agrees_with_simulation() {
-        let analysis =
-            Analysis::load(&workspace_root().join("scenarios/square/nominal.ron")).expect("loads");
-        let points = square_points(&analysis).expect("points");
-        let settings = MapSettings {
-            grid: 2,
-            feasibility_intervals: 50,
-            ..MapSettings::default()
-        };
-        let result = map(&analysis, &points, &settings).expect("map");
-        for check in &result.gain_checks {
-            assert!(check.max_relative_error < 1e-9, "{check:?}");
-        }
-        assert!(result.leakage_radius_change < 1e-12);
-        let nominal = &result.decay_checks[0];
-        assert_eq!(nominal.error, sim_harness::stability::ModelError::NONE);
-        assert!(nominal.radius < 1.0);
-        assert_eq!(nominal.constrained_intervals, 0, "{nominal:?}");
-        let mut compared = 0;
-        for c in result
-            .decay_checks
-            .iter()
-            .filter(|c| c.constrained_intervals == 0)
-        {
-            // The controller's runs follow the linear loop's prediction over the same window,
-            // and decay where it is stable.
-            let relative = (c.measured_factor - c.predicted_factor).abs() / c.predicted_factor;
-            assert!(relative < 0.005, "{c:?}");
-            assert!((c.radius_at_kick - c.radius).abs() < 0.01, "{c:?}");
-            if c.radius < 0.999 {
-                assert!(c.measured_factor < 1.0, "{c:?}");
-            }
-            compared += 1;
-        }
-        assert!(compared >= 3, "{compared} unconstrained checks");
-
-        // At the unstable corner of the tau axis (64 times slower valve, rho 1.004), the
-        // controller's runs grow at the loop's rate. Tolerances: the growth rate ln|lambda| is
-        // 4e-3 per interval, so the decay checks' agreement of 0.12 % in the factor is 30 % of
-        // it; the fit's own bias on the exact linear prediction over the same window is a few
-        // per cent, and the loop changes with the pose over the window's 6 s of motion.
-        assert_eq!(result.growth_checks.len(), 1, "{:?}", result.growth_checks);
-        let g = &result.growth_checks[0];
-        assert_eq!(g.error.tau_ratio, 64.0);
-        assert!(
-            g.radius > 1.0 && (g.radius_at_kick - g.radius).abs() < 0.01 * (g.radius - 1.0) + 1e-4,
-            "{g:?}"
-        );
-        assert!(
-            g.window.1 - g.window.0 >= sim_harness::stability::MIN_GROWTH_WINDOW,
-            "{g:?}"
-        );
-        let rate = |r: f64| r.ln() / g.radius_at_kick.ln();
-        let (measured, argument) = g.measured_eigenvalue;
-        assert!(measured > 1.0, "the difference grows: {g:?}");
-        assert!(
-            (rate(measured) - 1.0).abs() < 0.3,
-            "measured rate {}: {g:?}",
-            rate(measured)
-        );
-        assert!((rate(g.predicted_eigenvalue.0) - 1.0).abs() < 0.1, "{g:?}");
-        assert!((argument / g.argument_at_kick - 1.0).abs() < 0.1, "{g:?}");
-        // Sample by sample the runs follow the linear loop while it holds.
-        let last = g.window.1;
-        let ratio = g.series[last] / g.predicted[last];
-        assert!((0.5..2.0).contains(&ratio), "{ratio}: {g:?}");
-    }
 }

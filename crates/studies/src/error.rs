@@ -35,6 +35,15 @@ pub enum Error {
     /// A design, a table or an analysis of the sensitivity studies failed.
     #[error(transparent)]
     Sensitivity(#[from] sensitivity::Error),
+    /// A stage of a study failed: `stage` says which.
+    #[error("{stage}")]
+    Stage {
+        /// What the study was doing.
+        stage: &'static str,
+        /// Why it failed.
+        #[source]
+        source: sim_harness::Error,
+    },
     /// A fault case's closed-loop run failed.
     #[error("running fault case {case}")]
     Case {

@@ -20,6 +20,8 @@
 //! - [`lookahead`]: the operator look-ahead's trade-off; [`lookahead::run`] sweeps the added
 //!   delay of three shaping families ([`lookahead::Family`]) and returns one [`lookahead::Row`]
 //!   per run (contour and time-indexed errors).
+//! - [`stability`]: the stability and feasibility map of the unconstrained MPC + CLIK loop;
+//!   [`stability::run`] returns a [`stability::Report`] (the map and its rho = 1 boundaries).
 //! - [`tipping`]: the tipping margin under three null-space objectives
 //!   ([`tipping::Objective`]); [`tipping::run`] returns a [`tipping::Run`] each (the margin over
 //!   time).
@@ -47,6 +49,7 @@ pub mod faults;
 pub mod lookahead;
 pub mod robustness;
 pub mod safety;
+pub mod stability;
 pub mod tipping;
 pub mod walls;
 pub mod workspace;
