@@ -319,7 +319,8 @@ fn study(args: &StudyArgs) -> Result<()> {
     )?;
     write_data(out.dir(), &result.analysis)?;
     // The figures show the RMSE in mm (its effects are in m per unit range in the files).
-    let figures = write_figures(out.dir(), &in_plot_units(&result.analysis), |m| {
+    let mm = |m: &str| if m == "rmse" { 1e3 } else { 1.0 };
+    let figures = write_figures(out.dir(), &in_plot_units(&result.analysis, mm), |m| {
         format!("{} per unit range", plot_unit(m))
     })?;
     // The summary last: it is there only when the rest is.
@@ -341,20 +342,21 @@ fn plot_unit(metric: &str) -> &'static str {
     }
 }
 
-/// A copy of `analysis` with the RMSE (effects, indices, convergence) in mm.
-fn in_plot_units(analysis: &MorrisAnalysis) -> MorrisAnalysis {
+/// A copy of `analysis` with every metric's effects, indices and convergence multiplied by
+/// `scale(metric)` (the factor from SI to the figures' unit).
+pub fn in_plot_units(analysis: &MorrisAnalysis, scale: impl Fn(&str) -> f64) -> MorrisAnalysis {
     let mut scaled = analysis.clone();
-    for metric in scaled.metrics.iter_mut().filter(|m| m.metric == "rmse") {
-        let to_mm = 1e3;
-        metric.effects.iter_mut().for_each(|e| *e *= to_mm);
+    for metric in &mut scaled.metrics {
+        let s = scale(&metric.metric);
+        metric.effects.iter_mut().for_each(|e| *e *= s);
         for i in &mut metric.indices {
-            i.mu *= to_mm;
-            i.mu_star *= to_mm;
-            i.sigma *= to_mm;
-            i.mu_star_conf *= to_mm;
+            i.mu *= s;
+            i.mu_star *= s;
+            i.sigma *= s;
+            i.mu_star_conf *= s;
         }
         for curve in &mut metric.convergence.mu_star {
-            curve.iter_mut().for_each(|v| *v *= to_mm);
+            curve.iter_mut().for_each(|v| *v *= s);
         }
     }
     scaled
@@ -430,8 +432,8 @@ fn lock_output(path: Option<&Path>) -> Result<Option<Lock>> {
     Ok(Some(lock))
 }
 
-/// Writes `table` (with its shard label, if any) to `path` atomically.
-fn write_table_file(path: &Path, table: &Table, label: Option<&ShardLabel>) -> Result<()> {
+/// Writes `table` (with its shard label, if any) to `path` atomically (also `robustness`'s).
+pub fn write_table_file(path: &Path, table: &Table, label: Option<&ShardLabel>) -> Result<()> {
     let mut file = AtomicFile::create(path)?;
     files::write_outputs(&mut file, table, label)
         .with_context(|| format!("writing {}", path.display()))?;

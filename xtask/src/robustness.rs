@@ -34,7 +34,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use sensitivity::files::ShardLabel;
-use sensitivity::morris::{DEFAULT_MAX_RUNS, DEFAULT_SEED, MorrisAnalysis};
+use sensitivity::morris::{DEFAULT_MAX_RUNS, DEFAULT_SEED};
 use sensitivity::{ParameterSpace, Scale, Shard, Table, files};
 use sim_harness::robustness::{METRIC_NAMES, RobustnessAnalysis, StudyDesign, metric_unit};
 use studies::robustness::{self, Plan, RobustnessReport, Settings, Timing, ranking};
@@ -290,32 +290,6 @@ fn plot_scale(metric: &str) -> f64 {
 /// The metrics with a Monte Carlo histogram.
 const HISTOGRAMS: [&str; 3] = ["max_error", "rms_error", "pump_energy"];
 
-/// A copy of `analysis` in the figures' units (errors in mm, energy in kJ).
-fn in_plot_units(analysis: &MorrisAnalysis) -> MorrisAnalysis {
-    let mut scaled = analysis.clone();
-    for metric in &mut scaled.metrics {
-        let s = plot_scale(&metric.metric);
-        metric.effects.iter_mut().for_each(|e| *e *= s);
-        for i in &mut metric.indices {
-            i.mu *= s;
-            i.mu_star *= s;
-            i.sigma *= s;
-            i.mu_star_conf *= s;
-        }
-        for curve in &mut metric.convergence.mu_star {
-            curve.iter_mut().for_each(|v| *v *= s);
-        }
-    }
-    scaled
-}
-
-fn write_table(path: &Path, table: &Table, label: Option<&ShardLabel>) -> Result<()> {
-    let mut file = AtomicFile::create(path)?;
-    files::write_outputs(&mut file, table, label)
-        .with_context(|| format!("writing {}", path.display()))?;
-    file.commit()
-}
-
 /// Writes the study's tables and figures; returns the figures.
 fn write_study(
     out: &OutputDir,
@@ -325,14 +299,16 @@ fn write_study(
     joined: &Table,
     analysis: &RobustnessAnalysis,
 ) -> Result<Vec<PathBuf>> {
-    write_table(&out.path("design.csv"), &design.inputs, None)?;
+    morris::write_table_file(&out.path("design.csv"), &design.inputs, None)?;
     let label = ShardLabel::new(Shard::new(0, 1)?, &design.inputs);
-    write_table(&out.path("outputs.csv"), outputs, Some(&label))?;
-    write_table(&out.path("monte_carlo.csv"), joined, None)?;
+    morris::write_table_file(&out.path("outputs.csv"), outputs, Some(&label))?;
+    morris::write_table_file(&out.path("monte_carlo.csv"), joined, None)?;
     morris::write_data(out.dir(), &analysis.morris)?;
-    let mut figures = morris::write_figures(out.dir(), &in_plot_units(&analysis.morris), |m| {
-        format!("{} per unit range", plot_unit(m))
-    })?;
+    let mut figures = morris::write_figures(
+        out.dir(),
+        &morris::in_plot_units(&analysis.morris, plot_scale),
+        |m| format!("{} per unit range", plot_unit(m)),
+    )?;
     for metric in HISTOGRAMS {
         let path = out.path(&format!("histogram_{metric}.png"));
         plot_histogram(&path, metric, &analysis.monte_carlo_outputs)?;
