@@ -309,55 +309,30 @@ pub struct ToolLinkage {
 }
 
 fn finite(field: &str, value: f64) -> Result<(), Error> {
-    if value.is_finite() {
-        Ok(())
-    } else {
-        Err(Error::invalid(
-            field,
-            config_io::readable_number(value),
-            "must be a finite number",
-        ))
-    }
+    config_io::field::finite(field, value)?;
+    Ok(())
 }
 
 fn positive(field: &str, value: f64) -> Result<(), Error> {
-    finite(field, value)?;
-    if value > 0.0 {
-        Ok(())
-    } else {
-        Err(Error::invalid(
-            field,
-            config_io::readable_number(value),
-            "must be > 0",
-        ))
-    }
+    config_io::field::positive(field, value)?;
+    Ok(())
 }
 
 fn non_negative(field: &str, value: f64) -> Result<(), Error> {
-    finite(field, value)?;
-    if value >= 0.0 {
-        Ok(())
-    } else {
-        Err(Error::invalid(
-            field,
-            config_io::readable_number(value),
-            "must be >= 0",
-        ))
-    }
+    config_io::field::non_negative(field, value)?;
+    Ok(())
 }
 
 /// A magnitude beyond any machine of this kind (a plausibility bound, not a design limit):
 /// refused so that a typing slip (`1e300` for `1.0`) does not run as a machine.
 fn at_most(field: &str, value: f64, max: f64, unit: &str) -> Result<(), Error> {
-    if value.abs() <= max {
-        Ok(())
-    } else {
-        Err(Error::invalid(
-            field,
-            config_io::readable_number(value),
-            format!("must be within {max} {unit} in magnitude (a physical machine)"),
-        ))
-    }
+    config_io::field::at_most(
+        field,
+        value,
+        max,
+        format!("must be within {max} {unit} in magnitude (a physical machine)"),
+    )?;
+    Ok(())
 }
 
 /// Longest base offset or link a robot may have \[m\].

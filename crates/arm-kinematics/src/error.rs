@@ -89,3 +89,13 @@ impl Error {
         }
     }
 }
+
+impl From<config_io::FieldError> for Error {
+    fn from(e: config_io::FieldError) -> Self {
+        Self::invalid(
+            e.field,
+            config_io::readable_number(e.value),
+            e.expected.into_owned(),
+        )
+    }
+}

@@ -15,6 +15,8 @@
 //!   Windows write one).
 //! - **I/O errors that say what was being done** ([`Action`]: reading or writing) and to which
 //!   path.
+//! - **One vocabulary for a bad field** ([`field`]): [`FieldError`] (field, value, expected) and
+//!   the checks `finite`, `positive`, `non_negative`, `within` and `at_most`.
 //!
 //! Each crate that reads a file keeps its own error type and wraps [`Error`] in a variant of it;
 //! the message is printed once ([`Error`] has no `source()`: its text already holds the cause, so
@@ -25,6 +27,10 @@
 //! format, so the path logic is not written again here.
 //!
 //! No thesis equations live here.
+
+pub mod field;
+
+pub use field::FieldError;
 
 use std::fmt;
 use std::io::Read as _;

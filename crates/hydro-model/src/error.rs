@@ -12,7 +12,7 @@ pub enum Error {
         /// The rejected value (SI units).
         value: f64,
         /// What was expected.
-        reason: &'static str,
+        reason: std::borrow::Cow<'static, str>,
     },
     /// The parameter set is inconsistent as a whole (for example no actuator at all, or a
     /// changed number of actuators on a running simulator).
@@ -79,41 +79,30 @@ pub enum Error {
 /// Result type of this crate.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
-/// Checks that `value` is finite and strictly positive.
+impl From<config_io::FieldError> for Error {
+    fn from(e: config_io::FieldError) -> Self {
+        Self::InvalidParameter {
+            field: e.field,
+            value: e.value,
+            reason: e.expected,
+        }
+    }
+}
+
+/// Checks that `value` is finite and strictly positive (`config_io::field::positive`).
 pub(crate) fn positive(field: &str, value: f64) -> Result<()> {
-    if value.is_finite() && value > 0.0 {
-        Ok(())
-    } else {
-        Err(Error::InvalidParameter {
-            field: field.to_owned(),
-            value,
-            reason: "must be finite and > 0",
-        })
-    }
+    config_io::field::positive(field, value)?;
+    Ok(())
 }
 
-/// Checks that `value` is finite and not negative.
+/// Checks that `value` is finite and not negative (`config_io::field::non_negative`).
 pub(crate) fn non_negative(field: &str, value: f64) -> Result<()> {
-    if value.is_finite() && value >= 0.0 {
-        Ok(())
-    } else {
-        Err(Error::InvalidParameter {
-            field: field.to_owned(),
-            value,
-            reason: "must be finite and >= 0",
-        })
-    }
+    config_io::field::non_negative(field, value)?;
+    Ok(())
 }
 
-/// Checks that `value` is finite.
+/// Checks that `value` is finite (`config_io::field::finite`).
 pub(crate) fn finite(field: &str, value: f64) -> Result<()> {
-    if value.is_finite() {
-        Ok(())
-    } else {
-        Err(Error::InvalidParameter {
-            field: field.to_owned(),
-            value,
-            reason: "must be finite",
-        })
-    }
+    config_io::field::finite(field, value)?;
+    Ok(())
 }

@@ -40,7 +40,7 @@ impl FirstOrderModel {
             return Err(Error::InvalidParameter {
                 field: "area_ratio".into(),
                 value: area_ratio,
-                reason: "must be < 1",
+                reason: "must be < 1".into(),
             });
         }
         positive("valve_time_constant", valve_time_constant)?;

@@ -552,7 +552,7 @@ impl HydraulicParameters {
             return Err(Error::InvalidParameter {
                 field: "pump.max_supply_pressure".into(),
                 value: p.max_supply_pressure,
-                reason: "must exceed tank_pressure + margin_pressure",
+                reason: "must exceed tank_pressure + margin_pressure".into(),
             });
         }
         if !(p.displacement_limit.is_finite()
@@ -562,7 +562,7 @@ impl HydraulicParameters {
             return Err(Error::InvalidParameter {
                 field: "pump.displacement_limit".into(),
                 value: p.displacement_limit,
-                reason: "must be in (0, 1]",
+                reason: "must be in (0, 1]".into(),
             });
         }
         if !(p.min_swash_angle.is_finite()
@@ -572,7 +572,7 @@ impl HydraulicParameters {
             return Err(Error::InvalidParameter {
                 field: "pump.min_swash_angle".into(),
                 value: p.min_swash_angle,
-                reason: "must be in [0, displacement_limit)",
+                reason: "must be in [0, displacement_limit)".into(),
             });
         }
         positive("pump.swash_saturation_band", p.swash_saturation_band)?;
@@ -706,7 +706,7 @@ impl HydraulicParameters {
             return Err(Error::InvalidParameter {
                 field: field(),
                 value,
-                reason: "must be below pump.max_supply_pressure - pump.tank_pressure",
+                reason: "must be below pump.max_supply_pressure - pump.tank_pressure".into(),
             });
         }
         match entry.slot {

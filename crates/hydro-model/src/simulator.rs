@@ -151,7 +151,7 @@ impl SolverSettings {
             return Err(Error::InvalidParameter {
                 field: "solver.max_steps_per_interval".into(),
                 value: 0.0,
-                reason: "must be at least 1",
+                reason: "must be at least 1".into(),
             });
         }
         Ok(())

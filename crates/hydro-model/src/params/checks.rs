@@ -5,7 +5,7 @@
 use super::{CylinderParameters, EntrainedAirParameters, PortValveParameters, ValveParameters};
 use crate::error::{Error, Result, non_negative, positive};
 
-/// `value` in `[min, max]`: a plausibility bound beyond any hydraulic machine, not a design
+/// `value` in `[min, max]` (`config_io::field::within`): a plausibility bound beyond any hydraulic machine, not a design
 /// limit (a 1e12 kg piston or a 1e-12 s valve is a typing slip, and it would run as a machine).
 pub(super) fn within(
     field: &str,
@@ -14,15 +14,8 @@ pub(super) fn within(
     max: f64,
     reason: &'static str,
 ) -> Result<()> {
-    if (min..=max).contains(&value) {
-        Ok(())
-    } else {
-        Err(Error::InvalidParameter {
-            field: field.to_owned(),
-            value,
-            reason,
-        })
-    }
+    config_io::field::within(field, value, min, max, reason)?;
+    Ok(())
 }
 
 /// The plausibility bounds of [`within`], with their messages.
@@ -61,7 +54,7 @@ pub(super) fn validate_cylinder(prefix: &str, c: &CylinderParameters) -> Result<
         return Err(Error::InvalidParameter {
             field: f("rod_side_area"),
             value: c.rod_side_area,
-            reason: "must be smaller than cap_area (the rod takes part of the piston)",
+            reason: "must be smaller than cap_area (the rod takes part of the piston)".into(),
         });
     }
     positive(&f("stroke"), c.stroke)?;
@@ -78,7 +71,7 @@ pub(super) fn validate_cylinder(prefix: &str, c: &CylinderParameters) -> Result<
         return Err(Error::InvalidParameter {
             field: f("end_stop.transition"),
             value: c.end_stop.transition,
-            reason: "must be below 1 % of the stroke",
+            reason: "must be below 1 % of the stroke".into(),
         });
     }
     Ok(())
@@ -90,14 +83,14 @@ pub(super) fn validate_air(air: &EntrainedAirParameters, tank_pressure: f64) -> 
         return Err(Error::InvalidParameter {
             field: f("air_fraction"),
             value: air.air_fraction,
-            reason: "must be in (0, 1)",
+            reason: "must be in (0, 1)".into(),
         });
     }
     if !(air.polytropic_index.is_finite() && (1.0..=1.4).contains(&air.polytropic_index)) {
         return Err(Error::InvalidParameter {
             field: f("polytropic_index"),
             value: air.polytropic_index,
-            reason: "must be in [1, 1.4] (isothermal to adiabatic air)",
+            reason: "must be in [1, 1.4] (isothermal to adiabatic air)".into(),
         });
     }
     positive(&f("atmospheric_pressure"), air.atmospheric_pressure)?;
@@ -106,7 +99,7 @@ pub(super) fn validate_air(air: &EntrainedAirParameters, tank_pressure: f64) -> 
         return Err(Error::InvalidParameter {
             field: f("cavitation_pressure"),
             value: air.cavitation_pressure,
-            reason: "must be below the absolute tank pressure (atmospheric_pressure + pump.tank_pressure)",
+            reason: "must be below the absolute tank pressure (atmospheric_pressure + pump.tank_pressure)".into(),
         });
     }
     Ok(())
@@ -146,14 +139,14 @@ pub(super) fn validate_valve(prefix: &str, v: &ValveParameters) -> Result<()> {
         return Err(Error::InvalidParameter {
             field: f("load_sense_opening"),
             value: v.load_sense_opening,
-            reason: "must be smaller than max_opening",
+            reason: "must be smaller than max_opening".into(),
         });
     }
     if !(v.area_fraction.is_finite() && v.area_fraction > 0.0 && v.area_fraction <= 1.0) {
         return Err(Error::InvalidParameter {
             field: f("area_fraction"),
             value: v.area_fraction,
-            reason: "must be in (0, 1]",
+            reason: "must be in (0, 1]".into(),
         });
     }
     if let Some(x) = v.stuck_spool
@@ -162,14 +155,14 @@ pub(super) fn validate_valve(prefix: &str, v: &ValveParameters) -> Result<()> {
         return Err(Error::InvalidParameter {
             field: f("stuck_spool"),
             value: x,
-            reason: "must be a fraction of the largest opening in [-1, 1]",
+            reason: "must be a fraction of the largest opening in [-1, 1]".into(),
         });
     }
     if !(v.internal_leakage.is_finite() && v.internal_leakage >= 0.0) {
         return Err(Error::InvalidParameter {
             field: f("internal_leakage"),
             value: v.internal_leakage,
-            reason: "must be a finite conductance >= 0",
+            reason: "must be a finite conductance >= 0".into(),
         });
     }
     Ok(())
