@@ -15,9 +15,13 @@
 //!   (random pose, direction, speed, payload, sensor noise, both controllers);
 //!   [`walls::run`] returns a [`walls::WallsReport`] (penetration, stopping distance, slide,
 //!   chatter per approach).
+//! - [`faults`]: the fault cases through the closed loop with and without the supervisor;
+//!   [`faults::run`] returns both runs and their [`faults::CaseReport`].
 //! - [`lookahead`]: the operator look-ahead's trade-off; [`lookahead::run`] sweeps the added
 //!   delay of three shaping families ([`lookahead::Family`]) and returns one [`lookahead::Row`]
 //!   per run (contour and time-indexed errors).
+//! - [`stability`]: the stability and feasibility map of the unconstrained MPC + CLIK loop;
+//!   [`stability::run`] returns a [`stability::Report`] (the map and its rho = 1 boundaries).
 //! - [`tipping`]: the tipping margin under three null-space objectives
 //!   ([`tipping::Objective`]); [`tipping::run`] returns a [`tipping::Run`] each (the margin over
 //!   time).
@@ -28,6 +32,10 @@
 //! - [`robustness`]: the whole machine's Morris screening and Monte Carlo run of the closed
 //!   loop, whole or by shard; [`robustness::plan`], [`robustness::evaluate`] and
 //!   [`robustness::report`] ([`robustness::RobustnessReport`], [`robustness::ShardReport`]).
+//! - [`workspace`]: the machine at a glance: the cylinder box sampled, the linkage margins, the
+//!   gravity-holding cylinder forces (eqs 3.49-3.56) and a square traced from the home pose;
+//!   [`workspace::run`] returns a [`workspace::Workspace`], its summary
+//!   [`workspace::Workspace::report`].
 //! - [`Error`]: every failure names its field or file.
 //!
 //! rand and rand_chacha draw the walls' approaches from seeded streams; rayon runs the rows in parallel (results written back by index, identical for any thread
@@ -37,10 +45,13 @@
 pub mod end_stop;
 pub mod error;
 pub mod estimators;
+pub mod faults;
 pub mod lookahead;
 pub mod robustness;
 pub mod safety;
+pub mod stability;
 pub mod tipping;
 pub mod walls;
+pub mod workspace;
 
 pub use error::{Error, Result};
