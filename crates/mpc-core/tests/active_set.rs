@@ -95,27 +95,17 @@ fn auto_solves_as_the_backend_it_chose() {
     }
 }
 
+/// The recorded thesis steps, every exact backend and warm start on the same certified optima
+/// (the certified reference is what costs: at N = 40, 160 variables, it is slow): 300 steps at
+/// the thesis's horizon, the first 40 at N = 40. The stage-wise active set runs with its
+/// working set held by stage, moved one stage earlier every step, and as detected (the
+/// default): each exact (references in absolute time, so the active rows move one stage
+/// earlier every step, except near the first stages, where the move suppression holds the
+/// plan to the previous input), and detecting the move needs fewer iterations than holding
+/// the set, at N = 40 and at the thesis's N = 10 (where moving it every step needs more).
 #[test]
 fn thesis_steps_match_the_certified_optimum() {
-    // 300 steps at the thesis's horizon, both backends on the same certified optima; at
-    // N = 40 (160 variables, where the certified reference itself is slow) the first 40.
-    thesis_steps_match(
-        &[exact(Backend::ActiveSet), exact(Backend::RiccatiActiveSet)],
-        10,
-        300,
-    );
-    thesis_steps_match(&[exact(Backend::RiccatiActiveSet)], 40, 40);
-}
-
-/// The stage-wise active set with its working set held by stage, moved one stage earlier
-/// every step, and either as detected: each exact on the recorded steps (references in
-/// absolute time, so the active rows move one stage earlier every step, except near the
-/// first stages, where the move suppression holds the plan to the previous input). Detecting
-/// the move needs fewer iterations than holding the set, at N = 40 and at the thesis's N = 10
-/// (where moving it every step needs more).
-#[test]
-fn shifted_warm_starts_match_the_certified_optimum() {
-    let settings: Vec<SolverSettings> = [
+    let shifts: Vec<SolverSettings> = [
         WorkingSetShift::Hold,
         WorkingSetShift::Shift,
         WorkingSetShift::Detect,
@@ -129,14 +119,16 @@ fn shifted_warm_starts_match_the_certified_optimum() {
         ..exact(Backend::RiccatiActiveSet)
     })
     .collect();
-    for (horizon, steps) in [(10, 150), (40, 30)] {
+    let mut at_thesis_size = vec![exact(Backend::ActiveSet)];
+    at_thesis_size.extend(shifts.iter().cloned());
+    for (settings, horizon, steps) in [(at_thesis_size, 10, 300), (shifts, 40, 40)] {
         let totals = thesis_steps_match(&settings, horizon, steps);
-        println!("N {horizon}: iterations held / moved / detected {totals:?}");
+        let n = totals.len();
+        let (held, detected) = (totals[n - 3], totals[n - 1]);
+        println!("N {horizon}: iterations {totals:?} (the last three held / moved / detected)");
         assert!(
-            totals[2] < totals[0],
-            "N {horizon}: detected {} against held {}",
-            totals[2],
-            totals[0]
+            detected < held,
+            "N {horizon}: detected {detected} against held {held}"
         );
     }
 }
