@@ -610,8 +610,8 @@ fn the_counterbalance_valve_opens_at_its_pilot_ratio() {
 
 /// A 20 kN load (a 2039 kg mass under gravity) resting on the cap side of the boom at
 /// x = 0.2 m, valve closed, return side at tank; then the spool is opened to lower it
-/// (x_v,ref = -2 mm of 4 mm). Returns the trace sampled every 1 ms over `duration`.
-fn lower(params: HydraulicParameters, duration: f64) -> (HydraulicModel, Trace) {
+/// (x_v,ref = -2 mm of 4 mm): the simulator, ready to run.
+fn lowering(params: HydraulicParameters) -> Simulator {
     let force = 20.0e3;
     let mut sim = Simulator::at_equilibrium(
         params,
@@ -623,6 +623,12 @@ fn lower(params: HydraulicParameters, duration: f64) -> (HydraulicModel, Trace) 
     .expect("rest");
     sim.set_load_mass(&[force / 9.81]).expect("load");
     sim.set_inputs(&[-2.0e-3], &[force]).expect("inputs");
+    sim
+}
+
+/// [`lowering`] run: the trace sampled every 1 ms over `duration`.
+fn lower(params: HydraulicParameters, duration: f64) -> (HydraulicModel, Trace) {
+    let mut sim = lowering(params);
     let model = sim.model().clone();
     (model, samples(&mut sim, duration, 1e-3))
 }
@@ -796,17 +802,8 @@ fn closed_lock_valves_hold_a_load_whatever_the_spool_does() {
     );
 
     let force = 20.0e3;
-    let mut sim = Simulator::at_equilibrium(
-        jammed_boom(),
-        &[0.2],
-        &[force],
-        Preload::LowSide { pressure: 0.0 },
-        SolverSettings::default(),
-    )
-    .expect("rest");
-    sim.set_load_mass(&[force / 9.81]).expect("load");
+    let mut sim = lowering(jammed_boom());
     sim.set_work_lines_locked(true);
-    sim.set_inputs(&[-2.0e-3], &[force]).expect("inputs");
     let model = sim.model().clone();
     let x0 = sim.state().to_vec();
     let trace = samples(&mut sim, 1.0, 1e-3);

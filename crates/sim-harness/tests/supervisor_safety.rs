@@ -18,8 +18,33 @@ fn base() -> Setup {
     Setup::load(&path).expect("baseline")
 }
 
-fn setup_interval() -> f64 {
-    base().scenario.control_interval_s
+/// Fits the machine with lock valves in every work line (plant and controller model alike)
+/// and latches every motion-residual stop, as `scenarios/safety/`'s machine.
+fn fit_lock_valves(setup: &mut Setup) {
+    for a in setup
+        .plant_hydraulics
+        .actuators
+        .iter_mut()
+        .chain(setup.nominal_hydraulics.actuators.iter_mut())
+    {
+        a.lock_valves = true;
+    }
+    setup.scenario.supervisor.residual_stop_latches = true;
+}
+
+/// The largest distance of the tool (x/z) from where it stood at record `from`, over the
+/// records from there on \[m\].
+fn largest_tool_motion_from(result: &RunResult, from: usize) -> f64 {
+    let first = result.records[from].pose;
+    result.records[from..]
+        .iter()
+        .map(|r| (r.pose[0] - first[0]).hypot(r.pose[1] - first[1]))
+        .fold(0.0f64, f64::max)
+}
+
+/// The largest distance of the tool (x/z) from its start over the run \[m\].
+fn largest_tool_motion(result: &RunResult) -> f64 {
+    largest_tool_motion_from(result, 0)
 }
 
 fn scenarios() -> PathBuf {
@@ -458,23 +483,10 @@ fn lock_valves_closed_by_the_safe_stop_hold_the_arm_against_a_jammed_spool() {
             },
         }];
         if locks {
-            for a in setup
-                .plant_hydraulics
-                .actuators
-                .iter_mut()
-                .chain(setup.nominal_hydraulics.actuators.iter_mut())
-            {
-                a.lock_valves = true;
-            }
-            setup.scenario.supervisor.residual_stop_latches = true;
+            fit_lock_valves(&mut setup);
         }
         let result = closed_loop::run(&setup, &mut |_| {}).expect("run");
-        let first = result.records[0].pose;
-        let moved = result
-            .records
-            .iter()
-            .map(|r| (r.pose[0] - first[0]).hypot(r.pose[1] - first[1]))
-            .fold(0.0f64, f64::max);
+        let moved = largest_tool_motion(&result);
         (moved, result)
     };
     let (open, open_run) = run(false);
@@ -495,13 +507,9 @@ fn lock_valves_closed_by_the_safe_stop_hold_the_arm_against_a_jammed_spool() {
     // six times that at the tool); from one interval after the stop on, the tool moves only
     // as the trapped oil springs (0.2 mm).
     assert!(locked < 0.06, "with lock valves: {:.1} mm", locked * 1e3);
-    let h = setup_interval();
+    let h = locked_run.records[1].time - locked_run.records[0].time;
     let after = ((stops[0].time_s + 2.0 * h) / h).round() as usize;
-    let held = &locked_run.records[after].pose;
-    let drift = locked_run.records[after..]
-        .iter()
-        .map(|r| (r.pose[0] - held[0]).hypot(r.pose[1] - held[1]))
-        .fold(0.0f64, f64::max);
+    let drift = largest_tool_motion_from(&locked_run, after);
     assert!(drift < 1e-3, "after the stop: {:.3} mm", drift * 1e3);
 }
 
@@ -542,22 +550,9 @@ fn spool_feedback_stops_a_jammed_valve_before_the_motion_residual_does() {
                 position: -1.0,
             },
         }];
-        for a in setup
-            .plant_hydraulics
-            .actuators
-            .iter_mut()
-            .chain(setup.nominal_hydraulics.actuators.iter_mut())
-        {
-            a.lock_valves = true;
-        }
-        setup.scenario.supervisor.residual_stop_latches = true;
+        fit_lock_valves(&mut setup);
         let result = closed_loop::run(&setup, &mut |_| {}).expect("run");
-        let first = result.records[0].pose;
-        let moved = result
-            .records
-            .iter()
-            .map(|r| (r.pose[0] - first[0]).hypot(r.pose[1] - first[1]))
-            .fold(0.0f64, f64::max);
+        let moved = largest_tool_motion(&result);
         let stop = result
             .supervision
             .first(EventKind::SafeStop)

@@ -337,8 +337,9 @@ impl<K: CylinderKinematics> UnifiedPlanner<K> {
     /// cylinder there by its own length: no plan further towards the stop, and no push out of
     /// the band either, so a cylinder resting on its stop (a parked machine) stays there with
     /// the sticks neutral instead of being driven a margin off it through the task error.
-    /// The third value is the pose of the lengths as they are: the planner moves the task
-    /// reference by the difference, so the plan holds the tool where it is.
+    /// The third value is the lengths as they are (on the stroke, not on the box): the planner
+    /// moves the task references by the difference of the two poses, so the plan holds the tool
+    /// where it is.
     ///
     /// Open loop ([`UnifiedSettings::open_loop`]): the lengths are the model's prediction for
     /// this step, while there is one (the measured lengths at the start and after a stop).
