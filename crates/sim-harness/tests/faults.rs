@@ -431,7 +431,7 @@ fn huge_command_is_replaced_by_zero() {
 #[test]
 fn intermittent_solver_failures_fall_back_and_recover() {
     let r = run("solver_time_limit");
-    // One solve in three over 1.5 s (75 intervals) is limited to 20 us and fails.
+    // One solve in three over 1.5 s (75 intervals) is limited to 1 ns and fails, whatever the machine's load.
     assert_eq!(r.report.mpc_failures, 25);
     assert_eq!(r.report.fallback_commands, 25);
     none_of(&r, EventKind::SafeStop);

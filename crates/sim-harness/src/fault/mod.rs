@@ -398,7 +398,11 @@ impl FaultKind {
             } => {
                 let mut text = String::from("MPC solver limited to");
                 if let Some(t) = time_limit_s {
-                    let _ = write!(text, " {} us", quantity(t * 1e6, 0, false));
+                    if *t < 1e-6 {
+                        let _ = write!(text, " {} ns", quantity(t * 1e9, 0, false));
+                    } else {
+                        let _ = write!(text, " {} us", quantity(t * 1e6, 0, false));
+                    }
                 }
                 if let Some(i) = max_iterations {
                     let _ = write!(text, " {i} iterations");
