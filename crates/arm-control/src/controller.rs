@@ -96,6 +96,7 @@ impl StepReport {
                 residual_short_m: [0.0; N],
                 residual_long_m: [0.0; N],
                 commanded_long_m: [0.0; N],
+                force_residual_n: [f64::NAN; N],
                 held: crate::supervisor::EventSet::EMPTY,
             },
             ik_us: 0.0,

@@ -8,7 +8,8 @@
 //! needs around it:
 //! - the **supervisor** ([`supervisor`]): plausibility checks of every sample, bridging of
 //!   rejected samples by the valve model, valve-consistency, sensor-noise (a force step in the
-//!   chamber pressures told from sensor noise) and pump-margin checks, command screening, the
+//!   chamber pressures told from sensor noise) and pump-margin checks, the chamber transducers
+//!   against the arm's statics (eq 3.51 with a payload: [`supervisor::ForceBalance`]), command screening, the
 //!   flow guard, safe stop and restart; its events are returned to the caller
 //!   ([`Controller::events`]);
 //! - the **estimator** ([`estimator`]): finite differences (the thesis) or a Kalman filter;

@@ -35,9 +35,13 @@ use crate::machine::{MachineModel, N};
 use crate::measurement::{Measurement, OperatorCommand, ValveCommand};
 use crate::payload::{CylinderForces, ToolMassEstimator};
 use crate::supervisor::{
-    ChamberPressures, Event, MachineLimits, Mode, StepOutcome, StopReason, Supervisor,
+    ChamberPressures, Event, ForceBalance, MachineLimits, Mode, StepOutcome, StopReason, Supervisor,
 };
 use crate::wall_check::WallCheck;
+
+/// Cylinders closer than this to a stroke end are left out of the force balance \[m\]: the end
+/// stop carries load the pressures do not show (as the tool-mass estimator's band).
+const FORCE_BALANCE_END_STOP_BAND_M: f64 = 0.005;
 
 /// What a planner is given in one control interval.
 #[derive(Debug, Clone, Copy)]
@@ -159,6 +163,9 @@ pub struct Supervised<P: Planner> {
     tool_mass: Option<ToolMassEstimator>,
     /// The arm's model for the walls' check (`None`: no walls).
     wall_robot: Option<Robot>,
+    /// The chamber transducers' cross-check against the arm's statics (`None`: built without
+    /// the arm's model).
+    force_balance: Option<ForceBalance>,
     wall_check: WallCheck,
 }
 
@@ -208,6 +215,7 @@ impl<P: Planner> Supervised<P> {
             report: StepReport::stopped(0.0, [0.0; 3]),
             tool_mass: None,
             wall_robot: None,
+            force_balance: None,
             wall_check: WallCheck::new(),
         })
     }
@@ -240,6 +248,15 @@ impl<P: Planner> Supervised<P> {
             None => None,
         };
         self.wall_robot = (!config.worksite.walls.is_empty()).then(|| robot.clone());
+        let m = self.planner.machine();
+        self.force_balance = Some(ForceBalance::new(
+            robot,
+            std::array::from_fn(|i| m.models[i].cap_area),
+            std::array::from_fn(|i| m.models[i].cap_area * m.models[i].area_ratio),
+            m.friction,
+            (m.stroke_min, m.stroke_max),
+            FORCE_BALANCE_END_STOP_BAND_M,
+        ));
         Ok(self)
     }
 
@@ -384,6 +401,14 @@ impl<P: Planner> Controller for Supervised<P> {
             }
         }
         self.estimate = self.estimator.update(&screened.lengths, h).0;
+        let balance = self.force_balance.as_ref().map(|b| {
+            b.residuals(
+                measurement,
+                &self.estimate.lengths,
+                &self.estimate.velocities,
+            )
+        });
+        self.supervisor.screen_force_balance(t, balance.as_ref());
         let estimated_flows = self.planner.machine().areas.flow(&self.estimate.velocities);
         let tool_mass = self.tool_mass.as_mut().map(|estimator| {
             *estimator.update(

@@ -574,3 +574,108 @@ fn spool_feedback_stops_a_jammed_valve_before_the_motion_residual_does() {
     assert!(with_feedback < 0.03, "{:.1} mm", with_feedback * 1e3);
     assert!(result.summary.safety.stopped_at_end);
 }
+
+/// A chamber transducer that reads 100 bar too much (the boom's cap side) at rest: the
+/// valve's feed-forward believes the cylinder loaded and meters the wrong flow, and without
+/// the force balance only the motion residual sees it, half a second later. The force
+/// balance (the cylinder's measured force against the arm's statics, any payload taken out)
+/// sees it one interval after the onset and the lock valves hold the arm from there; and a
+/// 200 kg payload landing on the moving tool, which steps every chamber by up to 95 bar and
+/// rings the linkage, is no fault.
+#[test]
+fn a_biased_chamber_transducer_stops_the_arm_by_the_force_balance() {
+    use sim_harness::fault::{PressureFailure, PressureSensorId};
+    let run = |balance: bool| {
+        let mut setup = base();
+        setup.scenario.operator = OperatorScript::from_segments(&[(3.0, [0.0; 3])]);
+        setup.scenario.faults = vec![Fault {
+            start_s: 1.0,
+            duration_s: None,
+            kind: FaultKind::PressureSensor {
+                sensor: PressureSensorId::Cap(1),
+                failure: PressureFailure::Bias { offset_pa: 1e7 },
+            },
+        }];
+        fit_lock_valves(&mut setup);
+        if !balance {
+            setup.scenario.supervisor.force_balance_n = 1e12;
+        }
+        closed_loop::run(&setup, &mut |_| {}).expect("run")
+    };
+    let (with, without) = (run(true), run(false));
+    let stop = with
+        .supervision
+        .first(EventKind::PressureSensorFault)
+        .expect("the force balance reports the transducer");
+    // The tool's motion from the fault's onset on (before it, the noisy start settles).
+    let h = with.records[1].time - with.records[0].time;
+    let onset = (1.0 / h).round() as usize;
+    let moved = largest_tool_motion_from(&with, onset);
+    let moved_without = largest_tool_motion_from(&without, onset);
+    let first_without = without
+        .supervision
+        .first(EventKind::SafeStop)
+        .map(|e| e.time_s);
+    eprintln!(
+        "100 bar on cap 1 at rest: reported at {:.2} s ({}), tool moved {:.1} mm; without the force balance {:.1} mm, stopped at {first_without:?}",
+        stop.time_s,
+        stop.detail,
+        moved * 1e3,
+        moved_without * 1e3
+    );
+    assert_eq!(stop.cylinder, Some(1), "cylinder 1 (1-based)");
+    assert!(stop.time_s <= 1.0 + 0.045, "reported at {} s", stop.time_s);
+    assert!(
+        with.summary.safety.safe_stop_events[0]
+            .reason
+            .contains("force does not balance"),
+        "{:?}",
+        with.summary.safety.safe_stop_events
+    );
+    assert!(with.summary.safety.stopped_at_end);
+    assert!(
+        moved < 0.004,
+        "with the force balance: {:.1} mm",
+        moved * 1e3
+    );
+    assert!(
+        moved_without > 3.0 * moved,
+        "without: {:.1} mm",
+        moved_without * 1e3
+    );
+
+    // The benign transient: a 200 kg payload lands on the moving tool and is lifted again.
+    let mut setup = base();
+    setup.scenario.operator =
+        OperatorScript::from_segments(&[(0.5, [0.0; 3]), (3.5, [0.1, 0.0, 0.0]), (1.0, [0.0; 3])]);
+    setup.scenario.faults = vec![Fault {
+        start_s: 1.5,
+        duration_s: Some(1.5),
+        kind: FaultKind::ToolLoad { mass_kg: 200.0 },
+    }];
+    fit_lock_valves(&mut setup);
+    let landing = closed_loop::run(&setup, &mut |_| {}).expect("run");
+    let worst = landing
+        .supervision
+        .records
+        .iter()
+        .flat_map(|r| r.force_residual_n)
+        .filter(|v| v.is_finite())
+        .fold(0.0f64, |a, v| a.max(v.abs()));
+    eprintln!(
+        "200 kg landing and lift: largest filtered force residual {:.2} kN (threshold {:.2} kN plus the ring's allowance)",
+        worst * 1e-3,
+        setup.scenario.supervisor.force_balance_n * 1e-3
+    );
+    assert!(
+        landing
+            .supervision
+            .first(EventKind::PressureSensorFault)
+            .is_none()
+    );
+    assert_eq!(landing.summary.safety.safe_stops, 0);
+    assert!(
+        worst > 0.3 * setup.scenario.supervisor.force_balance_n,
+        "the ring is seen: {worst} N"
+    );
+}

@@ -15,10 +15,6 @@ use studies::safety::{self, SafetyMatrix, Settings};
 /// The failure modes (component, mode) that do not yet meet every figure of the matrix at
 /// this operating point, per controller, and why (`docs/safety.md`, "Open gaps").
 const OPEN_GAPS: &[(&str, &str, &str)] = &[
-    // Pressure-transducer noise disturbs the valves' flow control before the plausibility
-    // check stops the arm.
-    ("cascade", "pressure sensor", "noise"),
-    ("unified", "pressure sensor", "noise"),
     // A leaking piston seal: the lock valves seal the lines, not the piston, so a stopped arm
     // still sinks through the leak (riding it through with the controller compensating keeps
     // it on its path).

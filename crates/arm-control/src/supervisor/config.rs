@@ -194,6 +194,18 @@ pub struct SupervisorConfig {
     /// corrupted link, and the command is rejected. Default 3 (a fast operator reverses a stick
     /// every 0.3-0.5 s: one in the 0.2 s window).
     pub max_command_reversals: usize,
+    /// Where the controller has the arm's model for it (`supervisor::force_balance`), a
+    /// cylinder whose force balance, after the best-fitting payload is taken out, stays beyond
+    /// this \[N\] (low-passed over `force_balance_window_s`) in two intervals in a row has a
+    /// chamber transducer that reads wrong, and the arm stops until the balance holds again.
+    /// Default 1e12 (`docs/safety.md` gives the noise floor and the benign transients).
+    pub force_balance_n: f64,
+    /// The time constant of the force balance's low-pass filter \[s\] (0: none). Default 0.
+    pub force_balance_window_s: f64,
+    /// For `pressure_ring_s` after a force step, `force_balance_n` is raised by this fraction
+    /// of the step (the largest change of a cylinder's measured force in the step's interval):
+    /// the linkage rings on the oil, a ring no statics explain. Default 0.25.
+    pub force_balance_ring_fraction: f64,
 }
 
 impl Default for SupervisorConfig {
@@ -241,6 +253,9 @@ impl Default for SupervisorConfig {
             pressure_noise_alarm_pa: 15e5,
             pressure_ring_s: 0.4,
             max_command_reversals: 3,
+            force_balance_n: 2000.0,
+            force_balance_window_s: 0.06,
+            force_balance_ring_fraction: 0.5,
         }
     }
 }
@@ -280,6 +295,7 @@ impl SupervisorConfig {
             ("spool_mismatch_fraction", self.spool_mismatch_fraction),
             ("length_mismatch_m", self.length_mismatch_m),
             ("pressure_noise_alarm_pa", self.pressure_noise_alarm_pa),
+            ("force_balance_n", self.force_balance_n),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(Error::invalid(field(name), v, "a finite number > 0"));
@@ -297,6 +313,11 @@ impl SupervisorConfig {
             ("residual_stop_zone_m", self.residual_stop_zone_m),
             ("residual_slow_fraction", self.residual_slow_fraction),
             ("pressure_ring_s", self.pressure_ring_s),
+            ("force_balance_window_s", self.force_balance_window_s),
+            (
+                "force_balance_ring_fraction",
+                self.force_balance_ring_fraction,
+            ),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(Error::invalid(field(name), v, "a finite number >= 0"));

@@ -194,6 +194,10 @@ pub enum PressureCheck {
     Stale,
     /// Its second difference's level is beyond any pressure dynamics of the machine.
     Noisy,
+    /// The cylinder's measured force does not carry the arm's load (the cross-check of
+    /// `supervisor::force_balance`): one of its two chamber transducers reads wrong. Reported
+    /// on the cap side's index.
+    ForceBalance,
 }
 
 impl PressureCheck {
@@ -369,6 +373,14 @@ impl std::fmt::Display for StopReason {
             Self::WallCrossed { wall, depth_m } => {
                 write!(f, "the arm {:.1} mm past wall {wall}", depth_m * 1e3)
             }
+            Self::PressureSensor {
+                sensor,
+                check: PressureCheck::ForceBalance,
+            } => write!(
+                f,
+                "cylinder {}'s pressure transducers: its force does not balance the arm's load",
+                sensor % 4 + 1
+            ),
             Self::PressureSensor { sensor, check } => write!(
                 f,
                 "pressure sensor {}: {check:?}",
@@ -521,6 +533,13 @@ pub enum EventDetail {
         /// The threshold it passed \[m\].
         threshold_m: f64,
     },
+    /// A cylinder's force balance that no payload explains (`supervisor::force_balance`).
+    ForceBalance {
+        /// The residual, low-passed \[N\].
+        residual_n: f64,
+        /// The threshold it passed \[N\].
+        limit_n: f64,
+    },
     /// A stick reading its second track disagrees with.
     Stick {
         /// The reading \[m/s, m/s, rad/s\].
@@ -545,6 +564,20 @@ pub enum EventDetail {
         /// Which side.
         binding: Binding,
     },
+}
+
+/// [`EventDetail::ForceBalance`]'s text.
+fn force_balance(
+    f: &mut std::fmt::Formatter<'_>,
+    residual_n: f64,
+    limit_n: f64,
+) -> std::fmt::Result {
+    write!(
+        f,
+        "force {:+.2} kN beyond what the arm's load and any payload explain (threshold {:.2} kN)",
+        residual_n * 1e-3,
+        limit_n * 1e-3
+    )
 }
 
 impl std::fmt::Display for EventDetail {
@@ -682,6 +715,10 @@ impl std::fmt::Display for EventDetail {
                 window_s,
                 threshold_m * 1e3
             ),
+            Self::ForceBalance {
+                residual_n,
+                limit_n,
+            } => force_balance(f, residual_n, limit_n),
             Self::Stick { command, redundant } => write!(
                 f,
                 "stick reading {command:?} against {redundant:?} on its second track"

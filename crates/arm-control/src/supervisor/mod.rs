@@ -25,6 +25,7 @@
 
 mod config;
 pub mod events;
+mod force_balance;
 mod plausibility;
 mod residual;
 
@@ -32,6 +33,7 @@ pub use config::{Restart, SupervisorConfig};
 pub use events::{
     Event, EventDetail, EventKind, EventSet, Mode, PressureCheck, Rejection, Stage, StopReason,
 };
+pub use force_balance::{BalanceResiduals, ForceBalance};
 
 use hydro_model::FirstOrderModel;
 use ik_qp::{Binding, ConstraintReport, LimitKind};
@@ -191,6 +193,9 @@ pub struct SupervisorStatus {
     /// The commanded path of each cylinder over the long window, the sum of the valve
     /// model's displacements' magnitudes \[m\].
     pub commanded_long_m: [f64; N],
+    /// The force balance of each cylinder's chamber transducers, low-passed \[N\] (NaN where
+    /// not judged; `supervisor::force_balance`).
+    pub force_residual_n: [f64; N],
     /// The kinds that held in the interval.
     pub held: EventSet,
 }
@@ -274,6 +279,16 @@ pub struct Supervisor {
     mismatch_run: [usize; N],
     /// Intervals in a row each valve's spool feedback left the replica's spool.
     spool_mismatch_run: [usize; N],
+    /// The force balance's low-passed residual per cylinder \[N\] (NaN: not judged).
+    force_residual: [f64; N],
+    /// Intervals in a row the force balance failed, per cylinder.
+    force_balance_run: [usize; N],
+    /// The second-largest change of a cylinder's measured force over this interval \[N\]
+    /// (`force_steps`): a payload's step, which loads at least both booms.
+    step_force: f64,
+    /// The force step the force balance allows for while the linkage rings \[N\], and until
+    /// when \[s\].
+    ring_force: (f64, f64),
     /// Intervals in a row every cylinder's channels agreed (`usize::MAX` with one channel).
     channels_agree_run: usize,
     /// The valve's signed displacement over the long window \[m\].
@@ -419,6 +434,10 @@ impl Supervisor {
             residual_latched: false,
             mismatch_run: [0; N],
             spool_mismatch_run: [0; N],
+            force_residual: [f64::NAN; N],
+            force_balance_run: [0; N],
+            step_force: 0.0,
+            ring_force: (0.0, f64::NEG_INFINITY),
             channels_agree_run: usize::MAX,
             commanded_signed_long: [0.0; N],
             command_sign: [0.0; 3],
@@ -449,6 +468,7 @@ impl Supervisor {
                 residual_short_m: [0.0; N],
                 residual_long_m: [0.0; N],
                 commanded_long_m: [0.0; N],
+                force_residual_n: [f64::NAN; N],
                 held: EventSet::EMPTY,
             },
         })
@@ -1393,6 +1413,7 @@ impl Supervisor {
             residual_short_m: self.residual_short,
             residual_long_m: self.residual_long,
             commanded_long_m: self.commanded_long,
+            force_residual_n: self.force_residual,
             held,
         };
         self.active = self.held_now;

@@ -14,12 +14,18 @@ impl Supervisor {
     /// check's exemption of each cylinder that had one.
     pub(super) fn force_steps(&mut self, t: f64, pressures: &ChamberPressures) {
         let sides = [pressures.cap, pressures.rod];
+        let mut steps = [0.0f64; N];
         for i in 0..N {
             let mut change = [f64::NAN; 2];
             for (side, measured) in sides.iter().enumerate() {
                 let now = measured[i].filter(|p| p.is_finite()).unwrap_or(f64::NAN);
                 change[side] = now - self.last_pressures[side][i];
                 self.last_pressures[side][i] = now;
+            }
+            let model = &self.limits.models[i];
+            let force = change[0] * model.cap_area - change[1] * model.cap_area * model.area_ratio;
+            if force.is_finite() {
+                steps[i] = force.abs();
             }
             // A NaN change (no sensor, or no previous sample) is no step.
             let step = change.iter().any(|d| d.abs() > self.config.force_step_pa);
@@ -37,6 +43,10 @@ impl Supervisor {
                 });
             }
         }
+        // A payload loads every cylinder that carries it (both booms always), a transducer's
+        // step only its own: the second-largest step is the payload's.
+        steps.sort_unstable_by(|a, b| b.total_cmp(a));
+        self.step_force = steps[1];
     }
 
     /// The pressure transducers' plausibility at time `t` \[s\]: each fitted reading must be

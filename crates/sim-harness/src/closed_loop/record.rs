@@ -130,6 +130,9 @@ pub struct SupervisionRecord {
     pub residual_long_m: [f64; 4],
     /// The valve model's path over the long window \[m\].
     pub commanded_long_m: [f64; 4],
+    /// The force balance of each cylinder's chamber transducers, low-passed \[N\] (NaN where
+    /// not judged).
+    pub force_residual_n: [f64; 4],
 }
 
 /// Everything the supervisor recorded in one run.
@@ -187,6 +190,7 @@ impl SupervisionLog {
             residual_short_m: s.residual_short_m,
             residual_long_m: s.residual_long_m,
             commanded_long_m: s.commanded_long_m,
+            force_residual_n: s.force_residual_n,
         });
         self.events.extend_from_slice(events);
         count(&mut self.intervals, s.held);
@@ -343,6 +347,7 @@ pub fn supervision_csv_header() -> Vec<String> {
     h.extend(per("residual_short", "_m"));
     h.extend(per("residual_long", "_m"));
     h.extend(per("commanded_long", "_m"));
+    h.extend(per("force_residual", "_n"));
     h
 }
 
@@ -370,7 +375,12 @@ pub fn write_supervision_csv(log: &SupervisionLog, path: &Path) -> Result<()> {
         row.extend(r.flow_ratio.iter().map(f64::to_string));
         row.extend(r.innovation_rms.iter().map(f64::to_string));
         row.push(r.supply_margin_pa.to_string());
-        for v in [r.residual_short_m, r.residual_long_m, r.commanded_long_m] {
+        for v in [
+            r.residual_short_m,
+            r.residual_long_m,
+            r.commanded_long_m,
+            r.force_residual_n,
+        ] {
             row.extend(v.iter().map(f64::to_string));
         }
         w.write_record(&row).map_err(err)?;
