@@ -24,7 +24,7 @@ use crate::mpc_setup::CylinderMpc;
 use crate::path::PathPlan;
 use crate::shaping::Shaper;
 use crate::supervised::{Plan, PlanInput, Planner, Supervised};
-use crate::worksite::{tipping_row, wall_rows};
+use crate::worksite::{Wall, tipping_row, wall_rows};
 
 /// The cartesian controller of thesis section 3.5: the shared supervisor and estimator around
 /// the CLIK-QP + MPC cascade. Built once ([`CartesianController::new`]), started at the
@@ -258,6 +258,14 @@ impl Planner for CascadePlanner {
         max_iterations: Option<u32>,
     ) -> Result<()> {
         self.mpc.set_solver_limits(time_limit_s, max_iterations)
+    }
+
+    fn set_walls(&mut self, walls: Vec<Wall>) {
+        self.config.worksite.walls = walls;
+        if !self.config.worksite.constrains() {
+            // No row left: the thesis's QP again (plan sets rows only while some are due).
+            self.ik.set_extra_rows(&[]);
+        }
     }
 }
 

@@ -38,6 +38,7 @@ use crate::supervisor::{
     ChamberPressures, Event, MachineLimits, Mode, StepOutcome, StopReason, Supervisor,
 };
 use crate::wall_check::WallCheck;
+use crate::worksite::Wall;
 
 /// What a planner is given in one control interval.
 #[derive(Debug, Clone, Copy)]
@@ -139,6 +140,10 @@ pub trait Planner {
         time_limit_s: Option<f64>,
         max_iterations: Option<u32>,
     ) -> Result<()>;
+
+    /// Replaces the virtual walls of its settings (`worksite.walls`, validated by
+    /// [`Supervised::set_walls`]); the next plan uses them, everything else stays.
+    fn set_walls(&mut self, walls: Vec<Wall>);
 }
 
 /// A controller of the arm: the shared supervisor and estimator around a [`Planner`] (see the
@@ -157,7 +162,8 @@ pub struct Supervised<P: Planner> {
     output: ValveCommand,
     report: StepReport,
     tool_mass: Option<ToolMassEstimator>,
-    /// The arm's model for the walls' check (`None`: no walls).
+    /// The arm's model for the walls' check (`None`: built without
+    /// [`Supervised::with_worksite`], so no walls).
     wall_robot: Option<Robot>,
     wall_check: WallCheck,
 }
@@ -239,8 +245,36 @@ impl<P: Planner> Supervised<P> {
             }
             None => None,
         };
-        self.wall_robot = (!config.worksite.walls.is_empty()).then(|| robot.clone());
+        // Kept with no walls too: walls may be set at run time (`set_walls`).
+        self.wall_robot = Some(robot.clone());
         Ok(self)
+    }
+
+    /// Replaces the virtual walls (`worksite.walls`) at run time, as an operator placing or
+    /// clearing a wall does, keeping every other state (the estimate, the planner's references
+    /// and solvers, the supervisor and its latches, the tool-mass estimate): the IK's wall
+    /// rows use the new walls from the next step on, and the crossing check starts afresh
+    /// against them. A point already past a new wall by more than `wall_stop_depth_m` stops
+    /// the arm at the next step, so a caller places a wall clear of the arm.
+    ///
+    /// # Errors
+    /// Walls the settings refuse (more than [`crate::worksite::MAX_WALLS`], a degenerate one:
+    /// the field named), or walls for a controller built without the arm's model; the walls
+    /// are then unchanged.
+    pub fn set_walls(&mut self, walls: Vec<Wall>) -> Result<()> {
+        let mut worksite = self.planner.config().worksite.clone();
+        worksite.walls = walls;
+        worksite.validate()?;
+        if self.wall_robot.is_none() && !worksite.walls.is_empty() {
+            return Err(Error::invalid(
+                "worksite.walls",
+                worksite.walls.len() as f64,
+                "no walls: this controller was built without the arm's model for their check",
+            ));
+        }
+        self.planner.set_walls(worksite.walls);
+        self.wall_check = WallCheck::new();
+        Ok(())
     }
 
     /// The tool-mass estimator, where the settings switch it on.
@@ -396,6 +430,7 @@ impl<P: Planner> Controller for Supervised<P> {
 
         // The virtual walls: a crossing stops the arm.
         if let Some(robot) = &self.wall_robot
+            && !self.planner.config().worksite.walls.is_empty()
             && let Some((wall, depth_m)) = self.wall_check.check(
                 &self.planner.config().worksite,
                 robot,

@@ -739,4 +739,9 @@ impl<K: CylinderKinematics> Planner for UnifiedPlanner<K> {
         self.plan_valid = false;
         Ok(())
     }
+
+    fn set_walls(&mut self, walls: Vec<crate::worksite::Wall>) {
+        // No wall rows in the unified MPC's QP yet: the walls reach the supervisor's check.
+        self.config.worksite.walls = walls;
+    }
 }

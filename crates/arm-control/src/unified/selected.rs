@@ -118,6 +118,18 @@ impl SelectedController {
         }
     }
 
+    /// Replaces the virtual walls at run time, every other state kept:
+    /// [`crate::Supervised::set_walls`].
+    ///
+    /// # Errors
+    /// As [`crate::Supervised::set_walls`] (the walls then unchanged).
+    pub fn set_walls(&mut self, walls: Vec<crate::worksite::Wall>) -> Result<()> {
+        match self {
+            Self::Cascade(c) => c.set_walls(walls),
+            Self::Unified(u) => u.set_walls(walls),
+        }
+    }
+
     /// The one behind the [`Controller`] trait.
     pub fn as_dyn(&self) -> &dyn Controller {
         match self {
