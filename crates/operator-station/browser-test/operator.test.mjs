@@ -8,8 +8,9 @@
 // command the server reports it held; checks that releasing holds the arm; drives with the
 // keyboard, the on-screen stick and a faked gamepad (navigator.getGamepads replaced before the
 // page loads: a pad that connects deflected starts nothing, one that disconnects while
-// deflected is neutral); presses a fault button; switches to the unified MPC and back; freezes
-// the tab with the stick held (the link-loss stop, measured); presses the emergency stop with
+// deflected is neutral); presses a fault button; switches to the unified MPC and back; places
+// a virtual wall at the tool while driving into it (the wall drawn, the tool stopped at it),
+// another with the P key, and clears them; freezes the tab with the stick held (the link-loss stop, measured); presses the emergency stop with
 // the button, Space and Escape (latched until a reset, which is refused with an input held and
 // starts nothing); opens a second page that takes over; and stops the server. The phone test
 // (390 x 844, touch) checks that nothing scrolls sideways, drives both sticks by touch at once,
@@ -292,6 +293,58 @@ test('desktop: drives, holds, gamepad, faults, link loss, emergency stop, takeov
     await page.waitForFunction(() => window.operatorStatus().frame.settings.controller === 'cascade', null, { timeout: 20000 });
     assert.ok(!(await page.isDisabled('#clik')), 'the CLIK switch stays disabled under the cascade');
     assert.match(await page.textContent('#controller-name'), /cascade/);
+
+    // The virtual walls: "wall at tool" clicked while driving right at full stick places a
+    // half-plane across the travel just ahead of the tool; the page draws it (the arm view's
+    // data-placed) and shows the clearance; the tool stops at it, at most 10 mm past it (the
+    // worksite figure; here on its free side), with no safe stop. P places another at rest
+    // (across the last travel); "clear placed walls" removes both.
+    assert.equal((await status(page)).wallsDrawn, 0);
+    assert.match(await page.textContent('#wall-clearance'), /no walls/);
+    await page.evaluate(() => window.operatorInput('test', { x: 1, z: 0, pitch: 0 }));
+    await commandIs(page, [0.1, 0, 0]);
+    await waitSim(page, 1.0);
+    await page.click('#wall-at-tool');
+    await page.waitForFunction(() => window.operatorStatus().frame.walls.some((w) => w.placed) && window.operatorStatus().placedDrawn === 1, null, { timeout: 10000 });
+    const placedAt = await frameNow(page);
+    await waitSim(page, 3.0);
+    const walled = await page.evaluate((t0) => {
+      const frames = window.operatorHistory().filter((f) => f.t >= t0);
+      const last = frames[frames.length - 1];
+      const w = last.walls.find((v) => v.placed);
+      // The arm's clearance by hand: its base, joints and tool point (the ends of its links).
+      const d = (f) => Math.min(...[f.drawing.ground, ...f.drawing.joints, f.drawing.tool]
+        .map((q) => w.normal[0] * (q[0] - w.point[0]) + w.normal[1] * (q[1] - w.point[1])));
+      const tail = frames.filter((f) => f.t >= last.t - 0.5);
+      return {
+        nearest: Math.min(...frames.map(d)), atRest: d(last), reported: last.wall_clearance_m, normal: w.normal,
+        tailMove: Math.max(...tail.map((f) => Math.hypot(f.pose[0] - last.pose[0], f.pose[1] - last.pose[1]))),
+        safeStop: frames.some((f) => f.safe_stop), held: frames.every((f) => f.command[0] === 0.1),
+        linkLost: frames.some((f) => f.link_lost), text: document.getElementById('wall-clearance').textContent,
+      };
+    }, placedAt.t);
+    console.log(`wall at tool while driving: ${(await status(page)).message}; closest ${mm(walled.nearest)} mm, at rest ${mm(walled.atRest)} mm off it (moved ${mm(walled.tailMove)} mm in the last 0.5 s), page: ${walled.text}`);
+    mkdirSync(shots, { recursive: true });
+    await page.screenshot({ path: path.join(shots, 'operator-wall.png') });
+    if (walled.linkLost) console.log('the link was lost during the drive into the wall: the stop may be the link\'s too');
+    else assert.ok(walled.held, 'the stick was not held at full right through the drive into the wall');
+    assert.ok(walled.normal[0] < -0.99, `the wall is not across the travel: normal ${walled.normal}`);
+    assert.ok(walled.nearest > -0.010, `the arm went ${mm(-walled.nearest)} mm past the wall`);
+    assert.ok(walled.atRest > 0 && walled.atRest < 0.035, `the tool came to rest ${mm(walled.atRest)} mm off the wall`);
+    assert.ok(Math.abs(walled.reported - walled.atRest) < 1e-9, `clearance ${walled.reported} reported, ${walled.atRest} by hand`);
+    assert.ok(walled.tailMove < 0.005, `the tool still moved ${mm(walled.tailMove)} mm in the last 0.5 s`);
+    assert.ok(!walled.safeStop, 'a safe stop at the wall');
+    assert.match(walled.text, /^1 wall \(1 placed\), clearance \d+ mm$/);
+    await page.evaluate(() => window.operatorInput('test', null));
+    await commandIs(page, [0, 0, 0]);
+    await waitSim(page, 0.5);
+    await page.keyboard.press('KeyP');
+    await page.waitForFunction(() => window.operatorStatus().placedDrawn === 2, null, { timeout: 10000 });
+    assert.ok(neutral((await frameNow(page)).command), 'P drove the arm');
+    await page.click('#clear-walls');
+    await page.waitForFunction(() => window.operatorStatus().frame.walls.length === 0 && window.operatorStatus().wallsDrawn === 0, null, { timeout: 10000 });
+    assert.match((await status(page)).message, /2 placed wall\(s\) cleared/);
+    await waitSim(page, 0.5);
 
     // A bad message gets a clear line on the page, and the server goes on.
     await page.evaluate(() => window.operatorSend({ type: 'input', x: NaN, z: 0, pitch: 0 }));

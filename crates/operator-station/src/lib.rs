@@ -44,6 +44,7 @@ pub mod link;
 pub mod protocol;
 pub mod server;
 pub mod session;
+pub mod walls;
 
 pub use access::Token;
 pub use link::StationSettings;

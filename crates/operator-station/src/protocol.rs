@@ -10,6 +10,7 @@
 use serde::{Deserialize, Serialize};
 
 use sim_harness::arm_control::estimator::EstimatorKind;
+use sim_harness::arm_control::worksite::Wall;
 use sim_harness::ik_qp::ControlMode;
 
 /// Largest size of one message from the page \[bytes\]; a longer one is refused before parsing.
@@ -74,6 +75,11 @@ pub enum ClientMessage {
         /// Which one.
         controller: ControllerChoice,
     },
+    /// Place a virtual wall across the tool's direction of travel, just ahead of it
+    /// (`crate::walls`); refused with one line where it would not leave the whole arm clear.
+    WallAtTool,
+    /// Remove the walls the operator placed (the scenario's stay).
+    ClearWalls,
 }
 
 /// The controllers the page offers (the scenario's `controller` field).
@@ -218,6 +224,52 @@ pub struct Drawing {
     pub four_bar: [Xz; 3],
 }
 
+/// A virtual wall's region in the arm's x/z plane \[m\] (arm-control's `worksite::Wall`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum WallShape {
+    /// Everything on the far side of a line.
+    HalfPlane {
+        /// A point on the line.
+        point: Xz,
+        /// The unit normal, into the allowed side.
+        normal: Xz,
+    },
+    /// The inside of a convex polygon.
+    Polygon {
+        /// The corners, in order.
+        corners: Vec<Xz>,
+    },
+}
+
+impl WallShape {
+    /// The shape of `wall` (a half-plane's normal made unit).
+    pub fn of(wall: &Wall) -> Self {
+        match wall {
+            Wall::HalfPlane { point, normal } => {
+                let n = normal[0].hypot(normal[1]);
+                Self::HalfPlane {
+                    point: *point,
+                    normal: [normal[0] / n, normal[1] / n],
+                }
+            }
+            Wall::Polygon { corners } => Self::Polygon {
+                corners: corners.clone(),
+            },
+        }
+    }
+}
+
+/// A virtual wall in force, as the page draws it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct WallView {
+    /// Whether the operator placed it (`clear_walls` removes these; the scenario's stay).
+    pub placed: bool,
+    /// Its region (`kind`: `half_plane` or `polygon`, with their fields).
+    #[serde(flatten)]
+    pub shape: WallShape,
+}
+
 /// The controller settings in force, as the page shows them.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Settings {
@@ -309,6 +361,13 @@ pub struct Frame {
     pub settings: Settings,
     /// How far the simulation is behind the wall clock \[s\] (0 when it keeps up).
     pub lag_s: f64,
+    /// The virtual walls in force: the scenario's, then those the operator placed.
+    pub walls: Vec<WallView>,
+    /// The arm's smallest clearance from any wall \[m\]: its four links and the tool point at
+    /// the true lengths, negative past one (`null` without walls).
+    pub wall_clearance_m: Option<f64>,
+    /// The supervisor's wall-crossing stop while it holds the arm, one line (`null`: none).
+    pub wall_stop: Option<String>,
 }
 
 /// A message to the page.
@@ -455,6 +514,50 @@ mod tests {
             Ok(ClientMessage::Estimator {
                 estimator: EstimatorChoice::Kalman
             })
+        );
+    }
+
+    #[test]
+    fn walls_go_both_ways_as_the_page_reads_them() {
+        assert_eq!(
+            ClientMessage::parse(r#"{"type":"wall_at_tool"}"#),
+            Ok(ClientMessage::WallAtTool)
+        );
+        assert_eq!(
+            ClientMessage::parse(r#"{"type":"clear_walls"}"#),
+            Ok(ClientMessage::ClearWalls)
+        );
+        let m = refused(r#"{"type":"wall_at_tools"}"#);
+        assert!(
+            m.contains("wall_at_tools") && m.contains("clear_walls"),
+            "{m}"
+        );
+        // A half-plane's normal goes out unit; a polygon's corners as they are.
+        let ceiling = WallShape::of(&Wall::HalfPlane {
+            point: [0.5, 2.0],
+            normal: [0.0, -4.0],
+        });
+        let view = WallView {
+            placed: true,
+            shape: ceiling,
+        };
+        let json: serde_json::Value =
+            serde_json::from_str(&serde_json::to_string(&view).expect("JSON")).expect("parses");
+        assert_eq!(
+            json,
+            serde_json::json!({"placed": true, "kind": "half_plane", "point": [0.5, 2.0], "normal": [0.0, -1.0]})
+        );
+        let cab = WallView {
+            placed: false,
+            shape: WallShape::of(&Wall::Polygon {
+                corners: vec![[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]],
+            }),
+        };
+        let json: serde_json::Value =
+            serde_json::from_str(&serde_json::to_string(&cab).expect("JSON")).expect("parses");
+        assert_eq!(
+            json,
+            serde_json::json!({"placed": false, "kind": "polygon", "corners": [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]]})
         );
     }
 }

@@ -18,6 +18,7 @@
 use std::path::{Path, PathBuf};
 
 use nalgebra::{Vector3, Vector4};
+use sim_harness::arm_control::worksite::Wall;
 use sim_harness::arm_control::{
     Controller, ControllerConfig, ControllerKind, OperatorCommand, SelectedController,
     UnifiedSettings,
@@ -33,6 +34,7 @@ use crate::protocol::{
     ClientMessage, ControllerChoice, Drawing, EstimatorChoice, FaultButton, Frame, Hello,
     ServerMessage, Settings,
 };
+use crate::walls::SiteWalls;
 
 /// The command of a stick at full deflection: 0.1 m/s in x and z (the speed of the thesis's
 /// square, scenarios/square/), 0.1 rad/s in pitch. CHOICE: the IK slows any command the pump
@@ -88,6 +90,8 @@ pub struct Session {
     /// When the emergency stop was first pressed (a scenario cannot hold one, so the session is
     /// no longer saved) \[s\].
     stopped_at: Option<f64>,
+    /// The virtual walls: the scenario's and the placed ones, the tool's travel, the wall stop.
+    walls: SiteWalls,
 }
 
 impl Session {
@@ -116,6 +120,15 @@ impl Session {
         controller.reset_at(&machine.first_measurement(), &setup.initial_lengths)?;
         let unified = controller.unified_settings().cloned().unwrap_or_default();
         let stepper = Stepper::new(&setup)?;
+        let walls = SiteWalls::new(
+            config.worksite.walls.clone(),
+            setup.initial_lengths.into(),
+            setup
+                .robot
+                .evaluate(&setup.initial_lengths)
+                .map(|e| [e.pose.x, e.pose.y])
+                .map_err(sim_harness::Error::from)?,
+        );
         let estimator = match config.estimator {
             sim_harness::arm_control::estimator::EstimatorKind::FiniteDifference => {
                 EstimatorChoice::FiniteDifference
@@ -137,6 +150,7 @@ impl Session {
             estimator,
             emergency_stop: false,
             stopped_at: None,
+            walls,
             setup,
         })
     }
@@ -324,6 +338,17 @@ impl Session {
             .and_then(|q| robot.skeleton(&q))
             .map_err(sim_harness::Error::from)?;
         let xz = |v: nalgebra::Vector2<f64>| [v[0], v[1]];
+        let safe_stop = self.controller.report().supervisor.mode
+            == sim_harness::arm_control::supervisor::Mode::SafeStop;
+        self.walls.observe(
+            r.lengths,
+            [r.pose[0], r.pose[1]],
+            [r.task_velocity[0], r.task_velocity[1]],
+            self.setup.scenario.control_interval_s,
+            self.command[0] != 0.0 || self.command[1] != 0.0,
+            self.controller.events(),
+            safe_stop,
+        );
         let frame = Frame {
             t: r.time,
             pose: r.pose,
@@ -351,16 +376,24 @@ impl Session {
                 .iter()
                 .map(ToString::to_string)
                 .collect(),
-            safe_stop: self.controller.report().supervisor.mode
-                == sim_harness::arm_control::supervisor::Mode::SafeStop,
+            safe_stop,
             emergency_stop: self.emergency_stop,
             fault_active: self.machine.fault_active(k),
             settings: self.settings(),
             lag_s: 0.0,
             link_lost: false,
+            walls: self.walls.views(),
+            wall_clearance_m: self.walls.clearance(robot),
+            wall_stop: self.walls.stop().map(str::to_owned),
         };
         if let Some(reason) = interval.stop_reason {
             self.stopped = Some(reason);
+        } else if self.walls.blocks(
+            [r.reference[0], r.reference[1]],
+            self.config.worksite.wall_margin_m,
+        ) {
+            // The operator's path held out of the walls, as the IK holds the tool (walls.rs).
+            self.stepper.restart_reference_at(robot, &r.lengths)?;
         }
         Ok(Some(frame))
     }
@@ -430,6 +463,8 @@ impl Session {
                 })
             }
             ClientMessage::Restart => notice("restart is the server's".into()),
+            ClientMessage::WallAtTool => self.place_wall(),
+            ClientMessage::ClearWalls => self.clear_walls(),
             ClientMessage::Stop => {
                 self.emergency_stop();
                 notice("EMERGENCY STOP: zero flow, the arm is held; let go of every input, then reset".into())
@@ -462,6 +497,67 @@ impl Session {
                 ))
             }
         }
+    }
+
+    /// Places the wall at the tool (`crate::walls`: across the tool's direction of travel,
+    /// just ahead of it) in the running controller, every other state of it kept; returns the
+    /// line the page shows, an error line where the wall is refused. A scenario holds one set
+    /// of walls, so a session with a placed wall is no longer saved.
+    ///
+    /// # Errors
+    /// The controller refuses the walls (not for a wall this places).
+    pub fn place_wall(&mut self) -> Result<ServerMessage> {
+        let (wall, placed) = match self
+            .walls
+            .wall_at_tool(&self.config.worksite, &self.setup.robot)
+        {
+            Ok(placed) => placed,
+            Err(message) => return Ok(ServerMessage::Error { message }),
+        };
+        let mut walls = self.walls.all();
+        walls.push(wall.clone());
+        self.set_walls(walls)?;
+        self.walls.push(wall);
+        let stops = match self.controller {
+            SelectedController::Cascade(_) => format!(
+                "the IK stops the arm {:.0} mm off it",
+                self.config.worksite.wall_margin_m * 1e3
+            ),
+            SelectedController::Unified(_) => format!(
+                "the unified MPC has no wall rows: the supervisor stops the arm {:.0} mm past it",
+                self.config.worksite.wall_stop_depth_m * 1e3
+            ),
+        };
+        Ok(ServerMessage::Notice {
+            message: format!("{placed}: {stops}"),
+        })
+    }
+
+    /// Removes the walls the operator placed (the scenario's stay), every other state of the
+    /// controller kept; returns the line the page shows.
+    ///
+    /// # Errors
+    /// The controller refuses the walls (not for the scenario's, which it was built with).
+    pub fn clear_walls(&mut self) -> Result<ServerMessage> {
+        if self.walls.placed() == 0 {
+            return Ok(ServerMessage::Error {
+                message: "no placed walls to clear".into(),
+            });
+        }
+        let mut walls = self.walls.clone();
+        let n = walls.clear();
+        self.set_walls(walls.all())?;
+        self.walls = walls;
+        Ok(ServerMessage::Notice {
+            message: format!("{n} placed wall(s) cleared"),
+        })
+    }
+
+    fn set_walls(&mut self, walls: Vec<Wall>) -> Result<()> {
+        self.controller.set_walls(walls.clone())?;
+        self.config.worksite.walls = walls;
+        self.mark_changed();
+        Ok(())
     }
 
     /// Switches the control mode (the IK's reference stays where it is).

@@ -124,7 +124,18 @@ document.getElementById('estop').addEventListener('click', emergencyStop);
 document.getElementById('estop-reset').addEventListener('click', resetStop);
 window.operatorStop = emergencyStop;
 
-// Keyboard: WASD and arrows for x/z, Q/E for pitch; Space and Escape the emergency stop.
+// The virtual walls: "wall at tool" (the button and P) places a half-plane across the tool's
+// direction of travel just ahead of it; the station refuses one that would not leave the whole
+// arm clear, with one line. "clear placed walls" removes those (the scenario's stay).
+function wallAtTool() {
+  if (!send({ type: 'wall_at_tool' })) show('not connected: no wall placed', true);
+}
+document.getElementById('wall-at-tool').addEventListener('click', wallAtTool);
+document.getElementById('clear-walls').addEventListener('click', () => send({ type: 'clear_walls' }));
+window.operatorWallAtTool = wallAtTool;
+
+// Keyboard: WASD and arrows for x/z, Q/E for pitch; P wall at tool; Space and Escape the
+// emergency stop.
 const keys = new Set();
 const KEYMAP = {
   KeyD: ['x', 1], ArrowRight: ['x', 1], KeyA: ['x', -1], ArrowLeft: ['x', -1],
@@ -141,6 +152,11 @@ window.addEventListener('keydown', (e) => {
   if (e.code === 'Escape' || (e.code === 'Space' && !typing)) {
     e.preventDefault();
     if (!e.repeat) emergencyStop();
+    return;
+  }
+  if (e.code === 'KeyP' && !typing) {
+    e.preventDefault();
+    if (!e.repeat) wallAtTool();
     return;
   }
   if (!(e.code in KEYMAP) || typing) return;
@@ -308,6 +324,9 @@ window.operatorStatus = () => ({
   linkLost: state.linkLost || !!state.pageLost, needNeutral: state.needNeutral,
   command: state.command, zoom: state.zoom, maxSendGapMs: state.maxSendGapMs,
   frame: state.frame, events: state.events.slice(), hello: state.hello,
+  wallsDrawn: Number(document.getElementById('arm').dataset.walls || 0),
+  placedDrawn: Number(document.getElementById('arm').dataset.placed || 0),
+  wallText: document.getElementById('wall-clearance').textContent,
 });
 
 function connect() {
@@ -381,7 +400,7 @@ function receive(m) {
       }
       if (state.connected) {
         const moving = m.command.some((v) => v !== 0);
-        let text = m.safe_stop ? 'SAFE STOP' : (moving ? 'driving' : 'connected, neutral');
+        let text = m.safe_stop ? (m.wall_stop ? 'SAFE STOP: wall crossed' : 'SAFE STOP') : (moving ? 'driving' : 'connected, neutral');
         const lost = m.link_lost || state.needNeutral || state.pageLost;
         if (m.emergency_stop) text = 'EMERGENCY STOP';
         else if (lost) text = 'link lost: neutral';
@@ -466,6 +485,69 @@ function drawPaths(g, X, Z) {
   line(state.path, '#1565c0', []);
 }
 
+// The part of polygon `poly` on the far side of the line through p with normal n (where
+// n . (q - p) <= 0), Sutherland-Hodgman for one edge.
+function clipHalfPlane(poly, p, n) {
+  const out = [];
+  const side = (q) => n[0] * (q[0] - p[0]) + n[1] * (q[1] - p[1]);
+  for (let i = 0; i < poly.length; i++) {
+    const a = poly[i], b = poly[(i + 1) % poly.length];
+    const sa = side(a), sb = side(b);
+    if (sa <= 0) out.push(a);
+    if ((sa <= 0) !== (sb <= 0)) {
+      const t = sa / (sa - sb);
+      out.push([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])]);
+    }
+  }
+  return out;
+}
+
+// A wall's no-go region inside the view x0..x1, z0..z1 [m]: a half-plane is the view cut by its
+// line, a convex polygon is cut by the view's four edges.
+function wallRegion(w, x0, x1, z0, z1) {
+  const view = [[x0, z0], [x1, z0], [x1, z1], [x0, z1]];
+  if (w.kind === 'half_plane') return clipHalfPlane(view, w.point, w.normal);
+  let poly = w.corners;
+  for (const [p, n] of [[[x0, 0], [-1, 0]], [[x1, 0], [1, 0]], [[0, z0], [0, -1]], [[0, z1], [0, 1]]]) {
+    if (poly.length) poly = clipHalfPlane(poly, p, n);
+  }
+  return poly;
+}
+
+// The virtual walls shaded (the scenario's red, the placed ones orange) with their edges, clipped
+// to the view; returns how many, and how many placed, are in view.
+function drawWalls(g, X, Z, x0, x1, z0, z1, walls) {
+  const drawn = { walls: 0, placed: 0 };
+  g.save();
+  g.beginPath(); g.rect(X(x0), Z(z1), X(x1) - X(x0), Z(z0) - Z(z1)); g.clip();
+  for (const w of walls || []) {
+    const region = wallRegion(w, x0, x1, z0, z1);
+    if (region.length < 3) continue;
+    drawn.walls++;
+    if (w.placed) drawn.placed++;
+    g.fillStyle = w.placed ? 'rgba(239, 108, 0, 0.28)' : 'rgba(198, 40, 40, 0.18)';
+    g.strokeStyle = w.placed ? '#ef6c00' : '#c62828';
+    g.lineWidth = 2;
+    g.beginPath(); g.moveTo(X(region[0][0]), Z(region[0][1]));
+    for (const q of region) g.lineTo(X(q[0]), Z(q[1]));
+    g.closePath(); g.fill();
+    g.beginPath();
+    if (w.kind === 'half_plane') {
+      // The wall's line, across the whole view.
+      const L = Math.hypot(x1 - x0, z1 - z0), t = [-w.normal[1], w.normal[0]];
+      g.moveTo(X(w.point[0] - L * t[0]), Z(w.point[1] - L * t[1]));
+      g.lineTo(X(w.point[0] + L * t[0]), Z(w.point[1] + L * t[1]));
+    } else {
+      g.moveTo(X(w.corners[0][0]), Z(w.corners[0][1]));
+      for (const q of w.corners) g.lineTo(X(q[0]), Z(q[1]));
+      g.closePath();
+    }
+    g.stroke();
+  }
+  g.restore();
+  return drawn;
+}
+
 const background = { hello: null, canvas: document.createElement('canvas') };
 function drawBackground(g, c, hello, X, Z, s, x0, x1, z0, z1) {
   g.font = '11px system-ui';
@@ -517,6 +599,9 @@ function drawArm() {
     }
     g.drawImage(background.canvas, 0, 0);
   }
+  // The virtual walls (the page's test reads how many are in view off the canvas).
+  const drawn = drawWalls(g, X, Z, x0, x1, z0, z1, f ? f.walls : []);
+  c.dataset.walls = drawn.walls; c.dataset.placed = drawn.placed;
   // Reference and tool path.
   drawPaths(g, X, Z);
   if (!f) return;
@@ -551,6 +636,10 @@ function drawArm() {
   g.fillStyle = '#ef6c00'; g.fillText('reference', c.width - 150, 30);
   g.fillStyle = '#8e24aa'; g.fillText('cartesian box (IK)', c.width - 150, 44);
   g.fillStyle = 'rgba(90,130,200,0.8)'; g.fillText('reachable workspace', c.width - 150, 58);
+  if (f.walls.length) {
+    g.fillStyle = '#c62828'; g.fillText('virtual wall', c.width - 150, 72);
+    g.fillStyle = '#ef6c00'; g.fillText('placed wall', c.width - 80, 72);
+  }
 }
 
 // The tool path and its reference enlarged around where the tool has been (0.1 m grid).
@@ -571,6 +660,7 @@ function drawInset(g, c, tool) {
   g.strokeStyle = '#eee'; g.lineWidth = 1;
   for (let x = Math.ceil((cx - span / 2) * 10) / 10; x < cx + span / 2; x += 0.1) { g.beginPath(); g.moveTo(X(x), top); g.lineTo(X(x), top + size); g.stroke(); }
   for (let z = Math.ceil((cz - span / 2) * 10) / 10; z < cz + span / 2; z += 0.1) { g.beginPath(); g.moveTo(left, Z(z)); g.lineTo(left + size, Z(z)); g.stroke(); }
+  if (state.frame) drawWalls(g, X, Z, cx - span / 2, cx + span / 2, cz - span / 2, cz + span / 2, state.frame.walls);
   drawPaths(g, X, Z);
   g.fillStyle = '#1565c0'; g.beginPath(); g.arc(X(tool[0]), Z(tool[1]), 4, 0, 7); g.fill();
   g.restore();
@@ -649,6 +739,21 @@ function readout() {
     `t ${f.t.toFixed(2)} s  x ${(f.pose[0] * 1000).toFixed(0)} mm  z ${(f.pose[1] * 1000).toFixed(0)} mm  ` +
     `pitch ${(f.pose[2] * 180 / Math.PI).toFixed(1)} deg  error ${(f.error_m * 1000).toFixed(1)} mm` +
     (f.lag_s > 0.05 ? `  (behind real time by ${f.lag_s.toFixed(2)} s)` : '');
+  showWalls(f);
+}
+
+// The walls' line beside their buttons: how many, the arm's clearance, a wall stop.
+function showWalls(f) {
+  const el = document.getElementById('wall-clearance');
+  const placed = f.walls.filter((w) => w.placed).length;
+  let text = 'no walls';
+  if (f.walls.length) {
+    const d = f.wall_clearance_m === null ? '-' : (f.wall_clearance_m * 1000).toFixed(0);
+    text = `${f.walls.length} wall${f.walls.length > 1 ? 's' : ''} (${placed} placed), clearance ${d} mm`;
+  }
+  if (f.wall_stop) text += `; ${f.wall_stop}`;
+  if (el.textContent !== text) el.textContent = text;
+  el.className = f.wall_stop || (f.wall_clearance_m !== null && f.wall_clearance_m < 0.03) ? 'near' : '';
 }
 
 // The view is drawn at most 30 times a second, and only when something changed: the page's
