@@ -340,12 +340,17 @@ impl Session {
         let xz = |v: nalgebra::Vector2<f64>| [v[0], v[1]];
         let safe_stop = self.controller.report().supervisor.mode
             == sim_harness::arm_control::supervisor::Mode::SafeStop;
+        let base = self
+            .controller
+            .mode()
+            .command_to_base(&self.command, r.pose[2]);
+        let commanded = [base[0], base[1]];
         self.walls.observe(
             r.lengths,
             [r.pose[0], r.pose[1]],
             [r.task_velocity[0], r.task_velocity[1]],
             self.setup.scenario.control_interval_s,
-            self.command[0] != 0.0 || self.command[1] != 0.0,
+            commanded,
             self.controller.events(),
             safe_stop,
         );

@@ -3,12 +3,14 @@
 //! and the operator's "wall at tool".
 //!
 //! **Wall at tool** ([`SiteWalls::wall_at_tool`]): a half-plane across the tool's direction of
-//! travel, just ahead of the tool point. The direction is that of the tool's last motion faster
-//! than [`MIN_TRAVEL_SPEED`] while the operator drove it in x/z (its true task velocity,
-//! averaged over [`TRAVEL_AVERAGE_S`]; a held tool's wander under sensor noise, up to 0.03 m/s
-//! so averaged on the noisy scenario, does not count), so a wall pressed while driving, or
-//! after letting go, stands across the way the tool was going: the operator drives up to the
-//! edge of what may be touched and presses. The wall's
+//! travel, just ahead of the tool point. The direction is the last non-zero x/z command of the
+//! operator, in the base frame (a tool-frame command turned by the tool's pitch), so a wall
+//! pressed while driving, or after letting go, stands across the way the operator was driving:
+//! drive up to the edge of what may be touched and press. CHOICE: the command, not the tool's
+//! measured motion: a tool held by the controller, or pressed against another wall, wanders by
+//! up to 0.03 m/s (its true velocity averaged over 0.1 s, under the noisy scenario's sensor
+//! noise), which would turn a direction taken from the motion at random; and a tool sliding
+//! along a wall moves along it while the operator pushes into it. The wall's
 //! line is `wall_margin_m + PLACE_EXTRA_M + v * wall_braking_time_s` ahead of the tool, with `v`
 //! its speed along that direction: the IK's wall rows then allow the tool's present speed at the
 //! start and brake it to rest at the IK's margin (20 mm by default) off the wall, 10 mm past
@@ -25,10 +27,7 @@ use sim_harness::arm_kinematics::Robot;
 
 use crate::protocol::{WallShape, WallView};
 
-/// The tool's speed above which its direction of travel while driven is taken as the wall's
-/// \[m/s\] (a fifth of full stick).
-pub const MIN_TRAVEL_SPEED: f64 = 0.02;
-/// The time over which the tool's velocity is averaged for the direction \[s\].
+/// The time over which the tool's velocity is averaged for its speed toward the wall \[s\].
 pub const TRAVEL_AVERAGE_S: f64 = 0.1;
 /// The placed wall's distance ahead of the tool beyond the IK's margin, at rest \[m\]: a resting
 /// tool's few mm of wander under sensor noise stay on the free side of the margin.
@@ -41,7 +40,7 @@ pub struct SiteWalls {
     placed: Vec<Wall>,
     /// The tool's averaged velocity in x/z \[m/s\].
     velocity: Vector2<f64>,
-    /// The unit direction of the tool's last motion faster than [`MIN_TRAVEL_SPEED`].
+    /// The unit direction of the last non-zero x/z command, in the base frame.
     heading: Option<Vector2<f64>>,
     tool: Vector2<f64>,
     lengths: Vector4<f64>,
@@ -74,8 +73,8 @@ impl SiteWalls {
     }
 
     /// One interval: the arm's true `lengths` \[m\], tool point `tool` and task velocity
-    /// `velocity` (x, z) \[m/s\] over an interval of `h` \[s\], whether the operator's command
-    /// drove the tool in x or z (`driving`), the supervisor's `events` and whether it holds
+    /// `velocity` (x, z) \[m/s\] over an interval of `h` \[s\], the operator's command in x/z
+    /// in the base frame (`commanded` \[m/s\]), the supervisor's `events` and whether it holds
     /// the arm (`safe_stop`).
     pub fn observe(
         &mut self,
@@ -83,7 +82,7 @@ impl SiteWalls {
         tool: [f64; 2],
         velocity: [f64; 2],
         h: f64,
-        driving: bool,
+        commanded: [f64; 2],
         events: &[Event],
         safe_stop: bool,
     ) {
@@ -91,9 +90,10 @@ impl SiteWalls {
         self.tool = tool.into();
         let a = (h / TRAVEL_AVERAGE_S).min(1.0);
         self.velocity += (Vector2::from(velocity) - self.velocity) * a;
-        let speed = self.velocity.norm();
-        if driving && speed.is_finite() && speed > MIN_TRAVEL_SPEED {
-            self.heading = Some(self.velocity / speed);
+        let commanded = Vector2::from(commanded);
+        let n = commanded.norm();
+        if n.is_finite() && n > 0.0 {
+            self.heading = Some(commanded / n);
         }
         for e in events {
             if let EventDetail::Stop(StopReason::WallCrossed { wall, depth_m }) = e.detail {
@@ -155,7 +155,7 @@ impl SiteWalls {
             ));
         }
         let Some(heading) = self.heading else {
-            return Err("no wall placed: drive the tool toward where the wall should stand first (the wall goes across the tool's direction of travel)".into());
+            return Err("no wall placed: drive the tool toward where the wall should stand first (the wall goes across the direction driven last)".into());
         };
         let speed = self.velocity.dot(&heading).max(0.0);
         let ahead = worksite.wall_margin_m + PLACE_EXTRA_M + speed * worksite.wall_braking_time_s;

@@ -599,8 +599,8 @@ function drawArm() {
     }
     g.drawImage(background.canvas, 0, 0);
   }
-  // The virtual walls (the page's test reads how many are in view off the canvas).
-  const drawn = drawWalls(g, X, Z, x0, x1, z0, z1, f ? f.walls : []);
+  // The virtual walls over the whole canvas (the page's test reads how many are in view off it).
+  const drawn = drawWalls(g, X, Z, x0, x0 + c.width / s, z0, z0 + c.height / s, f ? f.walls : []);
   c.dataset.walls = drawn.walls; c.dataset.placed = drawn.placed;
   // Reference and tool path.
   drawPaths(g, X, Z);

@@ -141,9 +141,27 @@ fn a_wall_placed_at_the_tool_at_full_stick_stops_the_tool_at_it_without_a_stop()
     let e = s.scenario().expect_err("not saved").to_string();
     assert!(e.contains("switched"), "{e}");
 
-    // Cleared: the same stick takes the tool past where the wall was.
+    // Let go and pressed again at rest: the direction is still the travel's (the held tool's
+    // wander against the wall does not turn it), so a second wall stands beyond the first.
+    s.release();
+    run(&mut s, 25);
+    let second = apply(&mut s, ClientMessage::WallAtTool);
+    assert!(
+        matches!(&second, ServerMessage::Notice { .. }),
+        "{second:?}"
+    );
+    let two = run(&mut s, 25);
+    let f = &two[two.len() - 1];
+    assert_eq!(f.walls.len(), 2);
+    let WallShape::HalfPlane { normal: n2, .. } = &f.walls[1].shape else {
+        panic!("{:?}", f.walls[1]);
+    };
+    assert!(n2[0] < -0.99, "the second wall's normal {n2:?}");
+    assert!(by_hand(f, &f.walls[1].shape) > 0.0);
+
+    // Cleared: the same stick takes the tool past where the walls were.
     let cleared = apply(&mut s, ClientMessage::ClearWalls);
-    assert!(matches!(&cleared, ServerMessage::Notice { message } if message.contains("1 placed")));
+    assert!(matches!(&cleared, ServerMessage::Notice { message } if message.contains("2 placed")));
     let free = run(&mut s, 75);
     let f = &free[free.len() - 1];
     assert!(f.walls.is_empty() && f.wall_clearance_m.is_none());
