@@ -566,6 +566,20 @@ pub enum EventDetail {
     },
 }
 
+/// The text of [`EventDetail::FlowGuard`]: the references in L/min, the unit a person reads
+/// flows in.
+fn flow_guard(f: &mut std::fmt::Formatter<'_>, flows: [f64; 4]) -> std::fmt::Result {
+    let l_min = |q: f64| q * 6e4;
+    write!(
+        f,
+        "flow references {:.2} / {:.2} / {:.2} / {:.2} L/min after the guard",
+        l_min(flows[0]),
+        l_min(flows[1]),
+        l_min(flows[2]),
+        l_min(flows[3])
+    )
+}
+
 /// [`EventDetail::ForceBalance`]'s text.
 fn force_balance(
     f: &mut std::fmt::Formatter<'_>,
@@ -682,9 +696,7 @@ impl std::fmt::Display for EventDetail {
             ),
             Self::IkFailed => f.write_str("IK failed: its safe reference went to the MPC"),
             Self::MpcFailed => f.write_str("MPC failed: its fallback went to the valves"),
-            Self::FlowGuard { flows } => {
-                write!(f, "flow references {flows:?} m^3/s after the guard")
-            }
+            Self::FlowGuard { flows } => flow_guard(f, flows),
             Self::Stop(reason) => reason.fmt(f),
             Self::Resumed { stopped_s } => {
                 write!(f, "every sensor plausible again; stopped {stopped_s:.2} s")
