@@ -745,8 +745,7 @@ const FUNCTION_LINES: usize = 150;
 
 /// Files over [`FILE_LINES`] and their budgets. A budget may only shrink: lower it when its
 /// file shrinks, remove the entry when the file is within the limit, never raise one.
-const FILE_BUDGETS: [(&str, usize); 7] = [
-    ("crates/arm-control/src/supervisor/mod.rs", 1623),
+const FILE_BUDGETS: [(&str, usize); 6] = [
     ("crates/fmi2/src/abi.rs", 1090),
     ("crates/hydro-model/src/params.rs", 1155),
     ("crates/hydro-model/src/rosenbrock.rs", 1221),
@@ -756,12 +755,7 @@ const FILE_BUDGETS: [(&str, usize); 7] = [
 ];
 
 /// Functions over [`FUNCTION_LINES`] (file, name) and their budgets, under the same rule.
-const FUNCTION_BUDGETS: [(&str, &str, usize); 13] = [
-    (
-        "crates/arm-control/src/supervisor/mod.rs",
-        "screen_with_pressures",
-        279,
-    ),
+const FUNCTION_BUDGETS: [(&str, &str, usize); 12] = [
     ("crates/arm-kinematics/src/robot.rs", "linkage_margins", 174),
     ("crates/hydro-model/src/model/mod.rs", "algebra", 173),
     ("crates/hydro-model/src/model/mod.rs", "jacobian", 190),
