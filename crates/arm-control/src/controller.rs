@@ -97,6 +97,7 @@ impl StepReport {
                 residual_long_m: [0.0; N],
                 commanded_long_m: [0.0; N],
                 force_residual_n: [f64::NAN; N],
+                spool_mismatch: [f64::NAN; N],
                 held: crate::supervisor::EventSet::EMPTY,
             },
             ik_us: 0.0,

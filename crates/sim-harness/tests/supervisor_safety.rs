@@ -568,6 +568,24 @@ fn spool_feedback_stops_a_jammed_valve_before_the_motion_residual_does() {
         with_feedback * 1e3
     );
     assert!(result.supervision.first(EventKind::SpoolMismatch).is_some());
+    // The recorded mismatch (a fraction of x_v,max): at rest before the fault, the feedback's
+    // noise and the replica's error (0.014-0.022 in the matrix's fault-free rests); the jammed
+    // spool beyond the 0.15 threshold when it is stopped.
+    let records = &result.supervision.records;
+    let before = records
+        .iter()
+        .filter(|r| r.time < 1.0)
+        .flat_map(|r| r.spool_mismatch)
+        .filter(|m| m.is_finite())
+        .fold(0.0_f64, |a, m| a.max(m.abs()));
+    let at_stop = records
+        .iter()
+        .filter(|r| r.time <= feedback_stop + 1e-9)
+        .map(|r| r.spool_mismatch[0].abs())
+        .fold(0.0_f64, f64::max);
+    eprintln!("spool mismatch: {before:.3} at rest before the fault, {at_stop:.3} at the stop");
+    assert!(before > 0.0 && before < 0.05, "{before}");
+    assert!(at_stop > 0.15, "{at_stop}");
     assert!(feedback_stop <= 1.06 + 1e-9, "{feedback_stop}");
     assert!(feedback_stop < residual_stop);
     assert!(with_feedback < 0.5 * residual_only);

@@ -199,6 +199,9 @@ pub struct SupervisorStatus {
     /// The force balance of each cylinder's chamber transducers, low-passed \[N\] (NaN where
     /// not judged; `supervisor::force_balance`).
     pub force_residual_n: [f64; N],
+    /// Each valve's spool position against where its replica drives it, as a fraction of its
+    /// largest opening (NaN where not judged: no spool feedback, no replica).
+    pub spool_mismatch: [f64; N],
     /// The kinds that held in the interval.
     pub held: EventSet,
 }
@@ -282,6 +285,8 @@ pub struct Supervisor {
     mismatch_run: [usize; N],
     /// Intervals in a row each valve's spool feedback left the replica's spool.
     spool_mismatch_run: [usize; N],
+    /// The spool feedback's last mismatch per valve, a fraction of x_v,max (NaN: not judged).
+    spool_mismatch: [f64; N],
     /// The force balance's low-passed residual per cylinder \[N\] (NaN: not judged).
     force_residual: [f64; N],
     /// Intervals in a row the force balance failed, per cylinder.
@@ -437,6 +442,7 @@ impl Supervisor {
             residual_latched: false,
             mismatch_run: [0; N],
             spool_mismatch_run: [0; N],
+            spool_mismatch: [f64::NAN; N],
             force_residual: [f64::NAN; N],
             force_balance_run: [0; N],
             step_force: 0.0,
@@ -472,6 +478,7 @@ impl Supervisor {
                 residual_long_m: [0.0; N],
                 commanded_long_m: [0.0; N],
                 force_residual_n: [f64::NAN; N],
+                spool_mismatch: [f64::NAN; N],
                 held: EventSet::EMPTY,
             },
         })
@@ -689,6 +696,7 @@ impl Supervisor {
             residual_long_m: self.residual_long,
             commanded_long_m: self.commanded_long,
             force_residual_n: self.force_residual,
+            spool_mismatch: self.spool_mismatch,
             held,
         };
         self.active = self.held_now;

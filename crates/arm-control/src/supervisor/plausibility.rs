@@ -182,6 +182,7 @@ impl Supervisor {
     pub fn screen_spools(&mut self, t: f64, spools: Option<&[f64; 4]>) {
         let Some(spools) = spools.filter(|_| self.config.enabled) else {
             self.spool_mismatch_run = [0; N];
+            self.spool_mismatch = [f64::NAN; N];
             return;
         };
         for i in 0..N {
@@ -190,6 +191,11 @@ impl Supervisor {
             let judged = measured.is_finite()
                 && self.replica_displacement[i].is_finite()
                 && limit.is_finite();
+            self.spool_mismatch[i] = if judged {
+                (measured - expected) / self.limits.max_openings[i]
+            } else {
+                f64::NAN
+            };
             if !(judged && (measured - expected).abs() > limit) {
                 self.spool_mismatch_run[i] = 0;
                 continue;

@@ -133,6 +133,9 @@ pub struct SupervisionRecord {
     /// The force balance of each cylinder's chamber transducers, low-passed \[N\] (NaN where
     /// not judged).
     pub force_residual_n: [f64; 4],
+    /// Each valve's spool against where its replica drives it, a fraction of x_v,max (NaN
+    /// where not judged).
+    pub spool_mismatch: [f64; 4],
 }
 
 /// Everything the supervisor recorded in one run.
@@ -191,6 +194,7 @@ impl SupervisionLog {
             residual_long_m: s.residual_long_m,
             commanded_long_m: s.commanded_long_m,
             force_residual_n: s.force_residual_n,
+            spool_mismatch: s.spool_mismatch,
         });
         self.events.extend_from_slice(events);
         count(&mut self.intervals, s.held);
@@ -348,6 +352,7 @@ pub fn supervision_csv_header() -> Vec<String> {
     h.extend(per("residual_long", "_m"));
     h.extend(per("commanded_long", "_m"));
     h.extend(per("force_residual", "_n"));
+    h.extend(per("spool_mismatch", ""));
     h
 }
 
@@ -380,6 +385,7 @@ pub fn write_supervision_csv(log: &SupervisionLog, path: &Path) -> Result<()> {
             r.residual_long_m,
             r.commanded_long_m,
             r.force_residual_n,
+            r.spool_mismatch,
         ] {
             row.extend(v.iter().map(f64::to_string));
         }
