@@ -49,17 +49,26 @@ fn the_fmu_steps_the_selected_controller_and_allocates_nothing() {
         SelectedController::new(settings.config, &settings.controller, &robot, &hydraulics)
             .expect("controller");
     let home: [f64; 4] = robot.home_lengths().into();
-    let pressures = [60e5, 30e5, 40e5, 20e5];
+    // The chamber pressures of the arm held at rest: the rod sides at 20 bar, the cap sides
+    // carrying the arm's own weight (the supervisor's force balance checks exactly that).
+    let load = robot
+        .gravity_cylinder_forces(&robot.home_lengths())
+        .expect("statics");
+    let rod = 20e5;
+    let pressures: [f64; 4] = std::array::from_fn(|i| {
+        let cylinder = &hydraulics.actuators[i].cylinder;
+        (load[i] + rod * cylinder.rod_side_area) / cylinder.cap_area
+    });
     native.reset(&Measurement::lengths(home)).expect("reset");
     let mut measurement = Measurement::lengths(home);
     measurement.cap_pressures = pressures.map(Some);
-    measurement.rod_pressures = pressures.map(|p| Some(p / 2.0));
+    measurement.rod_pressures = [Some(rod); 4];
     measurement.supply_pressure = Some(100e5);
     measurement.load_sense_pressure = Some(80e5);
     for i in 0..4 {
         c.set_real(i as u32, home[i]).expect("length");
         c.set_real(4 + i as u32, pressures[i]).expect("cap");
-        c.set_real(8 + i as u32, pressures[i] / 2.0).expect("rod");
+        c.set_real(8 + i as u32, rod).expect("rod");
     }
     c.set_real(12, 100e5).expect("supply");
     c.set_real(13, 80e5).expect("load sense");
