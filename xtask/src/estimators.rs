@@ -4,7 +4,6 @@
 //! `scenarios/square/noise.ron` and `noise_kalman.ron` by default. Writes `estimators.csv` (SI
 //! units), `estimators.md` (the table, mm and L/min) and `estimators.png` (the figures against S).
 
-use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
@@ -79,40 +78,8 @@ pub fn run(args: Args) -> Result<()> {
     })?;
     bar.finish_and_clear();
 
-    let mut csv = String::from(
-        "estimator,rate_weight,completed,max_error_m,rms_error_m,flow_reference_total_variation_m3_s,flow_estimate_rms_m3_s,pump_energy_per_metre_j_m\n",
-    );
-    let mut md = String::from(
-        "# Finite differences against the Kalman filter on the noisy square\n\nWritten by `cargo xtask estimators`. Error: |operator path - tool| in the x/z plane. Flow estimate: RMS of Q_hat (the MPC's initial state) - true valve flow over the four valves.\n\n| estimator | S | completed | max error [mm] | RMS error [mm] | flow reference total variation [L/min] | flow estimate RMS error [L/min] | pump energy per metre [kJ/m] |\n|---|---|---|---|---|---|---|---|\n",
-    );
-    for r in &rows {
-        let _ = writeln!(
-            csv,
-            "{},{},{},{},{},{},{},{}",
-            r.estimator,
-            r.rate_weight,
-            u8::from(r.completed),
-            r.max_error_m,
-            r.rms_error_m,
-            r.total_variation_m3_s,
-            r.flow_estimate_rms_m3_s,
-            r.energy_per_metre_j_m
-                .map_or(String::new(), |v| v.to_string()),
-        );
-        let _ = writeln!(
-            md,
-            "| {} | {:e} | {} | {:.2} | {:.2} | {:.1} | {:.3} | {} |",
-            r.estimator,
-            r.rate_weight,
-            if r.completed { "yes" } else { "no" },
-            r.max_error_m * MM,
-            r.rms_error_m * MM,
-            r.total_variation_m3_s * L_MIN,
-            r.flow_estimate_rms_m3_s * L_MIN,
-            r.energy_per_metre_j_m
-                .map_or_else(|| "-".to_owned(), |v| format!("{:.2}", v * 1e-3)),
-        );
-    }
+    let csv = estimators::csv(&rows);
+    let md = estimators::markdown(&rows);
     let smallest = weights
         .iter()
         .filter(|s| **s > 0.0)

@@ -11,7 +11,6 @@
 //!
 //! Plots show mm, bar and L/min; CSV and JSON stay in SI units.
 
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
@@ -369,110 +368,6 @@ fn run_case(
     Ok((report, files))
 }
 
-fn optional(v: Option<f64>, unit_scale: f64, digits: usize) -> String {
-    v.map_or_else(
-        || "-".to_owned(),
-        |x| format!("{:.digits$}", x * unit_scale),
-    )
-}
-
-fn table_row(r: &CaseReport) -> String {
-    let s = &r.supervised;
-    let v = &s.worst_violation;
-    let detected = if s.detected.is_empty() {
-        "-".to_owned()
-    } else {
-        format!(
-            "{}{}",
-            s.detected
-                .iter()
-                .map(|k| format!("{k:?}"))
-                .collect::<Vec<_>>()
-                .join(", "),
-            s.first_detection_s
-                .map(|t| format!(" (first at {t:.2} s)"))
-                .unwrap_or_default()
-        )
-    };
-    let without = r.without_supervisor.as_ref().map_or_else(
-        || "-".to_owned(),
-        |u| {
-            format!(
-                "{:.1} / {:.2} / {}",
-                u.max_position_error_m[2] * MM,
-                u.worst_violation.stroke_m * MM,
-                if u.completed {
-                    "completed"
-                } else {
-                    "not completed"
-                }
-            )
-        },
-    );
-    format!(
-        "| {} | {} | {} | {:.1} / {:.1} / {:.1} | {} | {:.3} / {:.1} / {:.2} / {:.2} / {} | {} ({} stop) | {} | {} |",
-        s.case,
-        if s.faults.is_empty() {
-            s.description.clone()
-        } else {
-            s.faults.join("; ")
-        },
-        detected,
-        s.max_position_error_m[0] * MM,
-        s.max_position_error_m[1] * MM,
-        s.max_position_error_m[2] * MM,
-        optional(s.time_to_recover_s, 1.0, 2),
-        v.stroke_m * MM,
-        v.cartesian_m * MM,
-        v.pump_flow_m3_s * L_MIN,
-        v.valve_flow_m3_s * L_MIN,
-        v.non_finite_flow_references,
-        s.fallback_commands,
-        s.safe_stop_intervals,
-        if s.completed {
-            "yes".to_owned()
-        } else {
-            format!("no: {}", s.stop_reason.clone().unwrap_or_default())
-        },
-        without,
-    )
-}
-
-/// The plant's pressure extremes and time at its limits, one row per case (sampled at the
-/// control interval; `sim_harness::closed_loop::PressureSummary`).
-fn pressure_section(reports: &[CaseReport]) -> String {
-    let mut text = format!(
-        "\nPlant pressures (true, sampled at every control interval):\n\n{}\n",
-        sim_harness::report::PRESSURE_TABLE_HEAD
-    );
-    for r in reports {
-        let s = &r.supervised;
-        text.push_str(&sim_harness::report::pressure_table_row(
-            &s.case,
-            &s.pressures,
-        ));
-        text.push('\n');
-    }
-    text
-}
-
-/// The hydraulic energy of each case's supervised run, one row per case
-/// (`sim_harness::closed_loop::EnergySummary`).
-fn energy_section(reports: &[CaseReport]) -> String {
-    let mut text = format!(
-        "\nHydraulic energy of the supervised runs (integrated by the plant over its own steps):\n\n{}\n",
-        sim_harness::report::ENERGY_TABLE_HEAD
-    );
-    for r in reports {
-        let s = &r.supervised;
-        text.push_str(&sim_harness::report::energy_table_row(&s.case, &s.energy));
-        text.push('\n');
-    }
-    text
-}
-
-const TABLE_HEAD: &str = "| case | fault | detected | max position error x / z / xz [mm] | time to recover [s] | worst violation: stroke [mm] / cartesian box [mm] / pump [L/min] / valve [L/min] / non-finite | fallback commands | completed | without supervisor: max error [mm] / stroke [mm] / run |\n|---|---|---|---|---|---|---|---|---|";
-
 /// Entry point.
 pub fn run(args: Args) -> Result<()> {
     let mut paths: Vec<PathBuf> = std::fs::read_dir(&args.scenarios)
@@ -528,8 +423,7 @@ pub fn run(args: Args) -> Result<()> {
     let dirs = crate::cases::prepare(&out, &cases, &CASE_FILES)?;
     let earlier =
         crate::cases::earlier_note(&crate::cases::earlier_folders(&out, &cases, &CASE_FILES)?);
-    let mut reports = Vec::new();
-    let mut sections = String::new();
+    let mut reports = Vec::with_capacity(cases.len());
     for (case, dir) in cases.iter().zip(&dirs) {
         let (report, files) = run_case(case, dir, &args)?;
         let s = &report.supervised;
@@ -537,7 +431,8 @@ pub fn run(args: Args) -> Result<()> {
             "{}: max error {:.1} mm, recover {} s, {} fallback commands, detected: {}",
             crate::text::name(&s.case),
             s.max_position_error_m[2] * MM,
-            optional(s.time_to_recover_s, 1.0, 2),
+            s.time_to_recover_s
+                .map_or_else(|| "-".to_owned(), |t| format!("{t:.2}")),
             s.fallback_commands,
             if s.detected.is_empty() {
                 "-".to_owned()
@@ -545,70 +440,23 @@ pub fn run(args: Args) -> Result<()> {
                 format!("{:?}", s.detected)
             }
         );
-        let _ = writeln!(sections, "\n## {}\n\n{}\n", s.case, s.description);
-        for f in &s.faults {
-            let _ = writeln!(sections, "- fault: {f}");
-        }
-        let _ = writeln!(
-            sections,
-            "- run: {}",
-            if s.completed {
-                "completed".to_owned()
-            } else {
-                format!(
-                    "not completed: {}",
-                    s.stop_reason.clone().unwrap_or_default()
-                )
-            }
-        );
-        if s.events.is_empty() {
-            let _ = writeln!(sections, "- events: none");
-        } else {
-            let _ = writeln!(sections, "- events:");
-            for e in &s.events {
-                let _ = writeln!(
-                    sections,
-                    "  - {:.2} s: {:?}{}: {}",
-                    e.time_s,
-                    e.kind,
-                    e.cylinder
-                        .map(|c| format!(" (cylinder {c})"))
-                        .unwrap_or_default(),
-                    e.detail
-                );
-            }
-            if s.events_left_out > 0 {
-                let _ = writeln!(sections, "  - ... and {} more", s.events_left_out);
-            }
-        }
-        let _ = writeln!(sections);
-        for f in &files {
-            let _ = writeln!(sections, "![{f}]({}/{f})", s.case);
-        }
-        reports.push(report);
+        reports.push((report, files));
     }
     if !earlier.is_empty() {
         println!("\n{}", earlier.trim_end());
     }
-    println!("\n{TABLE_HEAD}");
-    let mut text = String::from(
-        "# Fault report\n\nWritten by `cargo xtask faults`; `docs/faults.md` explains what the controller does in each case. Errors are the largest |controller reference - tool| (the reference is held where the arm is to stand during a safe stop); the time to recover runs from the end of the last fault until the controller is back in normal operation with the error below the bound for the rest of the run. Fallback commands are control intervals in which the valves got a fallback (safe stop, failed MPC or IK) instead of a solved command. The last column is the same case without the supervisor (its sensor checks and safe stop off; the command and flow guards stay on).\n\n",
+    println!("\n{}", faults::TABLE_HEAD);
+    for (r, _) in &reports {
+        println!("{}", r.table_row());
+    }
+    let text = faults::report_markdown(
+        &reports
+            .iter()
+            .map(|(r, f)| (r, f.as_slice()))
+            .collect::<Vec<_>>(),
+        &earlier,
     );
-    if !earlier.is_empty() {
-        text.push_str(&earlier);
-        text.push('\n');
-    }
-    text.push_str(TABLE_HEAD);
-    text.push('\n');
-    for r in &reports {
-        let row = table_row(r);
-        println!("{row}");
-        text.push_str(&row);
-        text.push('\n');
-    }
-    text.push_str(&pressure_section(&reports));
-    text.push_str(&energy_section(&reports));
-    text.push_str(&sections);
+    let reports: Vec<CaseReport> = reports.into_iter().map(|(r, _)| r).collect();
     output::write_atomically(
         &out.path("report.json"),
         &serde_json::to_string_pretty(&reports)?,

@@ -5,12 +5,12 @@
 //!
 //! Plots show mm, bar and L/min; the CSV and JSON stay in SI units.
 
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
 use sim_harness::closed_loop::{self, Record, RunResult, Summary};
+use sim_harness::report;
 
 use crate::cases::{self, Case};
 use crate::output::{self, OutputDir};
@@ -54,16 +54,6 @@ const CASE_FILES: [&str; 14] = [
     "pressures.png",
     "length_deviation.png",
 ];
-
-/// The thesis's results (section 4.2) that a case is compared with: max |error| in x and z \[m\].
-fn thesis_numbers(case: &str) -> Option<(f64, f64, &'static str)> {
-    match case {
-        "nominal" => Some((0.0059, 0.0061, "Fig 4.11a")),
-        "noise" => Some((0.0067, 0.0070, "Fig 4.11b")),
-        "open_loop_ik" => Some((0.0089, 0.0263, "section 4.2.2")),
-        _ => None,
-    }
-}
 
 const MM: f64 = 1e3;
 const BAR: f64 = 1e-5;
@@ -406,45 +396,6 @@ fn run_case(case: &Case, dir: &Path) -> Result<(RunResult, Vec<String>)> {
     Ok((result, files))
 }
 
-fn table_row(s: &Summary) -> String {
-    let thesis = thesis_numbers(&s.case).map_or_else(
-        || "-".to_owned(),
-        |(x, z, _)| format!("{:.1} / {:.1}", x * MM, z * MM),
-    );
-    format!(
-        "| {} | {} | {:.2} / {:.2} | {} | {:.2} / {:.2} | {:.3} / {:.3} | {:.0} / {:.0} / {:.0} / {:.0} | {:.2} | {:.2} | {} | {:.0} / {:.0} / {:.0} | {:.1} | {:.2} / {:.2} | {:.0} |",
-        s.case,
-        if s.completed {
-            "yes".to_owned()
-        } else {
-            format!("no: {}", s.stop_reason.clone().unwrap_or_default())
-        },
-        s.max_abs_position_error_m.x * MM,
-        s.max_abs_position_error_m.z * MM,
-        thesis,
-        s.rms_position_error_m.x * MM,
-        s.rms_position_error_m.z * MM,
-        s.max_abs_velocity_error_m_s.x,
-        s.max_abs_velocity_error_m_s.z,
-        s.max_length_deviation_m[0] * MM,
-        s.max_length_deviation_m[1] * MM,
-        s.max_length_deviation_m[2] * MM,
-        s.max_length_deviation_m[3] * MM,
-        s.max_sum_abs_flow_m3_s * L_MIN,
-        s.flow_reference_total_variation_m3_s * L_MIN,
-        s.solver_failures,
-        s.timing_us.ik.p50,
-        s.timing_us.mpc.p50,
-        s.timing_us.plant.p50,
-        s.real_time_factor,
-        s.max_contour_error_m * MM,
-        s.rms_contour_error_m * MM,
-        s.added_delay_s * 1e3,
-    )
-}
-
-const TABLE_HEAD: &str = "| case | completed | max error x / z [mm] | thesis x / z [mm] | RMS error x / z [mm] | max velocity error x / z [m/s] | max deviation from L_desired 1/2/3/4 [mm] | max sum of flows [L/min] | flow reference total variation [L/min] | MPC failures | median time IK / MPC / plant [us] | real-time factor | contour error max / RMS [mm] | added delay [ms] |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|";
-
 /// Entry point.
 pub fn run(args: Args) -> Result<()> {
     let paths: Vec<PathBuf> = if args.all {
@@ -481,83 +432,37 @@ pub fn run(args: Args) -> Result<()> {
     )?;
     let dirs = cases::prepare(&out, &cases, &CASE_FILES)?;
     let earlier = cases::earlier_note(&cases::earlier_folders(&out, &cases, &CASE_FILES)?);
-    let mut rows = Vec::new();
-    let mut failed = Vec::new();
-    let mut pressure_rows = Vec::new();
-    let mut energy_rows = Vec::new();
-    let mut mode_rows = Vec::new();
-    let mut report = String::new();
+    let mut results = Vec::with_capacity(cases.len());
     for (case, dir) in cases.iter().zip(&dirs) {
         let (result, files) = run_case(case, dir)?;
-        if result.summary.integration_failed {
-            failed.push(result.summary.case.clone());
-        }
-        rows.push(table_row(&result.summary));
-        pressure_rows.push(sim_harness::report::pressure_table_row(
-            &result.summary.case,
-            &result.summary.pressures,
-        ));
-        energy_rows.push(sim_harness::report::energy_table_row(
-            &result.summary.case,
-            &result.summary.energy,
-        ));
-        mode_rows.push(sim_harness::report::mode_table_row(&result.summary));
-        let _ = writeln!(
-            report,
-            "\n## {}\n\n{}\n",
-            result.summary.case,
-            result
-                .summary
-                .stop_reason
-                .as_deref()
-                .unwrap_or("Completed.")
-        );
-        for f in &files {
-            let _ = writeln!(report, "![{f}]({}/{f})", result.summary.case);
-        }
         println!(
             "{}: {} (plots, trajectory.csv, summary.json)",
             text::name(&result.summary.case),
             dir.display()
         );
+        results.push((result.summary, files));
     }
+    let failed: Vec<&str> = results
+        .iter()
+        .filter(|(s, _)| s.integration_failed)
+        .map(|(s, _)| s.case.as_str())
+        .collect();
     if args.all && !earlier.is_empty() {
         println!("\n{}", earlier.trim_end());
     }
-    println!("\n{TABLE_HEAD}");
-    for row in &rows {
-        println!("{row}");
+    println!("\n{}", report::SQUARE_TABLE_HEAD);
+    for (s, _) in &results {
+        println!("{}", report::square_table_row(s));
     }
-    println!("\n{}", sim_harness::report::ENERGY_TABLE_HEAD);
-    for row in &energy_rows {
-        println!("{row}");
+    println!("\n{}", report::ENERGY_TABLE_HEAD);
+    for (s, _) in &results {
+        println!("{}", report::energy_table_row(&s.case, &s.energy));
     }
     if args.all {
-        let mut text = String::from(
-            "# Square trajectory: every case\n\nWritten by `cargo xtask square --all`. Errors are the largest |operator reference - tool| over the run; the thesis's numbers are from its section 4.2. The contour error is the distance from the tool to the path the operator commanded, whatever the timing along it; the added delay is what a command shaping costs in responsiveness.\n\n",
-        );
-        if !earlier.is_empty() {
-            text.push_str(&earlier);
-            text.push('\n');
-        }
-        push_table(&mut text, TABLE_HEAD, &rows);
-        text.push_str("\nPlant pressures (true, sampled at every control interval):\n\n");
-        push_table(
-            &mut text,
-            sim_harness::report::PRESSURE_TABLE_HEAD,
-            &pressure_rows,
-        );
-        text.push_str("\nHydraulic energy (integrated by the plant over its own steps; `energy` in each summary.json):\n\n");
-        push_table(
-            &mut text,
-            sim_harness::report::ENERGY_TABLE_HEAD,
-            &energy_rows,
-        );
-        text.push_str("\nControl modes (thesis section 3.5): the frame the errors above are scored in, the one the operator commands in; the true pitch and how close each cylinder came to its end stops:\n\n");
-        push_table(&mut text, sim_harness::report::MODE_TABLE_HEAD, &mode_rows);
-        text.push_str(&report);
+        let cases: Vec<(&Summary, &[String])> =
+            results.iter().map(|(s, f)| (s, f.as_slice())).collect();
         let path = out.path("report.md");
-        output::write_atomically(&path, text)?;
+        output::write_atomically(&path, report::square_report(&cases, &earlier))?;
         println!("\nreport: {}", path.display());
     }
     if !failed.is_empty() {
@@ -567,14 +472,4 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     Ok(())
-}
-
-/// Appends a markdown table: its head line, then one line per row.
-fn push_table(text: &mut String, head: &str, rows: &[String]) {
-    text.push_str(head);
-    text.push('\n');
-    for row in rows {
-        text.push_str(row);
-        text.push('\n');
-    }
 }

@@ -5,7 +5,6 @@
 //! every run, SI), `tipping.md` (smallest and mean margin, tracking error and energy per metre)
 //! and `tipping.png` (the margin over time, one panel per scenario).
 
-use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
@@ -64,31 +63,8 @@ pub fn run(args: Args) -> Result<()> {
     .context("the tipping comparison")?;
     bar.finish_and_clear();
 
-    let mut csv = String::from("case,objective,time_s,tipping_margin_m\n");
-    for r in &runs {
-        for (t, m) in &r.margins {
-            let _ = writeln!(csv, "{},{},{t},{m}", r.case, r.objective.label());
-        }
-    }
-    let mut md = String::from(
-        "# Tipping margin under three null-space objectives\n\nWritten by `cargo xtask tipping`. Margin: distance of the ground projection of the machine's centre of mass (chassis, arm, tool) from the nearest edge of the support polygon, at every control interval. Error: |operator path - tool| in the x/z plane.\n\n| case | objective | completed | smallest margin [mm] | mean margin [mm] | margin at the end [mm] | max error [mm] | pump energy per metre [kJ/m] |\n|---|---|---|---|---|---|---|---|\n",
-    );
-    for r in &runs {
-        let (min, mean, last) = (r.min_margin_m(), r.mean_margin_m(), r.final_margin_m());
-        let _ = writeln!(
-            md,
-            "| {} | {} | {} | {:.1} | {:.1} | {:.1} | {:.2} | {} |",
-            r.case,
-            r.objective.label(),
-            if r.completed { "yes" } else { "no" },
-            min * MM,
-            mean * MM,
-            last * MM,
-            r.max_error_m * MM,
-            r.energy_per_metre_j_m
-                .map_or_else(|| "-".to_owned(), |v| format!("{:.2}", v * 1e-3)),
-        );
-    }
+    let csv = tipping::csv(&runs);
+    let md = tipping::markdown(&runs);
     let panels: Vec<Panel> = setups
         .iter()
         .map(|setup| {

@@ -1,12 +1,15 @@
 //! The fault report: [`FaultReport`] turns a run into the figures of `cargo xtask faults` (the
 //! maximum position error against the controller's own reference, the time to recover after the
 //! fault ends, the worst constraint violation and the number of fallback commands, with what
-//! was detected when).
+//! was detected when), and the markdown tables of the closed loop's reports: the pressure,
+//! energy and control-mode rows both reports share, the square's case table
+//! ([`square_table_row`], beside the thesis's section 4.2 errors) and its whole report
+//! ([`square_report`], `cargo xtask square --all`'s `report.md`).
 
 use arm_control::supervisor::{Event, EventKind, Mode};
 use serde::Serialize;
 
-use crate::closed_loop::{EnergySummary, PressureSummary, Record, RunResult};
+use crate::closed_loop::{EnergySummary, PressureSummary, Record, RunResult, Summary};
 use crate::scenario::Setup;
 
 /// Number of cylinders of the arm.
@@ -302,4 +305,103 @@ pub fn mode_table_row(s: &crate::closed_loop::Summary) -> String {
         m[2] * MM,
         m[3] * MM,
     )
+}
+
+/// The thesis's results (section 4.2) that a square case is compared with: max |error| in x
+/// and z \[m\] and where the thesis gives them.
+pub fn thesis_square_errors(case: &str) -> Option<(f64, f64, &'static str)> {
+    match case {
+        "nominal" => Some((0.0059, 0.0061, "Fig 4.11a")),
+        "noise" => Some((0.0067, 0.0070, "Fig 4.11b")),
+        "open_loop_ik" => Some((0.0089, 0.0263, "section 4.2.2")),
+        _ => None,
+    }
+}
+
+/// One row of the square's case table ([`SQUARE_TABLE_HEAD`]): the case's errors in mm next to
+/// the thesis's, the flows in L/min, the solve times in us.
+pub fn square_table_row(s: &Summary) -> String {
+    const MM: f64 = 1e3;
+    const L_MIN: f64 = 6e4;
+    let thesis = thesis_square_errors(&s.case).map_or_else(
+        || "-".to_owned(),
+        |(x, z, _)| format!("{:.1} / {:.1}", x * MM, z * MM),
+    );
+    format!(
+        "| {} | {} | {:.2} / {:.2} | {} | {:.2} / {:.2} | {:.3} / {:.3} | {:.0} / {:.0} / {:.0} / {:.0} | {:.2} | {:.2} | {} | {:.0} / {:.0} / {:.0} | {:.1} | {:.2} / {:.2} | {:.0} |",
+        s.case,
+        if s.completed {
+            "yes".to_owned()
+        } else {
+            format!("no: {}", s.stop_reason.clone().unwrap_or_default())
+        },
+        s.max_abs_position_error_m.x * MM,
+        s.max_abs_position_error_m.z * MM,
+        thesis,
+        s.rms_position_error_m.x * MM,
+        s.rms_position_error_m.z * MM,
+        s.max_abs_velocity_error_m_s.x,
+        s.max_abs_velocity_error_m_s.z,
+        s.max_length_deviation_m[0] * MM,
+        s.max_length_deviation_m[1] * MM,
+        s.max_length_deviation_m[2] * MM,
+        s.max_length_deviation_m[3] * MM,
+        s.max_sum_abs_flow_m3_s * L_MIN,
+        s.flow_reference_total_variation_m3_s * L_MIN,
+        s.solver_failures,
+        s.timing_us.ik.p50,
+        s.timing_us.mpc.p50,
+        s.timing_us.plant.p50,
+        s.real_time_factor,
+        s.max_contour_error_m * MM,
+        s.rms_contour_error_m * MM,
+        s.added_delay_s * 1e3,
+    )
+}
+
+/// Head of the markdown table of [`square_table_row`] (mm, L/min, us: a report's units).
+pub const SQUARE_TABLE_HEAD: &str = "| case | completed | max error x / z [mm] | thesis x / z [mm] | RMS error x / z [mm] | max velocity error x / z [m/s] | max deviation from L_desired 1/2/3/4 [mm] | max sum of flows [L/min] | flow reference total variation [L/min] | MPC failures | median time IK / MPC / plant [us] | real-time factor | contour error max / RMS [mm] | added delay [ms] |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|";
+
+/// The report of `cargo xtask square --all` in markdown: the case table, the pressure, energy
+/// and control-mode tables, then per case how it ended and its figures (`cases`: each case's
+/// summary and the names of its figures, in its folder named after the case). `earlier` is the
+/// paragraph naming the case folders of an earlier run (empty when there are none).
+pub fn square_report(cases: &[(&Summary, &[String])], earlier: &str) -> String {
+    let mut text = String::from(
+        "# Square trajectory: every case\n\nWritten by `cargo xtask square --all`. Errors are the largest |operator reference - tool| over the run; the thesis's numbers are from its section 4.2. The contour error is the distance from the tool to the path the operator commanded, whatever the timing along it; the added delay is what a command shaping costs in responsiveness.\n\n",
+    );
+    if !earlier.is_empty() {
+        text.push_str(earlier);
+        text.push('\n');
+    }
+    let table = |text: &mut String, head: &str, row: &dyn Fn(&Summary) -> String| {
+        text.push_str(head);
+        text.push('\n');
+        for (s, _) in cases {
+            text.push_str(&row(s));
+            text.push('\n');
+        }
+    };
+    table(&mut text, SQUARE_TABLE_HEAD, &square_table_row);
+    text.push_str("\nPlant pressures (true, sampled at every control interval):\n\n");
+    table(&mut text, PRESSURE_TABLE_HEAD, &|s| {
+        pressure_table_row(&s.case, &s.pressures)
+    });
+    text.push_str("\nHydraulic energy (integrated by the plant over its own steps; `energy` in each summary.json):\n\n");
+    table(&mut text, ENERGY_TABLE_HEAD, &|s| {
+        energy_table_row(&s.case, &s.energy)
+    });
+    text.push_str("\nControl modes (thesis section 3.5): the frame the errors above are scored in, the one the operator commands in; the true pitch and how close each cylinder came to its end stops:\n\n");
+    table(&mut text, MODE_TABLE_HEAD, &mode_table_row);
+    for (s, figures) in cases {
+        text.push_str(&format!(
+            "\n## {}\n\n{}\n\n",
+            s.case,
+            s.stop_reason.as_deref().unwrap_or("Completed.")
+        ));
+        for f in figures.iter() {
+            text.push_str(&format!("![{f}]({}/{f})\n", s.case));
+        }
+    }
+    text
 }

@@ -8,6 +8,8 @@
 //! the total variation of the flow references, the RMS error of the flow estimate the MPC starts
 //! from (Q_hat against the true valve flow), and the pump energy per metre.
 
+use std::fmt::Write as _;
+
 use serde::Serialize;
 use sim_harness::closed_loop::{self, Record};
 use sim_harness::scenario::Setup;
@@ -118,4 +120,54 @@ pub fn run(
     }
     progress(total, total, "");
     Ok(rows)
+}
+
+/// The rows as CSV (SI units; an empty cell for an energy per metre without travel): the file
+/// `estimators.csv` of `cargo xtask estimators`.
+pub fn csv(rows: &[Row]) -> String {
+    let mut csv = String::from(
+        "estimator,rate_weight,completed,max_error_m,rms_error_m,flow_reference_total_variation_m3_s,flow_estimate_rms_m3_s,pump_energy_per_metre_j_m\n",
+    );
+    for r in rows {
+        let _ = writeln!(
+            csv,
+            "{},{},{},{},{},{},{},{}",
+            r.estimator,
+            r.rate_weight,
+            u8::from(r.completed),
+            r.max_error_m,
+            r.rms_error_m,
+            r.total_variation_m3_s,
+            r.flow_estimate_rms_m3_s,
+            r.energy_per_metre_j_m
+                .map_or(String::new(), |v| v.to_string()),
+        );
+    }
+    csv
+}
+
+/// The rows as a markdown report in mm, L/min and kJ/m: the file `estimators.md` of
+/// `cargo xtask estimators`.
+pub fn markdown(rows: &[Row]) -> String {
+    const MM: f64 = 1e3;
+    const L_MIN: f64 = 6e4;
+    let mut md = String::from(
+        "# Finite differences against the Kalman filter on the noisy square\n\nWritten by `cargo xtask estimators`. Error: |operator path - tool| in the x/z plane. Flow estimate: RMS of Q_hat (the MPC's initial state) - true valve flow over the four valves.\n\n| estimator | S | completed | max error [mm] | RMS error [mm] | flow reference total variation [L/min] | flow estimate RMS error [L/min] | pump energy per metre [kJ/m] |\n|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        let _ = writeln!(
+            md,
+            "| {} | {:e} | {} | {:.2} | {:.2} | {:.1} | {:.3} | {} |",
+            r.estimator,
+            r.rate_weight,
+            if r.completed { "yes" } else { "no" },
+            r.max_error_m * MM,
+            r.rms_error_m * MM,
+            r.total_variation_m3_s * L_MIN,
+            r.flow_estimate_rms_m3_s * L_MIN,
+            r.energy_per_metre_j_m
+                .map_or_else(|| "-".to_owned(), |v| format!("{:.2}", v * 1e-3)),
+        );
+    }
+    md
 }

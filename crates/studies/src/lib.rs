@@ -16,7 +16,8 @@
 //!   [`walls::run`] returns a [`walls::WallsReport`] (penetration, stopping distance, slide,
 //!   chatter per approach).
 //! - [`faults`]: the fault cases through the closed loop with and without the supervisor;
-//!   [`faults::run`] returns both runs and their [`faults::CaseReport`].
+//!   [`faults::run`] returns both runs and their [`faults::CaseReport`];
+//!   [`faults::report_markdown`] is the cases' markdown report.
 //! - [`lookahead`]: the operator look-ahead's trade-off; [`lookahead::run`] sweeps the added
 //!   delay of three shaping families ([`lookahead::Family`]) and returns one [`lookahead::Row`]
 //!   per run (contour and time-indexed errors).
@@ -24,9 +25,10 @@
 //!   [`stability::run`] returns a [`stability::Report`] (the map and its rho = 1 boundaries).
 //! - [`tipping`]: the tipping margin under three null-space objectives
 //!   ([`tipping::Objective`]); [`tipping::run`] returns a [`tipping::Run`] each (the margin over
-//!   time).
+//!   time); [`tipping::csv`] and [`tipping::markdown`] are its tables.
 //! - [`estimators`]: finite differences against the Kalman filter over the MPC's rate penalty S
-//!   (thesis 6.2); [`estimators::run`] returns one [`estimators::Row`] per run.
+//!   (thesis 6.2); [`estimators::run`] returns one [`estimators::Row`] per run,
+//!   [`estimators::csv`] and [`estimators::markdown`] its tables.
 //! - [`end_stop`]: the end-stop guard with its valve model alone and with its meter-out gain;
 //!   [`end_stop::run`] returns cylinder 3's approach to its lower end per guard.
 //! - [`robustness`]: the whole machine's Morris screening and Monte Carlo run of the closed

@@ -8,6 +8,8 @@
 //! (chassis, arm, tool; `arm_kinematics::Robot::balance` at the true lengths) from the nearest
 //! edge of the support polygon, at every control interval.
 
+use std::fmt::Write as _;
+
 use ik_qp::{NullSpaceConfig, NullSpaceObjective};
 use nalgebra::Vector4;
 use serde::Serialize;
@@ -165,4 +167,41 @@ pub fn run(setups: &[Setup], progress: &mut dyn FnMut(usize, usize, &str)) -> Re
     }
     progress(total, total, "");
     Ok(runs)
+}
+
+/// The margins over time as CSV (SI units): the file `tipping.csv` of `cargo xtask tipping`.
+pub fn csv(runs: &[Run]) -> String {
+    let mut csv = String::from("case,objective,time_s,tipping_margin_m\n");
+    for r in runs {
+        for (t, m) in &r.margins {
+            let _ = writeln!(csv, "{},{},{t},{m}", r.case, r.objective.label());
+        }
+    }
+    csv
+}
+
+/// The runs as a markdown report in mm and kJ/m: the file `tipping.md` of
+/// `cargo xtask tipping`.
+pub fn markdown(runs: &[Run]) -> String {
+    const MM: f64 = 1e3;
+    let mut md = String::from(
+        "# Tipping margin under three null-space objectives\n\nWritten by `cargo xtask tipping`. Margin: distance of the ground projection of the machine's centre of mass (chassis, arm, tool) from the nearest edge of the support polygon, at every control interval. Error: |operator path - tool| in the x/z plane.\n\n| case | objective | completed | smallest margin [mm] | mean margin [mm] | margin at the end [mm] | max error [mm] | pump energy per metre [kJ/m] |\n|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in runs {
+        let (min, mean, last) = (r.min_margin_m(), r.mean_margin_m(), r.final_margin_m());
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {:.1} | {:.1} | {:.1} | {:.2} | {} |",
+            r.case,
+            r.objective.label(),
+            if r.completed { "yes" } else { "no" },
+            min * MM,
+            mean * MM,
+            last * MM,
+            r.max_error_m * MM,
+            r.energy_per_metre_j_m
+                .map_or_else(|| "-".to_owned(), |v| format!("{:.2}", v * 1e-3)),
+        );
+    }
+    md
 }
