@@ -35,6 +35,9 @@ pub enum Error {
     /// A design, a table or an analysis of the sensitivity studies failed.
     #[error(transparent)]
     Sensitivity(#[from] sensitivity::Error),
+    /// A table could not be written as CSV.
+    #[error("writing a CSV table")]
+    Csv(#[from] csv::Error),
     /// A stage of a study failed: `stage` says which.
     #[error("{stage}")]
     Stage {

@@ -10,7 +10,8 @@
 //! - [`safety`]: the safety case's fault matrix. [`safety::SafetyMatrix`] (the FMEA's failure
 //!   modes, the operating points and the controllers, `scenarios/safety/matrix.ron`) expands
 //!   to [`safety::RowSpec`]s; [`safety::run`] runs each with and without supervision (rayon)
-//!   and returns a [`safety::SafetyReport`] (its rows and the diagnostic coverage).
+//!   and returns a [`safety::SafetyReport`] (its rows and the diagnostic coverage);
+//!   [`safety::report`] writes it as `safety.csv` and `report.md`.
 //! - [`walls`]: the virtual walls' campaign: randomized full-stick approaches to a wall
 //!   (random pose, direction, speed, payload, sensor noise, both controllers);
 //!   [`walls::run`] returns a [`walls::WallsReport`] (penetration, stopping distance, slide,

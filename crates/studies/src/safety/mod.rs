@@ -19,6 +19,7 @@
 //! dangerous rows over dangerous rows), the largest deviation, the end-stop entries, the
 //! largest neutral motion and the false stops (stops in fault-free rows).
 
+pub mod report;
 pub mod spec;
 
 use std::path::Path;
