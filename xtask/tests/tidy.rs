@@ -745,13 +745,12 @@ const FUNCTION_LINES: usize = 150;
 
 /// Files over [`FILE_LINES`] and their budgets. A budget may only shrink: lower it when its
 /// file shrinks, remove the entry when the file is within the limit, never raise one.
-const FILE_BUDGETS: [(&str, usize); 7] = [
+const FILE_BUDGETS: [(&str, usize); 6] = [
     ("crates/arm-control/src/supervisor/mod.rs", 1623),
     ("crates/fmi2/src/abi.rs", 1090),
     ("crates/hydro-model/src/params.rs", 1155),
     ("crates/hydro-model/src/rosenbrock.rs", 1221),
     ("crates/hydro-model/src/simulator.rs", 1073),
-    ("crates/mpc-core/src/riccati.rs", 1284),
     ("crates/sensitivity/src/files.rs", 1057),
 ];
 
@@ -768,8 +767,8 @@ const FUNCTION_BUDGETS: [(&str, &str, usize); 13] = [
     ("crates/ik-qp/src/qp.rs", "solve", 200),
     ("crates/mpc-core/src/condensed_qp.rs", "from_problem", 193),
     ("crates/mpc-core/src/problem.rs", "from_config", 173),
-    ("crates/mpc-core/src/riccati.rs", "direction", 178),
-    ("crates/mpc-core/src/riccati.rs", "measure", 192),
+    ("crates/mpc-core/src/riccati/kkt.rs", "direction", 178),
+    ("crates/mpc-core/src/riccati/residuals.rs", "measure", 192),
     ("crates/mpc-core/src/sparse_qp.rs", "new", 232),
     ("crates/sim-harness/src/fault/mod.rs", "validate", 288),
     ("crates/sim-harness/src/report.rs", "new", 157),
