@@ -12,14 +12,15 @@
 //! (the Jacobian and its LU are recomputed anyway at a restart); nothing is allocated per
 //! sample by this wrapper. The solver works on states scaled to order one
 //! ([`HydraulicModel::state_scales`]); everything visible outside is SI.
+//!
+//! This file holds the settings and the [`Simulator`]; `simulator/equations.rs` the plant as
+//! the methods' equations (scaling, work space, diffsol's operator traits), and
+//! `simulator/interval.rs` one interval's integration per method with its observer.
 
 use std::cell::RefCell;
 
 use diffsol::{
-    BdfState, ConstantOp, Matrix, NalgebraContext, NalgebraLU, NalgebraMat, NalgebraVec,
-    NonLinearOp, NonLinearOpJacobian, OdeBuilder, OdeEquations, OdeEquationsRef, OdeSolverMethod,
-    OdeSolverProblem, OdeSolverState, OdeSolverStopReason, Op, ParameterisedOp, RkState,
-    UnitCallable, Vector, VectorCommon,
+    NalgebraContext, NalgebraLU, NalgebraMat, NalgebraVec, OdeBuilder, OdeSolverProblem, Vector,
 };
 use serde::{Deserialize, Serialize};
 
@@ -29,7 +30,14 @@ use crate::model::{
     validate_pressure_offsets,
 };
 use crate::params::HydraulicParameters;
-use crate::rosenbrock::{self, Ros34Pw2};
+
+mod equations;
+mod interval;
+
+use equations::{PlantEquations, Work};
+use interval::{
+    IntervalIo, IntervalSetup, SampledObserver, SolverState, fresh_state, run_interval,
+};
 
 type Mat = NalgebraMat<f64>;
 type Vec64 = NalgebraVec<f64>;
@@ -187,176 +195,6 @@ pub struct Observation<'a> {
     pub state: &'a [f64],
     /// Sample or internal step.
     pub kind: ObservationKind,
-}
-
-/// Work space of the equations (the solver calls them through `&self`).
-#[derive(Debug)]
-struct Work {
-    x: Vec<f64>,
-    dx: Vec<f64>,
-    jac: Vec<f64>,
-    scratch: Scratch,
-}
-
-/// The plant as diffsol equations: SI model, inputs held over the interval, state scaling.
-struct PlantEquations {
-    model: HydraulicModel,
-    inputs: Inputs,
-    scales: Vec<f64>,
-    /// `1 / scales`: the slope is scaled by one product per entry.
-    inverse_scales: Vec<f64>,
-    /// `scales[col] / scales[row]` at `col * n + row`: the scaling of the Jacobian as one
-    /// product per entry ([`IntegrationMethod::Ros34Pw2`] only; diffsol's path divides).
-    jacobian_scales: Vec<f64>,
-    initial: Vec<f64>,
-    work: RefCell<Work>,
-    ctx: NalgebraContext,
-}
-
-impl PlantEquations {
-    fn eval_rhs(&self, y: &[f64], out: &mut [f64]) {
-        let mut work = self.work.borrow_mut();
-        let Work { x, dx, scratch, .. } = &mut *work;
-        for ((x, y), s) in x.iter_mut().zip(y).zip(&self.scales) {
-            *x = y * s;
-        }
-        self.model.rhs(x, &self.inputs, dx, scratch);
-        for ((o, d), s) in out.iter_mut().zip(dx.iter()).zip(&self.inverse_scales) {
-            *o = d * s;
-        }
-    }
-
-    /// Scaled Jacobian `S^-1 J S` into the column-major slice `out` (n * n).
-    fn eval_jacobian(&self, y: &[f64], out: &mut [f64]) {
-        let n = self.scales.len();
-        let mut work = self.work.borrow_mut();
-        let Work {
-            x, jac, scratch, ..
-        } = &mut *work;
-        for ((x, y), s) in x.iter_mut().zip(y).zip(&self.scales) {
-            *x = y * s;
-        }
-        self.model.jacobian(x, &self.inputs, jac, scratch);
-        for col in 0..n {
-            for row in 0..n {
-                out[col * n + row] = jac[col * n + row] * self.scales[col] / self.scales[row];
-            }
-        }
-    }
-}
-
-struct PlantRhs<'a> {
-    eqn: &'a PlantEquations,
-}
-
-struct PlantInit<'a> {
-    eqn: &'a PlantEquations,
-}
-
-macro_rules! plant_op {
-    ($name:ident) => {
-        impl Op for $name<'_> {
-            type T = f64;
-            type V = Vec64;
-            type M = Mat;
-            type C = NalgebraContext;
-            fn context(&self) -> &Self::C {
-                &self.eqn.ctx
-            }
-            fn nstates(&self) -> usize {
-                self.eqn.scales.len()
-            }
-            fn nout(&self) -> usize {
-                self.eqn.scales.len()
-            }
-            fn nparams(&self) -> usize {
-                0
-            }
-        }
-    };
-}
-plant_op!(PlantRhs);
-plant_op!(PlantInit);
-
-impl Op for PlantEquations {
-    type T = f64;
-    type V = Vec64;
-    type M = Mat;
-    type C = NalgebraContext;
-    fn context(&self) -> &Self::C {
-        &self.ctx
-    }
-    fn nstates(&self) -> usize {
-        self.scales.len()
-    }
-    fn nout(&self) -> usize {
-        self.scales.len()
-    }
-    fn nparams(&self) -> usize {
-        0
-    }
-}
-
-impl NonLinearOp for PlantRhs<'_> {
-    fn call_inplace(&self, x: &Vec64, _t: f64, y: &mut Vec64) {
-        self.eqn
-            .eval_rhs(x.inner().as_slice(), y.inner_mut().as_mut_slice());
-    }
-}
-
-impl NonLinearOpJacobian for PlantRhs<'_> {
-    fn jac_mul_inplace(&self, x: &Vec64, _t: f64, v: &Vec64, y: &mut Vec64) {
-        let n = self.eqn.scales.len();
-        let mut jac = vec![0.0; n * n];
-        self.eqn.eval_jacobian(x.inner().as_slice(), &mut jac);
-        let v = v.inner().as_slice();
-        let y = y.inner_mut().as_mut_slice();
-        for (row, out) in y.iter_mut().enumerate() {
-            *out = (0..n).map(|col| jac[col * n + row] * v[col]).sum();
-        }
-    }
-
-    fn jacobian_inplace(&self, x: &Vec64, _t: f64, y: &mut Mat) {
-        self.eqn
-            .eval_jacobian(x.inner().as_slice(), y.inner_mut().as_mut_slice());
-    }
-}
-
-impl ConstantOp for PlantInit<'_> {
-    fn call_inplace(&self, _t: f64, y: &mut Vec64) {
-        y.inner_mut()
-            .as_mut_slice()
-            .copy_from_slice(&self.eqn.initial);
-    }
-}
-
-impl<'a> OdeEquationsRef<'a> for PlantEquations {
-    type Mass = ParameterisedOp<'a, UnitCallable<Mat>>;
-    type Rhs = PlantRhs<'a>;
-    type Root = ParameterisedOp<'a, UnitCallable<Mat>>;
-    type Init = PlantInit<'a>;
-    type Out = ParameterisedOp<'a, UnitCallable<Mat>>;
-    type Reset = ParameterisedOp<'a, UnitCallable<Mat>>;
-}
-
-impl OdeEquations for PlantEquations {
-    fn rhs(&self) -> PlantRhs<'_> {
-        PlantRhs { eqn: self }
-    }
-    fn mass(&self) -> Option<<Self as OdeEquationsRef<'_>>::Mass> {
-        None
-    }
-    fn root(&self) -> Option<<Self as OdeEquationsRef<'_>>::Root> {
-        None
-    }
-    fn out(&self) -> Option<<Self as OdeEquationsRef<'_>>::Out> {
-        None
-    }
-    fn init(&self) -> PlantInit<'_> {
-        PlantInit { eqn: self }
-    }
-    fn set_params(&mut self, _p: &Vec64) {}
-    fn get_params(&self, _p: &mut Vec64) {}
 }
 
 /// A running simulation of a [`HydraulicModel`]: holds the state between control intervals.
@@ -785,74 +623,6 @@ impl Simulator {
     }
 }
 
-struct IntervalSetup {
-    t_end: f64,
-    restart: bool,
-    restart_step: f64,
-    start: f64,
-}
-
-/// The state a method keeps between intervals.
-enum SolverState {
-    Bdf(BdfState<Vec64>),
-    TrBdf2(RkState<Vec64>),
-    Esdirk34(RkState<Vec64>),
-    Ros34Pw2(Box<Ros34Pw2>),
-}
-
-impl rosenbrock::Equations for PlantEquations {
-    fn rhs(&self, y: &[f64], out: &mut [f64]) {
-        self.eval_rhs(y, out);
-    }
-    fn jacobian(&self, y: &[f64], out: &mut [f64]) {
-        let mut work = self.work.borrow_mut();
-        let Work { x, scratch, .. } = &mut *work;
-        for ((x, y), s) in x.iter_mut().zip(y).zip(&self.scales) {
-            *x = y * s;
-        }
-        self.model.jacobian(x, &self.inputs, out, scratch);
-        for (j, s) in out.iter_mut().zip(&self.jacobian_scales) {
-            *j *= s;
-        }
-    }
-    /// A cylinder's five states couple to another's only through the pump's two (and the
-    /// rigid load's velocities, which the entry-by-entry check then finds).
-    fn blocks(&self) -> Option<(usize, usize)> {
-        Some((crate::model::CYLINDER_STATES, self.model.actuator_count()))
-    }
-}
-
-/// A solver state for `method` at time `t` from the equations' `initial` vector.
-fn fresh_state(
-    problem: &OdeSolverProblem<PlantEquations>,
-    method: IntegrationMethod,
-    t: f64,
-    h: f64,
-) -> Result<SolverState> {
-    fn build<S: OdeSolverState<Vec64>>(
-        problem: &OdeSolverProblem<PlantEquations>,
-        t: f64,
-        h: f64,
-    ) -> Result<S> {
-        let mut state = S::new_without_initialise(problem).map_err(|e| integration_error(t, e))?;
-        let s = state.as_mut();
-        *s.t = t;
-        *s.h = h;
-        Ok(state)
-    }
-    Ok(match method {
-        IntegrationMethod::Bdf => SolverState::Bdf(build(problem, t, h)?),
-        IntegrationMethod::TrBdf2 => SolverState::TrBdf2(build(problem, t, h)?),
-        IntegrationMethod::Esdirk34 => SolverState::Esdirk34(build(problem, t, h)?),
-        IntegrationMethod::Ros34Pw2 => SolverState::Ros34Pw2(Box::new(Ros34Pw2::new(
-            &problem.eqn.initial,
-            h,
-            problem.rtol,
-            problem.atol.inner().as_slice(),
-        ))),
-    })
-}
-
 fn settings_tolerance(model: &HydraulicModel, s: &SolverSettings, index: usize) -> f64 {
     let pump = model.supply_pressure_index();
     if index == pump {
@@ -867,207 +637,4 @@ fn settings_tolerance(model: &HydraulicModel, s: &SolverSettings, index: usize) 
             _ => s.pressure_tolerance,
         }
     }
-}
-
-/// An optional observer with its sample interval [s].
-type SampledObserver<'f> = Option<(f64, &'f mut dyn FnMut(Observation<'_>))>;
-
-/// Buffers and counters an interval writes into.
-struct IntervalIo<'o, 'f> {
-    scales: &'o [f64],
-    si_state: &'o mut [f64],
-    interpolated: &'o mut Vec64,
-    interpolated_si: &'o mut [f64],
-    observer: &'o mut SampledObserver<'f>,
-    statistics: &'o mut SimulatorStatistics,
-}
-
-type IntervalResult<T> = std::result::Result<T, (f64, String)>;
-
-/// Integrates one interval with the method of `state`; on failure returns time and message.
-fn run_interval(
-    problem: &OdeSolverProblem<PlantEquations>,
-    state: SolverState,
-    setup: IntervalSetup,
-    io: IntervalIo<'_, '_>,
-) -> IntervalResult<SolverState> {
-    let fail = |e: diffsol::DiffsolError| (setup.start, e.to_string());
-    Ok(match state {
-        SolverState::Bdf(s) => SolverState::Bdf(drive(
-            problem.bdf_solver::<Lu>(s).map_err(fail)?,
-            problem,
-            &setup,
-            io,
-        )?),
-        SolverState::TrBdf2(s) => SolverState::TrBdf2(drive(
-            problem.tr_bdf2_solver::<Lu>(s).map_err(fail)?,
-            problem,
-            &setup,
-            io,
-        )?),
-        SolverState::Esdirk34(s) => SolverState::Esdirk34(drive(
-            problem.esdirk34_solver::<Lu>(s).map_err(fail)?,
-            problem,
-            &setup,
-            io,
-        )?),
-        SolverState::Ros34Pw2(mut s) => {
-            drive_rosenbrock(&mut s, problem, &setup, io)?;
-            SolverState::Ros34Pw2(s)
-        }
-    })
-}
-
-/// [`drive`] for the crate's own [`Ros34Pw2`]: steps to the end of the interval, restarting
-/// first if asked, and feeds the observer (samples from the Hermite interpolant).
-fn drive_rosenbrock(
-    solver: &mut Ros34Pw2,
-    problem: &OdeSolverProblem<PlantEquations>,
-    setup: &IntervalSetup,
-    io: IntervalIo<'_, '_>,
-) -> IntervalResult<()> {
-    if setup.restart {
-        solver.restart(setup.restart_step.min(setup.t_end - setup.start));
-    }
-    let mut counters = rosenbrock::Counters::default();
-    let mut next_sample = io
-        .observer
-        .as_ref()
-        .map(|(dt, _)| ((setup.start / dt + 1e-9).floor() + 1.0, *dt));
-    let scales = io.scales;
-    let interpolated = io.interpolated.inner_mut().as_mut_slice();
-    let interpolated_si = &mut *io.interpolated_si;
-    let si_state = &mut *io.si_state;
-    let observer = &mut *io.observer;
-    let result = solver.integrate(
-        &problem.eqn,
-        setup.start,
-        setup.t_end,
-        problem.ode_options.max_number_timesteps,
-        &mut counters,
-        |step| {
-            let (Some((k, dt)), Some((_, obs))) = (next_sample.as_mut(), observer.as_mut()) else {
-                return;
-            };
-            loop {
-                let t_sample = *k * *dt;
-                if t_sample > step.t1 + 1e-9 * *dt {
-                    break;
-                }
-                rosenbrock::hermite(step, t_sample.min(step.t1), interpolated);
-                for ((x, y), s) in interpolated_si.iter_mut().zip(&*interpolated).zip(scales) {
-                    *x = y * s;
-                }
-                obs(Observation {
-                    time: t_sample,
-                    state: interpolated_si,
-                    kind: ObservationKind::Sample,
-                });
-                *k += 1.0;
-            }
-            for ((x, y), s) in si_state.iter_mut().zip(step.y1).zip(scales) {
-                *x = y * s;
-            }
-            obs(Observation {
-                time: step.t1,
-                state: si_state,
-                kind: ObservationKind::Step,
-            });
-        },
-    );
-    io.statistics.steps += counters.steps;
-    io.statistics.linear_solver_setups += counters.factorisations;
-    io.statistics.error_test_failures += counters.rejected;
-    for ((x, y), s) in io.si_state.iter_mut().zip(solver.state()).zip(scales) {
-        *x = y * s;
-    }
-    result?;
-    if let Some(i) = io.si_state.iter().position(|v| !v.is_finite()) {
-        return Err((setup.t_end, format!("state entry {i} became non-finite")));
-    }
-    Ok(())
-}
-
-/// Steps `solver` to the end of the interval, restarting first if asked, and feeds the
-/// observer.
-fn drive<'a, S: OdeSolverMethod<'a, PlantEquations>>(
-    mut solver: S,
-    problem: &'a OdeSolverProblem<PlantEquations>,
-    setup: &IntervalSetup,
-    io: IntervalIo<'_, '_>,
-) -> IntervalResult<S::State> {
-    let fail = |t: f64, e: &dyn std::fmt::Display| (t, e.to_string());
-    if setup.restart {
-        let rhs = problem.eqn.rhs();
-        let s = solver.state_mut();
-        rhs.call_inplace(s.y, *s.t, s.dy);
-        *s.h = setup.restart_step.min(setup.t_end - setup.start);
-    }
-    solver
-        .set_stop_time(setup.t_end)
-        .map_err(|e| fail(setup.start, &e))?;
-    let mut next_sample = io
-        .observer
-        .as_ref()
-        .map(|(dt, _)| ((setup.start / dt + 1e-9).floor() + 1.0, *dt));
-    loop {
-        let reason = solver.step().map_err(|e| fail(solver.state().t, &e))?;
-        io.statistics.steps += 1;
-        // to SI (into the caller's buffer), reject non-finite states
-        let t_now = {
-            let s = solver.state();
-            for ((x, y), scale) in io
-                .si_state
-                .iter_mut()
-                .zip(s.y.inner().as_slice())
-                .zip(io.scales)
-            {
-                *x = y * scale;
-            }
-            s.t
-        };
-        if let Some(i) = io.si_state.iter().position(|v| !v.is_finite()) {
-            return Err((t_now, format!("state entry {i} became non-finite")));
-        }
-        if let (Some((k, dt)), Some((_, obs))) = (next_sample.as_mut(), io.observer.as_mut()) {
-            loop {
-                let t_sample = *k * *dt;
-                if t_sample > t_now + 1e-9 * *dt {
-                    break;
-                }
-                let t_query = t_sample.min(t_now);
-                solver
-                    .interpolate_inplace(t_query, io.interpolated)
-                    .map_err(|e| fail(t_query, &e))?;
-                for ((x, y), s) in io
-                    .interpolated_si
-                    .iter_mut()
-                    .zip(io.interpolated.inner().as_slice())
-                    .zip(io.scales)
-                {
-                    *x = y * s;
-                }
-                obs(Observation {
-                    time: t_sample,
-                    state: io.interpolated_si,
-                    kind: ObservationKind::Sample,
-                });
-                *k += 1.0;
-            }
-            obs(Observation {
-                time: t_now,
-                state: io.si_state,
-                kind: ObservationKind::Step,
-            });
-        }
-        if let OdeSolverStopReason::TstopReached = reason {
-            break;
-        }
-    }
-    let st = solver.get_statistics();
-    io.statistics.newton_iterations += st.number_of_nonlinear_solver_iterations;
-    io.statistics.linear_solver_setups += st.number_of_linear_solver_setups;
-    io.statistics.error_test_failures += st.number_of_error_test_failures;
-    io.statistics.newton_failures += st.number_of_nonlinear_solver_fails;
-    Ok(solver.into_state())
 }
