@@ -745,10 +745,7 @@ const FUNCTION_LINES: usize = 150;
 
 /// Files over [`FILE_LINES`] and their budgets. A budget may only shrink: lower it when its
 /// file shrinks, remove the entry when the file is within the limit, never raise one.
-const FILE_BUDGETS: [(&str, usize); 2] = [
-    ("crates/arm-control/src/supervisor/mod.rs", 1623),
-    ("crates/fmi2/src/abi.rs", 1090),
-];
+const FILE_BUDGETS: [(&str, usize); 1] = [("crates/arm-control/src/supervisor/mod.rs", 1623)];
 
 /// Functions over [`FUNCTION_LINES`] (file, name) and their budgets, under the same rule.
 const FUNCTION_BUDGETS: [(&str, &str, usize); 13] = [

@@ -22,6 +22,7 @@
 //! message, never a crash.
 
 pub mod abi;
+mod export;
 mod xml;
 
 pub use xml::model_description;
