@@ -748,7 +748,7 @@ const FUNCTION_LINES: usize = 150;
 const FILE_BUDGETS: [(&str, usize); 1] = [("crates/arm-control/src/supervisor/mod.rs", 1623)];
 
 /// Functions over [`FUNCTION_LINES`] (file, name) and their budgets, under the same rule.
-const FUNCTION_BUDGETS: [(&str, &str, usize); 12] = [
+const FUNCTION_BUDGETS: [(&str, &str, usize); 11] = [
     (
         "crates/arm-control/src/supervisor/mod.rs",
         "screen_with_pressures",
@@ -763,7 +763,6 @@ const FUNCTION_BUDGETS: [(&str, &str, usize); 12] = [
     ("crates/mpc-core/src/riccati/kkt.rs", "direction", 178),
     ("crates/mpc-core/src/riccati/residuals.rs", "measure", 192),
     ("crates/mpc-core/src/sparse_qp.rs", "new", 232),
-    ("crates/sim-harness/src/report.rs", "new", 157),
     ("crates/sim-harness/src/stability/map.rs", "map", 193),
 ];
 

@@ -10,6 +10,7 @@ use arm_control::supervisor::{Event, EventKind, Mode};
 use serde::Serialize;
 
 use crate::closed_loop::{EnergySummary, PressureSummary, Record, RunResult, Summary};
+use crate::fault::Fault;
 use crate::scenario::Setup;
 
 /// Number of cylinders of the arm.
@@ -88,19 +89,7 @@ impl FaultReport {
         let scenario = &setup.scenario;
         let log = &result.supervision;
         let records: &[Record] = &result.records;
-        let window = scenario.faults.iter().fold(None, |acc, f| {
-            let end = f.duration_s.map(|d| f.start_s + d);
-            match acc {
-                None => Some((f.start_s, end)),
-                Some((s, e)) => Some((
-                    f64::min(s, f.start_s),
-                    match (e, end) {
-                        (Some(a), Some(b)) => Some(f64::max(a, b)),
-                        _ => None,
-                    },
-                )),
-            }
-        });
+        let window = fault_window(&scenario.faults);
         let mut max_error = [0.0f64; 3];
         let mut errors = Vec::with_capacity(records.len());
         for (r, s) in records.iter().zip(&log.records) {
@@ -133,51 +122,7 @@ impl FaultReport {
             }
             _ => None,
         };
-        let (l_min, l_max) = (setup.robot.cylinder_min(), setup.robot.cylinder_max());
-        let limits = &scenario.ik.limits;
-        let mut v = Violations::default();
-        let mut flow_lower = [0.0; N];
-        let mut flow_upper = [0.0; N];
-        for i in 0..N {
-            let capacity = scenario
-                .mpc
-                .valve_flow_limit
-                .unwrap_or_else(|| arm_control::valve_capacity(&setup.nominal_hydraulics, i));
-            let ratio = setup.nominal_hydraulics.actuators[i].cylinder.area_ratio();
-            flow_lower[i] = -ratio * capacity;
-            flow_upper[i] = capacity;
-        }
-        for r in records {
-            for i in 0..N {
-                v.stroke_m = v
-                    .stroke_m
-                    .max(l_min[i] - r.lengths[i])
-                    .max(r.lengths[i] - l_max[i]);
-                let u = r.flow_references[i];
-                if u.is_finite() {
-                    v.valve_flow_m3_s = v
-                        .valve_flow_m3_s
-                        .max(flow_lower[i] * (1.0 + 1e-12) - u)
-                        .max(u - flow_upper[i] * (1.0 + 1e-12));
-                } else {
-                    v.non_finite_flow_references += 1;
-                }
-            }
-            for j in 0..2 {
-                v.cartesian_m = v
-                    .cartesian_m
-                    .max(limits.cartesian_min[j] - r.pose[j])
-                    .max(r.pose[j] - limits.cartesian_max[j]);
-            }
-            let total: f64 = r.flow_references.iter().map(|u| u.abs()).sum();
-            v.pump_flow_m3_s = v
-                .pump_flow_m3_s
-                .max(total - scenario.mpc.pump_flow_limit * (1.0 + 1e-9));
-        }
-        v.stroke_m = v.stroke_m.max(0.0);
-        v.cartesian_m = v.cartesian_m.max(0.0);
-        v.pump_flow_m3_s = v.pump_flow_m3_s.max(0.0);
-        v.valve_flow_m3_s = v.valve_flow_m3_s.max(0.0);
+        let v = worst_violation(setup, records);
 
         let mut detected: Vec<EventKind> = Vec::new();
         for e in &log.events {
@@ -241,6 +186,76 @@ impl FaultReport {
             energy: result.summary.energy,
         }
     }
+}
+
+/// From the earliest fault's start to the latest one's end (`None`: one lasts to the end of the
+/// run); `None` without faults.
+fn fault_window(faults: &[Fault]) -> Option<(f64, Option<f64>)> {
+    faults.iter().fold(None, |acc, f| {
+        let end = f.duration_s.map(|d| f.start_s + d);
+        match acc {
+            None => Some((f.start_s, end)),
+            Some((s, e)) => Some((
+                f64::min(s, f.start_s),
+                match (e, end) {
+                    (Some(a), Some(b)) => Some(f64::max(a, b)),
+                    _ => None,
+                },
+            )),
+        }
+    })
+}
+
+/// The worst constraint violations over the run's records (each zero when never violated):
+/// stroke, cartesian box, pump flow and valve flow, with a count of non-finite flow references.
+fn worst_violation(setup: &Setup, records: &[Record]) -> Violations {
+    let scenario = &setup.scenario;
+    let (l_min, l_max) = (setup.robot.cylinder_min(), setup.robot.cylinder_max());
+    let limits = &scenario.ik.limits;
+    let mut v = Violations::default();
+    let mut flow_lower = [0.0; N];
+    let mut flow_upper = [0.0; N];
+    for i in 0..N {
+        let capacity = scenario
+            .mpc
+            .valve_flow_limit
+            .unwrap_or_else(|| arm_control::valve_capacity(&setup.nominal_hydraulics, i));
+        let ratio = setup.nominal_hydraulics.actuators[i].cylinder.area_ratio();
+        flow_lower[i] = -ratio * capacity;
+        flow_upper[i] = capacity;
+    }
+    for r in records {
+        for i in 0..N {
+            v.stroke_m = v
+                .stroke_m
+                .max(l_min[i] - r.lengths[i])
+                .max(r.lengths[i] - l_max[i]);
+            let u = r.flow_references[i];
+            if u.is_finite() {
+                v.valve_flow_m3_s = v
+                    .valve_flow_m3_s
+                    .max(flow_lower[i] * (1.0 + 1e-12) - u)
+                    .max(u - flow_upper[i] * (1.0 + 1e-12));
+            } else {
+                v.non_finite_flow_references += 1;
+            }
+        }
+        for j in 0..2 {
+            v.cartesian_m = v
+                .cartesian_m
+                .max(limits.cartesian_min[j] - r.pose[j])
+                .max(r.pose[j] - limits.cartesian_max[j]);
+        }
+        let total: f64 = r.flow_references.iter().map(|u| u.abs()).sum();
+        v.pump_flow_m3_s = v
+            .pump_flow_m3_s
+            .max(total - scenario.mpc.pump_flow_limit * (1.0 + 1e-9));
+    }
+    v.stroke_m = v.stroke_m.max(0.0);
+    v.cartesian_m = v.cartesian_m.max(0.0);
+    v.pump_flow_m3_s = v.pump_flow_m3_s.max(0.0);
+    v.valve_flow_m3_s = v.valve_flow_m3_s.max(0.0);
+    v
 }
 
 /// Head of the markdown table of [`pressure_table_row`] (bar and seconds: a report's units).
