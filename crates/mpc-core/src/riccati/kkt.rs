@@ -160,8 +160,17 @@ impl RiccatiBackend {
         true
     }
 
-    /// The Newton direction for the current `complementarity` targets.
+    /// The Newton direction for the current `complementarity` targets: the linear terms, the
+    /// Riccati solve over the horizon, then the eliminated and the row steps.
     pub(super) fn direction(&mut self, data: &StepData) {
+        self.linear_terms();
+        self.riccati_solve(data);
+        self.row_steps();
+    }
+
+    /// The multiplier estimates `y` and the linear terms of the Newton system (the cost
+    /// gradient plus `A_in' y`, with the eliminated `eps` and `phi` folded in).
+    fn linear_terms(&mut self) {
         let (m, horizon) = (self.m, self.horizon);
         // y = lambda + (lambda res - complementarity) / s; zero on inactive rows, where lambda,
         // complementarity and the residual are zero.
@@ -233,7 +242,12 @@ impl RiccatiBackend {
                 }
             }
         }
+    }
 
+    /// The Riccati recursion's vector part backwards over the horizon, then the forward pass
+    /// that gives the input and state steps `du`, `dx`.
+    fn riccati_solve(&mut self, data: &StepData) {
+        let horizon = self.horizon;
         // Riccati recursion, vector part: z_k = L^-1 (lin_u + pv + B' px),
         // px_k = lin_x + A' px - Yx' z, pv_k = -Yv' z.
         self.px[horizon].copy_from(&self.linear_x[horizon]);
@@ -269,7 +283,12 @@ impl RiccatiBackend {
             gemv(1.0, &mut after[0], 1.0, &data.b[k], false, du);
             self.dv.copy_from(du);
         }
+    }
 
+    /// The eliminated steps (`d_eps`, `d_phi`), the row products `a_j' dz` and the row slack
+    /// and multiplier steps `ds`, `dlambda`.
+    fn row_steps(&mut self) {
+        let (m, horizon) = (self.m, self.horizon);
         // Recover the eliminated steps and the row products a_j' dz.
         let product = &mut self.product[..];
         for (group_index, group) in [&mut self.states, &mut self.inputs].into_iter().enumerate() {
