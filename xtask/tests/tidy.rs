@@ -748,7 +748,7 @@ const FUNCTION_LINES: usize = 150;
 const FILE_BUDGETS: [(&str, usize); 1] = [("crates/arm-control/src/supervisor/mod.rs", 1623)];
 
 /// Functions over [`FUNCTION_LINES`] (file, name) and their budgets, under the same rule.
-const FUNCTION_BUDGETS: [(&str, &str, usize); 10] = [
+const FUNCTION_BUDGETS: [(&str, &str, usize); 9] = [
     (
         "crates/arm-control/src/supervisor/mod.rs",
         "screen_with_pressures",
@@ -760,7 +760,6 @@ const FUNCTION_BUDGETS: [(&str, &str, usize); 10] = [
     ("crates/ik-qp/src/qp.rs", "solve", 200),
     ("crates/mpc-core/src/condensed_qp.rs", "from_problem", 193),
     ("crates/mpc-core/src/problem.rs", "from_config", 173),
-    ("crates/mpc-core/src/riccati/residuals.rs", "measure", 192),
     ("crates/mpc-core/src/sparse_qp.rs", "new", 232),
     ("crates/sim-harness/src/stability/map.rs", "map", 193),
 ];

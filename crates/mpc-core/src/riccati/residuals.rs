@@ -8,10 +8,40 @@ use crate::problem::StepData;
 impl RiccatiBackend {
     /// Row residuals `A_in z + s - b`, cost gradients, costates and the convergence measures.
     pub(super) fn measure(&mut self, data: &StepData) -> Measures {
-        let (m, horizon) = (self.m, self.horizon);
         let mut primal: f64 = 0.0;
-        let mut objective = 0.0;
+        let mut objective = self.cost_gradient(data);
+        let mut dual_scale = self.linear_scale;
+        for gradient in self.gradient_x.iter().skip(1).chain(&self.gradient_u) {
+            dual_scale = dual_scale.max(gradient.amax());
+        }
+        dual_scale = self
+            .lambda
+            .iter()
+            .fold(dual_scale, |acc, lambda| acc.max(*lambda));
 
+        let mut slack_dual: f64 = 0.0;
+        self.box_rows(&mut primal, &mut slack_dual, &mut objective);
+        self.total_rows(&mut primal, &mut slack_dual);
+        let dual = self.input_dual(data, slack_dual);
+        let gap: f64 = self
+            .s
+            .iter()
+            .zip(&self.lambda)
+            .map(|(s, lambda)| s * lambda)
+            .sum();
+        Measures {
+            primal,
+            dual,
+            dual_scale,
+            gap,
+            objective,
+        }
+    }
+
+    /// The cost's gradients (`gradient_x`, `gradient_u`) and its value at the iterate.
+    fn cost_gradient(&mut self, data: &StepData) -> f64 {
+        let (m, horizon) = (self.m, self.horizon);
+        let mut objective = 0.0;
         // Cost gradient and objective.
         for k in 1..=horizon {
             for i in 0..self.n {
@@ -80,18 +110,14 @@ impl RiccatiBackend {
                 );
             }
         }
+        objective
+    }
 
-        let mut dual_scale = self.linear_scale;
-        for gradient in self.gradient_x.iter().skip(1).chain(&self.gradient_u) {
-            dual_scale = dual_scale.max(gradient.amax());
-        }
-        dual_scale = self
-            .lambda
-            .iter()
-            .fold(dual_scale, |acc, lambda| acc.max(*lambda));
-
+    /// The box rows' residuals, their multipliers' pull on the gradients and the soft slacks'
+    /// stationarity and cost (`primal`, `slack_dual` and `objective` accumulate).
+    fn box_rows(&mut self, primal: &mut f64, slack_dual: &mut f64, objective: &mut f64) {
+        let horizon = self.horizon;
         // Box rows.
-        let mut slack_dual: f64 = 0.0;
         for (group_index, group) in [&mut self.states, &mut self.inputs].into_iter().enumerate() {
             let is_state = group_index == 0;
             for stage in 0..horizon {
@@ -112,12 +138,12 @@ impl RiccatiBackend {
                     let mut pull = 0.0;
                     if self.active[upper] {
                         self.residual[upper] = value - eps + self.s[upper] - group.upper[slot];
-                        primal = primal.max(self.residual[upper].abs());
+                        *primal = (*primal).max(self.residual[upper].abs());
                         pull += self.lambda[upper];
                     }
                     if self.active[lower] {
                         self.residual[lower] = -value - eps + self.s[lower] + group.lower[slot];
-                        primal = primal.max(self.residual[lower].abs());
+                        *primal = (*primal).max(self.residual[lower].abs());
                         pull -= self.lambda[lower];
                     }
                     if is_state {
@@ -127,17 +153,23 @@ impl RiccatiBackend {
                     }
                     if group.soft {
                         self.residual[slack] = -eps + self.s[slack];
-                        primal = primal.max(self.residual[slack].abs());
+                        *primal = (*primal).max(self.residual[slack].abs());
                         let stationarity = 2.0 * group.quadratic[slot] * eps + group.linear[slot]
                             - self.lambda[upper]
                             - self.lambda[lower]
                             - self.lambda[slack];
-                        slack_dual = slack_dual.max(stationarity.abs());
-                        objective += group.quadratic[slot] * eps * eps + group.linear[slot] * eps;
+                        *slack_dual = (*slack_dual).max(stationarity.abs());
+                        *objective += group.quadratic[slot] * eps * eps + group.linear[slot] * eps;
                     }
                 }
             }
         }
+    }
+
+    /// The total-input rows' residuals, their pull on the input gradients and the stationarity
+    /// of `phi` (`primal` and `slack_dual` accumulate).
+    fn total_rows(&mut self, primal: &mut f64, slack_dual: &mut f64) {
+        let (m, horizon) = (self.m, self.horizon);
         if let Some(total) = &self.total {
             for stage in 0..horizon {
                 let sum_row = total.sum(stage);
@@ -148,21 +180,26 @@ impl RiccatiBackend {
                     let value = total.coefficient[i] * self.u[stage][i];
                     self.residual[plus] = value - phi + self.s[plus];
                     self.residual[minus] = -value - phi + self.s[minus];
-                    primal = primal
+                    *primal = (*primal)
                         .max(self.residual[plus].abs())
                         .max(self.residual[minus].abs());
                     self.gradient_u[stage][i] +=
                         total.coefficient[i] * (self.lambda[plus] - self.lambda[minus]);
                     let stationarity =
                         -self.lambda[plus] - self.lambda[minus] + self.lambda[sum_row];
-                    slack_dual = slack_dual.max(stationarity.abs());
+                    *slack_dual = (*slack_dual).max(stationarity.abs());
                     phi_sum += phi;
                 }
                 self.residual[sum_row] = phi_sum + self.s[sum_row] - 1.0;
-                primal = primal.max(self.residual[sum_row].abs());
+                *primal = (*primal).max(self.residual[sum_row].abs());
             }
         }
+    }
 
+    /// The costates (backwards from the terminal gradient) and the largest dual residual on the
+    /// inputs, at least `slack_dual`.
+    fn input_dual(&mut self, data: &StepData, slack_dual: f64) -> f64 {
+        let horizon = self.horizon;
         // Costates: nu_N = -g_N, nu_k = A_k' nu_{k+1} - g_k; dual residual on the inputs.
         let mut dual = slack_dual;
         self.costate[horizon].copy_from(&self.gradient_x[horizon]);
@@ -184,19 +221,6 @@ impl RiccatiBackend {
             );
             dual = dual.max(self.work_m.amax());
         }
-
-        let gap: f64 = self
-            .s
-            .iter()
-            .zip(&self.lambda)
-            .map(|(s, lambda)| s * lambda)
-            .sum();
-        Measures {
-            primal,
-            dual,
-            dual_scale,
-            gap,
-            objective,
-        }
+        dual
     }
 }
