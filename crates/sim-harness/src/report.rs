@@ -1,12 +1,16 @@
 //! The fault report: [`FaultReport`] turns a run into the figures of `cargo xtask faults` (the
 //! maximum position error against the controller's own reference, the time to recover after the
 //! fault ends, the worst constraint violation and the number of fallback commands, with what
-//! was detected when).
+//! was detected when), and the markdown tables of the closed loop's reports: the pressure,
+//! energy and control-mode rows both reports share, the square's case table
+//! ([`square_table_row`], beside the thesis's section 4.2 errors) and its whole report
+//! ([`square_report`], `cargo xtask square --all`'s `report.md`).
 
 use arm_control::supervisor::{Event, EventKind, Mode};
 use serde::Serialize;
 
-use crate::closed_loop::{EnergySummary, PressureSummary, Record, RunResult};
+use crate::closed_loop::{EnergySummary, PressureSummary, Record, RunResult, Summary};
+use crate::fault::Fault;
 use crate::scenario::Setup;
 
 /// Number of cylinders of the arm.
@@ -85,19 +89,7 @@ impl FaultReport {
         let scenario = &setup.scenario;
         let log = &result.supervision;
         let records: &[Record] = &result.records;
-        let window = scenario.faults.iter().fold(None, |acc, f| {
-            let end = f.duration_s.map(|d| f.start_s + d);
-            match acc {
-                None => Some((f.start_s, end)),
-                Some((s, e)) => Some((
-                    f64::min(s, f.start_s),
-                    match (e, end) {
-                        (Some(a), Some(b)) => Some(f64::max(a, b)),
-                        _ => None,
-                    },
-                )),
-            }
-        });
+        let window = fault_window(&scenario.faults);
         let mut max_error = [0.0f64; 3];
         let mut errors = Vec::with_capacity(records.len());
         for (r, s) in records.iter().zip(&log.records) {
@@ -130,51 +122,7 @@ impl FaultReport {
             }
             _ => None,
         };
-        let (l_min, l_max) = (setup.robot.cylinder_min(), setup.robot.cylinder_max());
-        let limits = &scenario.ik.limits;
-        let mut v = Violations::default();
-        let mut flow_lower = [0.0; N];
-        let mut flow_upper = [0.0; N];
-        for i in 0..N {
-            let capacity = scenario
-                .mpc
-                .valve_flow_limit
-                .unwrap_or_else(|| arm_control::valve_capacity(&setup.nominal_hydraulics, i));
-            let ratio = setup.nominal_hydraulics.actuators[i].cylinder.area_ratio();
-            flow_lower[i] = -ratio * capacity;
-            flow_upper[i] = capacity;
-        }
-        for r in records {
-            for i in 0..N {
-                v.stroke_m = v
-                    .stroke_m
-                    .max(l_min[i] - r.lengths[i])
-                    .max(r.lengths[i] - l_max[i]);
-                let u = r.flow_references[i];
-                if u.is_finite() {
-                    v.valve_flow_m3_s = v
-                        .valve_flow_m3_s
-                        .max(flow_lower[i] * (1.0 + 1e-12) - u)
-                        .max(u - flow_upper[i] * (1.0 + 1e-12));
-                } else {
-                    v.non_finite_flow_references += 1;
-                }
-            }
-            for j in 0..2 {
-                v.cartesian_m = v
-                    .cartesian_m
-                    .max(limits.cartesian_min[j] - r.pose[j])
-                    .max(r.pose[j] - limits.cartesian_max[j]);
-            }
-            let total: f64 = r.flow_references.iter().map(|u| u.abs()).sum();
-            v.pump_flow_m3_s = v
-                .pump_flow_m3_s
-                .max(total - scenario.mpc.pump_flow_limit * (1.0 + 1e-9));
-        }
-        v.stroke_m = v.stroke_m.max(0.0);
-        v.cartesian_m = v.cartesian_m.max(0.0);
-        v.pump_flow_m3_s = v.pump_flow_m3_s.max(0.0);
-        v.valve_flow_m3_s = v.valve_flow_m3_s.max(0.0);
+        let v = worst_violation(setup, records);
 
         let mut detected: Vec<EventKind> = Vec::new();
         for e in &log.events {
@@ -240,6 +188,76 @@ impl FaultReport {
     }
 }
 
+/// From the earliest fault's start to the latest one's end (`None`: one lasts to the end of the
+/// run); `None` without faults.
+fn fault_window(faults: &[Fault]) -> Option<(f64, Option<f64>)> {
+    faults.iter().fold(None, |acc, f| {
+        let end = f.duration_s.map(|d| f.start_s + d);
+        match acc {
+            None => Some((f.start_s, end)),
+            Some((s, e)) => Some((
+                f64::min(s, f.start_s),
+                match (e, end) {
+                    (Some(a), Some(b)) => Some(f64::max(a, b)),
+                    _ => None,
+                },
+            )),
+        }
+    })
+}
+
+/// The worst constraint violations over the run's records (each zero when never violated):
+/// stroke, cartesian box, pump flow and valve flow, with a count of non-finite flow references.
+fn worst_violation(setup: &Setup, records: &[Record]) -> Violations {
+    let scenario = &setup.scenario;
+    let (l_min, l_max) = (setup.robot.cylinder_min(), setup.robot.cylinder_max());
+    let limits = &scenario.ik.limits;
+    let mut v = Violations::default();
+    let mut flow_lower = [0.0; N];
+    let mut flow_upper = [0.0; N];
+    for i in 0..N {
+        let capacity = scenario
+            .mpc
+            .valve_flow_limit
+            .unwrap_or_else(|| arm_control::valve_capacity(&setup.nominal_hydraulics, i));
+        let ratio = setup.nominal_hydraulics.actuators[i].cylinder.area_ratio();
+        flow_lower[i] = -ratio * capacity;
+        flow_upper[i] = capacity;
+    }
+    for r in records {
+        for i in 0..N {
+            v.stroke_m = v
+                .stroke_m
+                .max(l_min[i] - r.lengths[i])
+                .max(r.lengths[i] - l_max[i]);
+            let u = r.flow_references[i];
+            if u.is_finite() {
+                v.valve_flow_m3_s = v
+                    .valve_flow_m3_s
+                    .max(flow_lower[i] * (1.0 + 1e-12) - u)
+                    .max(u - flow_upper[i] * (1.0 + 1e-12));
+            } else {
+                v.non_finite_flow_references += 1;
+            }
+        }
+        for j in 0..2 {
+            v.cartesian_m = v
+                .cartesian_m
+                .max(limits.cartesian_min[j] - r.pose[j])
+                .max(r.pose[j] - limits.cartesian_max[j]);
+        }
+        let total: f64 = r.flow_references.iter().map(|u| u.abs()).sum();
+        v.pump_flow_m3_s = v
+            .pump_flow_m3_s
+            .max(total - scenario.mpc.pump_flow_limit * (1.0 + 1e-9));
+    }
+    v.stroke_m = v.stroke_m.max(0.0);
+    v.cartesian_m = v.cartesian_m.max(0.0);
+    v.pump_flow_m3_s = v.pump_flow_m3_s.max(0.0);
+    v.valve_flow_m3_s = v.valve_flow_m3_s.max(0.0);
+    v
+}
+
 /// Head of the markdown table of [`pressure_table_row`] (bar and seconds: a report's units).
 pub const PRESSURE_TABLE_HEAD: &str = "| case | chamber pressure min / max [bar] | supply pressure min / max [bar] | at relief [s] | at cavitation floor [s] |\n|---|---|---|---|---|";
 
@@ -302,4 +320,103 @@ pub fn mode_table_row(s: &crate::closed_loop::Summary) -> String {
         m[2] * MM,
         m[3] * MM,
     )
+}
+
+/// The thesis's results (section 4.2) that a square case is compared with: max |error| in x
+/// and z \[m\] and where the thesis gives them.
+pub fn thesis_square_errors(case: &str) -> Option<(f64, f64, &'static str)> {
+    match case {
+        "nominal" => Some((0.0059, 0.0061, "Fig 4.11a")),
+        "noise" => Some((0.0067, 0.0070, "Fig 4.11b")),
+        "open_loop_ik" => Some((0.0089, 0.0263, "section 4.2.2")),
+        _ => None,
+    }
+}
+
+/// One row of the square's case table ([`SQUARE_TABLE_HEAD`]): the case's errors in mm next to
+/// the thesis's, the flows in L/min, the solve times in us.
+pub fn square_table_row(s: &Summary) -> String {
+    const MM: f64 = 1e3;
+    const L_MIN: f64 = 6e4;
+    let thesis = thesis_square_errors(&s.case).map_or_else(
+        || "-".to_owned(),
+        |(x, z, _)| format!("{:.1} / {:.1}", x * MM, z * MM),
+    );
+    format!(
+        "| {} | {} | {:.2} / {:.2} | {} | {:.2} / {:.2} | {:.3} / {:.3} | {:.0} / {:.0} / {:.0} / {:.0} | {:.2} | {:.2} | {} | {:.0} / {:.0} / {:.0} | {:.1} | {:.2} / {:.2} | {:.0} |",
+        s.case,
+        if s.completed {
+            "yes".to_owned()
+        } else {
+            format!("no: {}", s.stop_reason.clone().unwrap_or_default())
+        },
+        s.max_abs_position_error_m.x * MM,
+        s.max_abs_position_error_m.z * MM,
+        thesis,
+        s.rms_position_error_m.x * MM,
+        s.rms_position_error_m.z * MM,
+        s.max_abs_velocity_error_m_s.x,
+        s.max_abs_velocity_error_m_s.z,
+        s.max_length_deviation_m[0] * MM,
+        s.max_length_deviation_m[1] * MM,
+        s.max_length_deviation_m[2] * MM,
+        s.max_length_deviation_m[3] * MM,
+        s.max_sum_abs_flow_m3_s * L_MIN,
+        s.flow_reference_total_variation_m3_s * L_MIN,
+        s.solver_failures,
+        s.timing_us.ik.p50,
+        s.timing_us.mpc.p50,
+        s.timing_us.plant.p50,
+        s.real_time_factor,
+        s.max_contour_error_m * MM,
+        s.rms_contour_error_m * MM,
+        s.added_delay_s * 1e3,
+    )
+}
+
+/// Head of the markdown table of [`square_table_row`] (mm, L/min, us: a report's units).
+pub const SQUARE_TABLE_HEAD: &str = "| case | completed | max error x / z [mm] | thesis x / z [mm] | RMS error x / z [mm] | max velocity error x / z [m/s] | max deviation from L_desired 1/2/3/4 [mm] | max sum of flows [L/min] | flow reference total variation [L/min] | MPC failures | median time IK / MPC / plant [us] | real-time factor | contour error max / RMS [mm] | added delay [ms] |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|";
+
+/// The report of `cargo xtask square --all` in markdown: the case table, the pressure, energy
+/// and control-mode tables, then per case how it ended and its figures (`cases`: each case's
+/// summary and the names of its figures, in its folder named after the case). `earlier` is the
+/// paragraph naming the case folders of an earlier run (empty when there are none).
+pub fn square_report(cases: &[(&Summary, &[String])], earlier: &str) -> String {
+    let mut text = String::from(
+        "# Square trajectory: every case\n\nWritten by `cargo xtask square --all`. Errors are the largest |operator reference - tool| over the run; the thesis's numbers are from its section 4.2. The contour error is the distance from the tool to the path the operator commanded, whatever the timing along it; the added delay is what a command shaping costs in responsiveness.\n\n",
+    );
+    if !earlier.is_empty() {
+        text.push_str(earlier);
+        text.push('\n');
+    }
+    let table = |text: &mut String, head: &str, row: &dyn Fn(&Summary) -> String| {
+        text.push_str(head);
+        text.push('\n');
+        for (s, _) in cases {
+            text.push_str(&row(s));
+            text.push('\n');
+        }
+    };
+    table(&mut text, SQUARE_TABLE_HEAD, &square_table_row);
+    text.push_str("\nPlant pressures (true, sampled at every control interval):\n\n");
+    table(&mut text, PRESSURE_TABLE_HEAD, &|s| {
+        pressure_table_row(&s.case, &s.pressures)
+    });
+    text.push_str("\nHydraulic energy (integrated by the plant over its own steps; `energy` in each summary.json):\n\n");
+    table(&mut text, ENERGY_TABLE_HEAD, &|s| {
+        energy_table_row(&s.case, &s.energy)
+    });
+    text.push_str("\nControl modes (thesis section 3.5): the frame the errors above are scored in, the one the operator commands in; the true pitch and how close each cylinder came to its end stops:\n\n");
+    table(&mut text, MODE_TABLE_HEAD, &mode_table_row);
+    for (s, figures) in cases {
+        text.push_str(&format!(
+            "\n## {}\n\n{}\n\n",
+            s.case,
+            s.stop_reason.as_deref().unwrap_or("Completed.")
+        ));
+        for f in figures.iter() {
+            text.push_str(&format!("![{f}]({}/{f})\n", s.case));
+        }
+    }
+    text
 }
