@@ -1,4 +1,4 @@
-//! The safety matrix's tables: [`csv`] (`safety.csv`, one line per row, SI units) and
+//! The safety matrix's tables: [`csv()`] (`safety.csv`, one line per row, SI units) and
 //! [`markdown`] (`report.md`: the figures against their goals, the failure-mode table with its
 //! measured columns, the table's mechanisms, and the rows that do not hold, the dangerous rows
 //! not detected and the fault-free rows with a fault report; mm and s).
