@@ -49,6 +49,40 @@ pub struct CylinderForces {
     pub stroke: [[f64; 2]; N],
 }
 
+impl CylinderForces {
+    /// Cylinder `i`'s force balance \[N\]: `P_C1 A_C1 - P_C2 A_C2 - F_fric(L_dot) - arm`, with
+    /// the pressures of `measurement`, its `velocity` \[m/s\] and `arm` the arm's own weight on
+    /// it (`Robot::gravity_cylinder_forces`). `None` where it is not judged: a pressure missing
+    /// or not finite, the velocity not finite, or `length` \[m\] within `band` \[m\] of a stroke
+    /// end (the end stop carries load the pressures do not show). The tool-mass estimator and
+    /// the supervisor's force balance both read this.
+    #[must_use]
+    pub fn residual(
+        &self,
+        i: usize,
+        measurement: &Measurement,
+        length: f64,
+        velocity: f64,
+        arm: f64,
+        band: f64,
+    ) -> Option<f64> {
+        let (Some(p1), Some(p2)) = (measurement.cap_pressures[i], measurement.rod_pressures[i])
+        else {
+            return None;
+        };
+        let [low, high] = self.stroke[i];
+        if !(p1.is_finite() && p2.is_finite() && velocity.is_finite())
+            || length < low + band
+            || length > high - band
+        {
+            return None;
+        }
+        let [coulomb, viscous, smoothing] = self.friction[i];
+        let friction = coulomb * (smoothing * velocity).tanh() + viscous * velocity;
+        Some(p1 * self.cap_area[i] - p2 * self.rod_area[i] - friction - arm)
+    }
+}
+
 /// The settings of the tool-mass estimator (`ControllerConfig::tool_mass`; `None`: off).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -128,13 +162,7 @@ pub struct ToolMassEstimate {
 pub struct ToolMassEstimator {
     settings: ToolMassSettings,
     robot: Robot,
-    cap_area: [f64; N],
-    rod_area: [f64; N],
-    coulomb: [f64; N],
-    viscous: [f64; N],
-    smoothing: [f64; N],
-    stroke_min: Vector4<f64>,
-    stroke_max: Vector4<f64>,
+    cylinders: CylinderForces,
     force_std: [f64; N],
     /// The two-parameter normal equations (m, m s) and the one-parameter ones, forgotten.
     normal: Matrix2<f64>,
@@ -162,7 +190,6 @@ impl ToolMassEstimator {
         settings.validate()?;
         let cap = cylinders.cap_area;
         let rod = cylinders.rod_area;
-        let friction = cylinders.friction;
         let sigma = if pressure_std_pa > 0.0 {
             pressure_std_pa
         } else {
@@ -171,13 +198,7 @@ impl ToolMassEstimator {
         let mut estimator = Self {
             settings,
             robot: robot.clone(),
-            cap_area: cap,
-            rod_area: rod,
-            coulomb: std::array::from_fn(|i| friction[i][0]),
-            viscous: std::array::from_fn(|i| friction[i][1]),
-            smoothing: std::array::from_fn(|i| friction[i][2]),
-            stroke_min: Vector4::from_fn(|i, _| cylinders.stroke[i][0]),
-            stroke_max: Vector4::from_fn(|i, _| cylinders.stroke[i][1]),
+            cylinders: *cylinders,
             force_std: std::array::from_fn(|i| sigma * cap[i].hypot(rod[i])),
             normal: Matrix2::zeros(),
             right: Vector2::zeros(),
@@ -248,20 +269,16 @@ impl ToolMassEstimator {
         let mut right = Vector2::zeros();
         let mut used = 0;
         for i in 0..N {
-            let (Some(p1), Some(p2)) = (measurement.cap_pressures[i], measurement.rod_pressures[i])
-            else {
+            let Some(residual) = self.cylinders.residual(
+                i,
+                measurement,
+                lengths[i],
+                velocities[i],
+                arm[i],
+                self.settings.end_stop_band_m,
+            ) else {
                 continue;
             };
-            let band = self.settings.end_stop_band_m;
-            if !(p1.is_finite() && p2.is_finite() && velocities[i].is_finite())
-                || lengths[i] < self.stroke_min[i] + band
-                || lengths[i] > self.stroke_max[i] - band
-            {
-                continue;
-            }
-            let v = velocities[i];
-            let friction = self.coulomb[i] * (self.smoothing[i] * v).tanh() + self.viscous[i] * v;
-            let residual = p1 * self.cap_area[i] - p2 * self.rod_area[i] - friction - arm[i];
             let w = 1.0 / (self.force_std[i] * self.force_std[i]);
             aa += w * at_tool[i] * at_tool[i];
             ay += w * at_tool[i] * residual;

@@ -233,35 +233,27 @@ impl<P: Planner> Supervised<P> {
     /// Settings outside their domain.
     pub(crate) fn with_worksite(mut self, robot: &Robot) -> Result<Self> {
         let config = self.planner.config();
+        let m = self.planner.machine();
+        let cylinders = CylinderForces {
+            cap_area: std::array::from_fn(|i| m.models[i].cap_area),
+            rod_area: std::array::from_fn(|i| m.models[i].cap_area * m.models[i].area_ratio),
+            friction: m.friction,
+            stroke: std::array::from_fn(|i| [m.stroke_min[i], m.stroke_max[i]]),
+        };
         self.tool_mass = match config.worksite.tool_mass {
-            Some(settings) => {
-                let m = self.planner.machine();
-                let cylinders = CylinderForces {
-                    cap_area: std::array::from_fn(|i| m.models[i].cap_area),
-                    rod_area: std::array::from_fn(|i| {
-                        m.models[i].cap_area * m.models[i].area_ratio
-                    }),
-                    friction: m.friction,
-                    stroke: std::array::from_fn(|i| [m.stroke_min[i], m.stroke_max[i]]),
-                };
-                Some(ToolMassEstimator::new(
-                    settings,
-                    robot,
-                    &cylinders,
-                    config.sensors.pressure_std_pa,
-                )?)
-            }
+            Some(settings) => Some(ToolMassEstimator::new(
+                settings,
+                robot,
+                &cylinders,
+                config.sensors.pressure_std_pa,
+            )?),
             None => None,
         };
         // Kept with no walls too: walls may be set at run time (`set_walls`).
         self.wall_robot = Some(robot.clone());
-        let m = self.planner.machine();
         self.force_balance = Some(ForceBalance::new(
             robot,
-            std::array::from_fn(|i| m.models[i].cap_area),
-            std::array::from_fn(|i| m.models[i].cap_area * m.models[i].area_ratio),
-            m.friction,
-            (m.stroke_min, m.stroke_max),
+            &cylinders,
             FORCE_BALANCE_END_STOP_BAND_M,
         ));
         Ok(self)

@@ -24,6 +24,7 @@ use nalgebra::Vector4;
 
 use super::{EventDetail, EventKind, N, PressureCheck, StopReason, Supervisor};
 use crate::measurement::Measurement;
+use crate::payload::CylinderForces;
 
 /// One interval's force balance (see the module docs).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -42,38 +43,21 @@ pub struct BalanceResiduals {
 #[derive(Debug, Clone)]
 pub struct ForceBalance {
     robot: Robot,
-    cap_area: [f64; N],
-    rod_area: [f64; N],
-    /// F_c \[N\], c_v \[N s/m\], k_tanh \[s/m\] per cylinder.
-    friction: [[f64; 3]; N],
-    stroke_min: Vector4<f64>,
-    stroke_max: Vector4<f64>,
+    cylinders: CylinderForces,
     /// Cylinders closer than this to a stroke end are left out \[m\] (the stop carries load the
     /// pressures do not show).
     end_stop_band_m: f64,
 }
 
 impl ForceBalance {
-    /// The residual for `robot` with cylinders of cap and rod areas `cap_area`, `rod_area`
-    /// \[m^2\], friction `friction` (F_c \[N\], c_v \[N s/m\], k_tanh \[s/m\]) and strokes
-    /// `[stroke_min, stroke_max]` \[m\]; cylinders within `end_stop_band_m` of a stroke end are
+    /// The residual for `robot` with `cylinders` (areas, friction and strokes, as the
+    /// tool-mass estimator has them); cylinders within `end_stop_band_m` of a stroke end are
     /// not judged.
     #[must_use]
-    pub fn new(
-        robot: &Robot,
-        cap_area: [f64; N],
-        rod_area: [f64; N],
-        friction: [[f64; 3]; N],
-        stroke: (Vector4<f64>, Vector4<f64>),
-        end_stop_band_m: f64,
-    ) -> Self {
+    pub fn new(robot: &Robot, cylinders: &CylinderForces, end_stop_band_m: f64) -> Self {
         Self {
             robot: robot.clone(),
-            cap_area,
-            rod_area,
-            friction,
-            stroke_min: stroke.0,
-            stroke_max: stroke.1,
+            cylinders: *cylinders,
             end_stop_band_m,
         }
     }
@@ -104,24 +88,20 @@ impl ForceBalance {
         };
         let a = regressors.at_tool_point();
         let (mut aa, mut ar, mut judged) = (0.0, 0.0, 0);
+        let (cap, rod) = (&self.cylinders.cap_area, &self.cylinders.rod_area);
         for (i, slot) in out.iter_mut().enumerate() {
-            let (Some(p1), Some(p2)) = (measurement.cap_pressures[i], measurement.rod_pressures[i])
-            else {
+            let Some(r) = self.cylinders.residual(
+                i,
+                measurement,
+                lengths[i],
+                velocities[i],
+                arm[i],
+                self.end_stop_band_m,
+            ) else {
                 continue;
             };
-            let band = self.end_stop_band_m;
-            let v = velocities[i];
-            if !(p1.is_finite() && p2.is_finite() && v.is_finite())
-                || lengths[i] < self.stroke_min[i] + band
-                || lengths[i] > self.stroke_max[i] - band
-            {
-                continue;
-            }
-            let [coulomb, viscous, smoothing] = self.friction[i];
-            let friction = coulomb * (smoothing * v).tanh() + viscous * v;
-            let r = p1 * self.cap_area[i] - p2 * self.rod_area[i] - friction - arm[i];
             // Every cylinder's force noise is (A_C1^2 + A_C2^2)^(1/2) sigma_p: weights by it.
-            let w = 1.0 / (self.cap_area[i].powi(2) + self.rod_area[i].powi(2));
+            let w = 1.0 / (cap[i].powi(2) + rod[i].powi(2));
             aa += w * a[i] * a[i];
             ar += w * a[i] * r;
             weights[i] = w;
@@ -254,14 +234,14 @@ mod tests {
     const FRICTION: [f64; 3] = [31.6, 31.6, 1000.0];
 
     fn balance(robot: &Robot) -> ForceBalance {
-        ForceBalance::new(
-            robot,
-            [CAP; N],
-            [ROD; N],
-            [FRICTION; N],
-            (robot.cylinder_min(), robot.cylinder_max()),
-            0.005,
-        )
+        let (low, high) = (robot.cylinder_min(), robot.cylinder_max());
+        let cylinders = CylinderForces {
+            cap_area: [CAP; N],
+            rod_area: [ROD; N],
+            friction: [FRICTION; N],
+            stroke: std::array::from_fn(|i| [low[i], high[i]]),
+        };
+        ForceBalance::new(robot, &cylinders, 0.005)
     }
 
     /// The chamber pressures of a cylinder moving at `v` that carries the arm and `payload`
